@@ -1,0 +1,84 @@
+"""PD inner loop of the seed's chapter 2 (eqs. 2.4-2.6) behind the seed's outer position loop.
+
+    u1 = m (g + z''_c)                                  (2.5)
+    u2 = I [kp (W_c - W) + kd (w_c - w)]                (2.6), w_c = T(W) W'_c (eq. 1.6)
+
+The tuned set adds, with `exact` = 1, the angular-acceleration feedforward and gyroscopic compensation,
+u2 = I [w'_c + kp (W_c - W) + kd (w_c - w)] + w x I w, and the exact attitude inversion; and integral action
+plus a disturbance observer in the outer loop.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numba import njit
+
+from flightstack.control.base import Gain, GainTable
+from flightstack.control.common import (
+    G_EXACT,
+    G_POSITION_BLOCK,
+    M_COMMON,
+    M_U1,
+    attitude_reference,
+    gyroscopic,
+    inertia_times,
+    position_gains,
+    position_loop,
+    thrust_along_body_z,
+    wrap_pi,
+)
+from sitl.dynamics import O_EULER, O_OMEGA
+from sitl.params import P_GRAVITY
+from sitl.rotation import body_acc_from_euler, body_from_euler_rates
+
+NAME = "pd"
+TITLE = "PD (chapter 2)"
+
+G_KP_ATT = G_POSITION_BLOCK  # 3: attitude P gains roll, pitch, yaw, 1/s^2
+G_KD_ATT = G_POSITION_BLOCK + 3  # 3: body-rate D gains, 1/s
+
+GAINS = GainTable(
+    position_gains(seed_kp=(4.0, 4.0, 25.0), seed_kd=(4.0, 4.0, 10.0),
+                   tuned_kp=(49.0, 49.0, 49.0), tuned_kd=(14.0, 14.0, 14.0), tuned_ki=(0.0, 0.0, 0.0),
+                   tuned_int_limit=1.0, tuned_dob=30.0)
+    + [Gain(f"kp_{a}", 625.0, 6400.0, "1/s^2", f"{a} angle error gain") for a in ("phi", "theta", "psi")]
+    + [Gain(f"kd_{a}", 50.0, 160.0, "1/s", f"{a} rate error gain") for a in ("phi", "theta", "psi")]
+)
+
+MEMORY_SIZE = M_COMMON
+
+
+@njit(cache=True)
+def law(obs: np.ndarray, ref: np.ndarray, gains: np.ndarray, model: np.ndarray, mem: np.ndarray,
+        dt: float, out: np.ndarray) -> None:
+    """PD attitude law: writes [u1 N, tau body N m] into out (see flightstack.control.base)."""
+    exact = gains[G_EXACT] > 0.5
+    acc = np.empty(3)
+    att = np.empty(9)
+    position_loop(obs, ref, gains, model, mem, dt, acc)
+    attitude_reference(acc, ref, model[P_GRAVITY], exact, att)
+    u1 = thrust_along_body_z(acc, obs, model, exact)
+    phi, theta = obs[O_EULER], obs[O_EULER + 1]
+    wc0, wc1, wc2 = body_from_euler_rates(phi, theta, att[3], att[4], att[5])
+    e0 = att[0] - phi
+    e1 = att[1] - theta
+    e2 = wrap_pi(att[2] - obs[O_EULER + 2])
+    v0 = gains[G_KP_ATT] * e0 + gains[G_KD_ATT] * (wc0 - obs[O_OMEGA])
+    v1 = gains[G_KP_ATT + 1] * e1 + gains[G_KD_ATT + 1] * (wc1 - obs[O_OMEGA + 1])
+    v2 = gains[G_KP_ATT + 2] * e2 + gains[G_KD_ATT + 2] * (wc2 - obs[O_OMEGA + 2])
+    if exact:
+        a0, a1, a2 = body_acc_from_euler(phi, theta, att[3], att[4], att[5], att[6], att[7], att[8])
+        v0 += a0
+        v1 += a1
+        v2 += a2
+    t0, t1, t2 = inertia_times(model, v0, v1, v2)
+    if exact:
+        g0, g1, g2 = gyroscopic(model, obs)
+        t0 += g0
+        t1 += g1
+        t2 += g2
+    out[0] = u1
+    out[1] = t0
+    out[2] = t1
+    out[3] = t2
+    mem[M_U1] = u1

@@ -1,0 +1,87 @@
+"""Sliding-mode inner loop of the seed's chapter 3 (eqs. 3.1-3.3) behind the seed's outer position loop.
+
+With the angle error e = W - W_c (erratum 5: the seed writes omega - W_c) and the surface s = e' + lambda e,
+s' = e'' + lambda e'. Asking s' = -K sw(s) gives W''_des = W''_c - lambda e' - K sw(s) and
+
+    u2 = w x I w + I W''_des                              (seed: near hover, w ~ W', T ~ identity)
+    u2 = w x I w + I (T(W) W''_des + T'(W, W') W')        (exact = 1)
+
+sw is sign() in the seed set (the published, chattering law) and the boundary-layer saturation
+sat(s / boundary) when `boundary` > 0 (tuned). Thrust from the outer loop as in chapter 2.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numba import njit
+
+from flightstack.control.base import Gain, GainTable
+from flightstack.control.common import (
+    G_EXACT,
+    G_POSITION_BLOCK,
+    M_COMMON,
+    M_U1,
+    attitude_reference,
+    gyroscopic,
+    inertia_times,
+    position_gains,
+    position_loop,
+    switch,
+    thrust_along_body_z,
+    wrap_pi,
+)
+from sitl.dynamics import O_EULER, O_EULER_RATE, O_OMEGA
+from sitl.params import P_GRAVITY
+from sitl.rotation import body_acc_from_euler
+
+NAME = "smc"
+TITLE = "Sliding mode (chapter 3)"
+
+G_LAMBDA = G_POSITION_BLOCK  # 3: surface slopes roll, pitch, yaw, 1/s
+G_K = G_POSITION_BLOCK + 3  # 3: switching gains, rad/s^2
+G_BOUNDARY = G_POSITION_BLOCK + 6  # boundary-layer width on s, rad/s (0 = sign())
+
+GAINS = GainTable(
+    position_gains(seed_kp=(20.0, 10.0, 4.0), seed_kd=(30.0, 10.0, 4.0),
+                   tuned_kp=(49.0, 49.0, 49.0), tuned_kd=(14.0, 14.0, 14.0), tuned_ki=(0.0, 0.0, 0.0),
+                   tuned_int_limit=1.0, tuned_dob=30.0)
+    + [Gain(f"lambda_{a}", 100.0, 80.0, "1/s", f"sliding-surface slope for {a}") for a in ("phi", "theta", "psi")]
+    + [Gain(f"k_{a}", 55.0, 400.0, "rad/s^2", f"switching gain for {a}") for a in ("phi", "theta", "psi")]
+    + [Gain("boundary", 0.0, 2.0, "rad/s", "boundary-layer width on s (0 = the seed's sign())", 0.0, 100.0)]
+)
+
+MEMORY_SIZE = M_COMMON
+
+
+@njit(cache=True)
+def law(obs: np.ndarray, ref: np.ndarray, gains: np.ndarray, model: np.ndarray, mem: np.ndarray,
+        dt: float, out: np.ndarray) -> None:
+    """Sliding-mode attitude law: writes [u1 N, tau body N m] into out (see flightstack.control.base)."""
+    exact = gains[G_EXACT] > 0.5
+    acc = np.empty(3)
+    att = np.empty(9)
+    wdd = np.empty(3)
+    position_loop(obs, ref, gains, model, mem, dt, acc)
+    attitude_reference(acc, ref, model[P_GRAVITY], exact, att)
+    u1 = thrust_along_body_z(acc, obs, model, exact)
+    boundary = gains[G_BOUNDARY]
+    for i in range(3):
+        e = obs[O_EULER + i] - att[i]
+        if i == 2:
+            e = wrap_pi(e)
+        rate = obs[O_EULER_RATE + i] if exact else obs[O_OMEGA + i]
+        ed = rate - att[3 + i]
+        s = ed + gains[G_LAMBDA + i] * e
+        wdd[i] = att[6 + i] - gains[G_LAMBDA + i] * ed - gains[G_K + i] * switch(s, boundary)
+    if exact:
+        a0, a1, a2 = body_acc_from_euler(obs[O_EULER], obs[O_EULER + 1], obs[O_EULER_RATE],
+                                         obs[O_EULER_RATE + 1], obs[O_EULER_RATE + 2], wdd[0], wdd[1], wdd[2])
+    else:
+        a0, a1, a2 = wdd[0], wdd[1], wdd[2]
+    t0, t1, t2 = inertia_times(model, a0, a1, a2)
+    g0, g1, g2 = gyroscopic(model, obs)
+    out[0] = u1
+    out[1] = t0 + g0
+    out[2] = t1 + g1
+    out[3] = t2 + g2
+    mem[M_U1] = u1

@@ -1,0 +1,152 @@
+"""The seed's helix, x = R cos a(t), y = R sin a(t), z = z0 + c(t), started from rest with a smooth ramp.
+
+The angular speed a'(t) and the climb rate c'(t) ramp from 0 to their nominal values over `ramp_s` with the
+septic smoothstep s(tau) = 35 tau^4 - 84 tau^5 + 70 tau^6 - 20 tau^7, whose first three derivatives vanish
+at both ends: velocity is C3, acceleration C2, jerk C1 and snap C0. Everything is closed form.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+from numba import njit
+
+from flightstack.reference.layout import (
+    R_ACC,
+    R_JERK,
+    R_POS,
+    R_SIZE,
+    R_SNAP,
+    R_VEL,
+    R_YAW,
+    R_YAW_ACC,
+    R_YAW_RATE,
+)
+
+# Packed layout for the compiled evaluator.
+H_RADIUS = 0
+H_OMEGA = 1
+H_CLIMB = 2
+H_Z0 = 3
+H_RAMP = 4
+H_YAW = 5
+H_SIZE = 6
+
+
+@dataclass(frozen=True)
+class Helix:
+    """Helix parameters: radius m, period s (one turn at full speed), climb m/s, start altitude m, ramp s."""
+
+    radius_m: float = 2.0
+    period_s: float = 20.0
+    climb_m_s: float = 0.1
+    z0_m: float = 1.0
+    duration_s: float = 50.0
+    ramp_s: float = 5.0
+    yaw_rad: float = 0.0
+
+    def __post_init__(self) -> None:
+        for name in ("radius_m", "period_s", "climb_m_s", "z0_m", "duration_s", "ramp_s", "yaw_rad"):
+            if not math.isfinite(getattr(self, name)):
+                raise ValueError(f"helix {name} must be a finite number")
+        if self.radius_m <= 0:
+            raise ValueError("helix radius must be positive")
+        if self.period_s <= 0:
+            raise ValueError("helix period must be positive")
+        if self.duration_s <= 0:
+            raise ValueError("helix duration must be positive")
+        if self.ramp_s <= 0 or self.ramp_s > self.duration_s:
+            raise ValueError("helix ramp must be positive and no longer than the duration")
+        if self.z0_m < 0:
+            raise ValueError("helix start altitude must not be below the ground")
+
+    @property
+    def omega_rad_s(self) -> float:
+        """Nominal angular speed around the axis, rad/s."""
+        return 2.0 * math.pi / self.period_s
+
+    def packed(self) -> np.ndarray:
+        """The array the compiled evaluator reads (layout H_*)."""
+        return np.array([self.radius_m, self.omega_rad_s, self.climb_m_s, self.z0_m, self.ramp_s,
+                         self.yaw_rad])
+
+    def start_m(self) -> np.ndarray:
+        """Start point (t = 0), world z-up, m."""
+        return np.array([self.radius_m, 0.0, self.z0_m])
+
+    def evaluate(self, t_s: float) -> np.ndarray:
+        """Reference at t_s (layout flightstack.reference.layout.R_*)."""
+        out = np.zeros(R_SIZE)
+        helix_eval(self.packed(), float(t_s), out)
+        return out
+
+    def sample(self, times_s: np.ndarray) -> np.ndarray:
+        """References at many times (N x R_SIZE)."""
+        hp = self.packed()
+        t = np.asarray(times_s, dtype=float)
+        out = np.zeros((t.size, R_SIZE))
+        for i in range(t.size):
+            helix_eval(hp, t[i], out[i])
+        return out
+
+    def curve(self, n: int = 2000) -> np.ndarray:
+        """Dense points of the path (n x 3, world z-up, m) over the duration, for cross-track distance."""
+        return self.sample(np.linspace(0.0, self.duration_s, n))[:, R_POS:R_POS + 3]
+
+
+@njit(cache=True)
+def ramp_profile(t: float, ramp: float) -> tuple[float, float, float, float, float]:
+    """Integral S, value s and derivatives s', s'', s''' (per second) of the septic ramp at t."""
+    if t <= 0.0:
+        return 0.0, 0.0, 0.0, 0.0, 0.0
+    if t >= ramp:
+        return ramp * 0.5 + (t - ramp), 1.0, 0.0, 0.0, 0.0
+    u = t / ramp
+    u2 = u * u
+    u3 = u2 * u
+    u4 = u3 * u
+    big_s = ramp * (7.0 * u4 * u - 14.0 * u4 * u2 + 10.0 * u4 * u3 - 2.5 * u4 * u4)
+    s = 35.0 * u4 - 84.0 * u4 * u + 70.0 * u4 * u2 - 20.0 * u4 * u3
+    s1 = (140.0 * u3 - 420.0 * u4 + 420.0 * u4 * u - 140.0 * u4 * u2) / ramp
+    s2 = (420.0 * u2 - 1680.0 * u3 + 2100.0 * u4 - 840.0 * u4 * u) / (ramp * ramp)
+    s3 = (840.0 * u - 5040.0 * u2 + 8400.0 * u3 - 4200.0 * u4) / (ramp * ramp * ramp)
+    return big_s, s, s1, s2, s3
+
+
+@njit(cache=True)
+def _put(out: np.ndarray, k: int, radius: float, ca: float, sa: float, re: float, im: float) -> None:
+    """Write x, y of the k-th derivative R (re + i im) e^{i a} into out."""
+    out[3 * k] = radius * (re * ca - im * sa)
+    out[3 * k + 1] = radius * (re * sa + im * ca)
+
+
+@njit(cache=True)
+def helix_eval(hp: np.ndarray, t: float, out: np.ndarray) -> None:
+    """Fill out (layout R_*) with the helix reference at time t s from packed parameters hp (layout H_*)."""
+    radius = hp[H_RADIUS]
+    w = hp[H_OMEGA]
+    climb = hp[H_CLIMB]
+    big_s, s, s1, s2, s3 = ramp_profile(t, hp[H_RAMP])
+    a0 = w * big_s
+    a1 = w * s
+    a2 = w * s1
+    a3 = w * s2
+    a4 = w * s3
+    ca = math.cos(a0)
+    sa = math.sin(a0)
+    # P = R e^{i a}: the k-th derivative is R (re_k + i im_k) e^{i a}
+    _put(out, 0, radius, ca, sa, 1.0, 0.0)
+    _put(out, 1, radius, ca, sa, 0.0, a1)
+    _put(out, 2, radius, ca, sa, -a1 * a1, a2)
+    _put(out, 3, radius, ca, sa, -3.0 * a1 * a2, a3 - a1 * a1 * a1)
+    _put(out, 4, radius, ca, sa, -4.0 * a1 * a3 - 3.0 * a2 * a2 + a1 ** 4, a4 - 6.0 * a1 * a1 * a2)
+    out[R_POS + 2] = hp[H_Z0] + climb * big_s
+    out[R_VEL + 2] = climb * s
+    out[R_ACC + 2] = climb * s1
+    out[R_JERK + 2] = climb * s2
+    out[R_SNAP + 2] = climb * s3
+    out[R_YAW] = hp[H_YAW]
+    out[R_YAW_RATE] = 0.0
+    out[R_YAW_ACC] = 0.0
