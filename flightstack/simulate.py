@@ -17,8 +17,19 @@ from numba import njit
 from flightstack.control import controller_module
 from flightstack.reference.helix import Helix, helix_eval
 from flightstack.reference.layout import R_POS, R_SIZE, R_YAW
-from sitl.dynamics import O_EULER, O_POS, O_SIZE, X_OMEGA, X_POS, X_SIZE, X_VEL, clip_command, observe, rk4_step
-from sitl.dynamics import initial_state
+from sitl.dynamics import (
+    O_EULER,
+    O_POS,
+    O_SIZE,
+    X_OMEGA,
+    X_POS,
+    X_SIZE,
+    X_VEL,
+    clip_command,
+    initial_state,
+    observe,
+    rk4_step,
+)
 from sitl.params import QuadrotorParams
 from sitl.wind import WindField
 

@@ -7,8 +7,8 @@ class SimClock:
     """Simulation time advanced in fixed ticks of `step_us` microseconds."""
 
     def __init__(self, step_us: int = 1000) -> None:
-        if step_us <= 0:
-            raise ValueError("clock step must be a positive number of microseconds")
+        if isinstance(step_us, bool) or int(step_us) != step_us or step_us <= 0:
+            raise ValueError("clock step must be a positive whole number of microseconds")
         self.step_us = int(step_us)
         self.ticks = 0
 

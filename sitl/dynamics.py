@@ -92,17 +92,25 @@ def derivative(x: np.ndarray, cmd: np.ndarray, t: float, wind: np.ndarray, param
     dx[X_QUAT + 2] = 0.5 * (qw * wy + qz * wx - qx * wz)
     dx[X_QUAT + 3] = 0.5 * (qw * wz + qx * wy - qy * wx)
     # Euler's equation I w' = tau - w x I w
-    I = params[P_INERTIA:P_INERTIA + 9]
+    inertia = params[P_INERTIA:P_INERTIA + 9]
     Ii = params[P_INERTIA_INV:P_INERTIA_INV + 9]
-    hx = I[0] * wx + I[1] * wy + I[2] * wz
-    hy = I[3] * wx + I[4] * wy + I[5] * wz
-    hz = I[6] * wx + I[7] * wy + I[8] * wz
+    hx = inertia[0] * wx + inertia[1] * wy + inertia[2] * wz
+    hy = inertia[3] * wx + inertia[4] * wy + inertia[5] * wz
+    hz = inertia[6] * wx + inertia[7] * wy + inertia[8] * wz
     rx = cmd[1] - (wy * hz - wz * hy)
     ry = cmd[2] - (wz * hx - wx * hz)
     rz = cmd[3] - (wx * hy - wy * hx)
     dx[X_OMEGA] = Ii[0] * rx + Ii[1] * ry + Ii[2] * rz
     dx[X_OMEGA + 1] = Ii[3] * rx + Ii[4] * ry + Ii[5] * rz
     dx[X_OMEGA + 2] = Ii[6] * rx + Ii[7] * ry + Ii[8] * rz
+
+
+@njit(cache=True)
+def _resting(x: np.ndarray, cmd: np.ndarray, params: np.ndarray) -> bool:
+    """True when the thrust's vertical part cannot lift the vehicle's weight."""
+    qx, qy = x[X_QUAT + 1], x[X_QUAT + 2]
+    bz = 1.0 - 2.0 * (qx * qx + qy * qy)
+    return bz * cmd[0] <= params[P_MASS] * params[P_GRAVITY]
 
 
 @njit(cache=True)
@@ -114,8 +122,7 @@ def apply_ground(x: np.ndarray, cmd: np.ndarray, params: np.ndarray) -> bool:
     if x[X_VEL + 2] < 0.0:
         x[X_VEL + 2] = 0.0
     qw, qx, qy, qz = x[X_QUAT], x[X_QUAT + 1], x[X_QUAT + 2], x[X_QUAT + 3]
-    bz = 1.0 - 2.0 * (qx * qx + qy * qy)
-    if bz * cmd[0] <= params[P_MASS] * params[P_GRAVITY]:
+    if _resting(x, cmd, params):
         # resting on the landing gear: no sliding, no rotation, level attitude with the yaw kept
         psi = math.atan2(-2.0 * (qx * qy - qw * qz), 1.0 - 2.0 * (qx * qx + qz * qz))
         x[X_VEL] = 0.0
@@ -143,6 +150,10 @@ def rk4_step(x: np.ndarray, cmd: np.ndarray, t: float, dt: float, wind: np.ndarr
     k4 = work[3]
     xs = work[4]
     derivative(x, cmd, t, wind, params, k1)
+    if x[X_POS + 2] <= GROUND_EPS_M and k1[X_VEL + 2] <= 0.0 and _resting(x, cmd, params):
+        # resting on the landing gear (static friction holds it): nothing moves this step
+        apply_ground(x, cmd, params)
+        return
     for i in range(X_SIZE):
         xs[i] = x[i] + 0.5 * dt * k1[i]
     derivative(xs, cmd, t + 0.5 * dt, wind, params, k2)

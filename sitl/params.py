@@ -48,7 +48,8 @@ class QuadrotorParams:
             "gravity_m_s2": self.gravity_m_s2 > 0,
             "drag_n_s_per_m": self.drag_n_s_per_m >= 0,
             "thrust limits": 0 <= self.thrust_min_n < self.thrust_max_n,
-            "torque_max_n_m": all(t > 0 for t in self.torque_max_n_m),
+            "torque_max_n_m": len(self.torque_max_n_m) == 3
+            and all(t > 0 and math.isfinite(t) for t in self.torque_max_n_m),
         }
         for name, ok in checks.items():
             if not ok:

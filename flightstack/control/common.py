@@ -182,10 +182,10 @@ def thrust_along_body_z(acc: np.ndarray, obs: np.ndarray, model: np.ndarray, exa
 @njit(cache=True)
 def inertia_times(model: np.ndarray, v0: float, v1: float, v2: float) -> tuple[float, float, float]:
     """I v (N m) for the model's full inertia matrix and a body vector v (rad/s^2)."""
-    I = model[P_INERTIA:P_INERTIA + 9]
-    return (I[0] * v0 + I[1] * v1 + I[2] * v2,
-            I[3] * v0 + I[4] * v1 + I[5] * v2,
-            I[6] * v0 + I[7] * v1 + I[8] * v2)
+    inertia = model[P_INERTIA:P_INERTIA + 9]
+    return (inertia[0] * v0 + inertia[1] * v1 + inertia[2] * v2,
+            inertia[3] * v0 + inertia[4] * v1 + inertia[5] * v2,
+            inertia[6] * v0 + inertia[7] * v1 + inertia[8] * v2)
 
 
 @njit(cache=True)
@@ -232,3 +232,8 @@ def position_loop(obs: np.ndarray, ref: np.ndarray, gains: np.ndarray, model: np
     observer_update(obs, model, mem, gains[G_DOB], dt)
     integrate_position_error(obs, ref, mem, gains[G_KI:G_KI + 3], gains[G_INT_LIMIT], dt)
     outer_acceleration(obs, ref, gains[G_KP:G_KP + 3], gains[G_KD:G_KD + 3], gains[G_KI:G_KI + 3], mem, acc)
+
+
+def wrap_pi_array(a: np.ndarray) -> np.ndarray:
+    """Angles wrapped to [-pi, pi), rad (vectorised, for analysis outside the loop)."""
+    return (np.asarray(a) + np.pi) % (2.0 * np.pi) - np.pi

@@ -1,0 +1,122 @@
+"""Command line of the flightstack process: `flightstack compare` (batch Table 4.3)."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import sys
+import time
+
+from flightstack.reference.helix import Helix
+from sitl.params import QuadrotorParams
+from sitl.wind import WindField
+
+
+class CliError(Exception):
+    """A user mistake: printed as one line, exit code 2."""
+
+
+def finite_float(text: str) -> float:
+    """argparse type: a finite number."""
+    try:
+        v = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"not a number: {text!r}") from None
+    if not math.isfinite(v):
+        raise argparse.ArgumentTypeError(f"must be a finite number: {text!r}")
+    return v
+
+
+def vector3(text: str) -> tuple[float, float, float]:
+    """argparse type: three finite numbers 'X,Y,Z'."""
+    parts = text.split(",")
+    if len(parts) != 3:
+        raise argparse.ArgumentTypeError(f"expected three comma-separated numbers X,Y,Z, got {text!r}")
+    return tuple(finite_float(p) for p in parts)  # type: ignore[return-value]
+
+
+def add_helix_arguments(p: argparse.ArgumentParser) -> None:
+    """The helix options shared by the commands (defaults of the seed)."""
+    d = Helix()
+    p.add_argument("--radius", type=finite_float, default=d.radius_m, help="helix radius, m")
+    p.add_argument("--period", type=finite_float, default=d.period_s, help="time of one turn, s")
+    p.add_argument("--climb", type=finite_float, default=d.climb_m_s, help="climb rate, m/s")
+    p.add_argument("--altitude", type=finite_float, default=d.z0_m, help="start altitude z0, m")
+    p.add_argument("--duration", type=finite_float, default=d.duration_s, help="flight time, s")
+    p.add_argument("--ramp", type=finite_float, default=d.ramp_s, help="speed ramp at the start, s")
+
+
+def helix_from_args(args: argparse.Namespace) -> Helix:
+    """The Helix the options describe; CliError if it makes no sense."""
+    try:
+        return Helix(radius_m=args.radius, period_s=args.period, climb_m_s=args.climb, z0_m=args.altitude,
+                     duration_s=args.duration, ramp_s=args.ramp)
+    except ValueError as exc:
+        raise CliError(str(exc)) from None
+
+
+def build_parser() -> argparse.ArgumentParser:
+    """The argument parser of `flightstack`."""
+    parser = argparse.ArgumentParser(prog="flightstack", description=__doc__)
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND")
+    sub.required = True
+    cmp = sub.add_parser("compare", help="regenerate the seed's Table 4.3 with seed and tuned gains",
+                         description="Fly the helix with every controller x {seed, tuned} x {no wind, "
+                                     "wind step} in batch (no MAVLink) and print the comparison.")
+    cmp.add_argument("--json", action="store_true", help='print one JSON object {"rows": [...]}')
+    cmp.add_argument("--controllers", default="pd,smc,bsc", help="comma-separated subset of pd,smc,bsc")
+    add_helix_arguments(cmp)
+    cmp.add_argument("--wind", type=vector3, default=(5.0, 5.0, 5.0),
+                     help="wind of the wind cases, VX,VY,VZ m/s in the z-up world (default 5,5,5)")
+    cmp.add_argument("--wind-at", type=finite_float, default=25.0, help="time of the wind step, sim s")
+    cmp.add_argument("--drag", type=finite_float, default=QuadrotorParams().drag_n_s_per_m,
+                     help="translational drag coefficient, N s/m")
+    cmp.add_argument("--rate", type=finite_float, default=1000.0, help="physics and control rate, Hz")
+    cmp.set_defaults(func=cmd_compare)
+    return parser
+
+
+def cmd_compare(args: argparse.Namespace) -> int:
+    """Run the comparison and print it."""
+    from flightstack.compare import CompareConfig, format_table, run_compare
+
+    start = time.perf_counter()
+    helix = helix_from_args(args)
+    controllers = tuple(c.strip() for c in args.controllers.split(",") if c.strip())
+    if not controllers:
+        raise CliError("--controllers needs at least one of pd,smc,bsc")
+    if not 0 <= args.wind_at:
+        raise CliError("--wind-at must be a non-negative time in seconds")
+    if args.rate < 100 or args.rate > 100000 or 1e6 / args.rate != int(1e6 / args.rate):
+        raise CliError("--rate must be between 100 and 100000 Hz and divide a second into whole microseconds")
+    try:
+        params = QuadrotorParams(drag_n_s_per_m=args.drag)
+        config = CompareConfig(controllers=controllers, helix=helix,
+                               wind=WindField.step(args.wind, args.wind_at), params=params, rate_hz=args.rate)
+        rows = run_compare(config)
+    except ValueError as exc:
+        raise CliError(str(exc)) from None
+    if args.json:
+        print(json.dumps({"rows": rows, "total_wall_seconds": time.perf_counter() - start}))
+    else:
+        print(format_table(rows, config))
+        print(f"\n{len(rows)} runs in {time.perf_counter() - start:.2f} s wall")
+    return 0
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Entry point of the `flightstack` console script."""
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    try:
+        return args.func(args)
+    except CliError as exc:
+        print(f"flightstack: error: {exc}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        return 130
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,103 @@
+"""`flightstack compare`: the seed's Table 4.3 regenerated, every controller x {seed, tuned} x {calm, wind}."""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass
+
+from flightstack.control import GAIN_SETS, controller_modules
+from flightstack.metrics import run_metrics
+from flightstack.reference.helix import Helix
+from flightstack.simulate import simulate
+from sitl.params import QuadrotorParams
+from sitl.wind import WindField
+
+#: Table 4.3 of the thesis: max |e_x|, |e_y|, |e_z| (m), |e_psi| (rad) and the control remark;
+#: None where the thesis reports divergence.
+PUBLISHED = {
+    ("pd", False): (0.0747, 0.0747, 0.0, 0.016, "low and smooth"),
+    ("smc", False): (0.01, 0.03, 0.0, 0.123, "discontinuous"),
+    ("bsc", False): (0.0151, 0.0151, 0.0, 0.0, "low and smooth"),
+    ("pd", True): (None, None, 0.0, None, "saturated (diverges)"),
+    ("smc", True): (0.03, 0.08, 0.06, 0.15, "discontinuous"),
+    ("bsc", True): (0.5, 0.5, 5.0, 0.0, "low and smooth"),
+}
+
+
+@dataclass(frozen=True)
+class CompareConfig:
+    """What to compare: controllers, gain sets, the helix, the wind used for the wind cases, plant, rate."""
+
+    controllers: tuple[str, ...] = ("pd", "smc", "bsc")
+    gain_sets: tuple[str, ...] = GAIN_SETS
+    helix: Helix = Helix()
+    wind: WindField = WindField.seed_step()
+    params: QuadrotorParams = QuadrotorParams()
+    rate_hz: float = 1000.0
+
+
+def run_compare(config: CompareConfig) -> list[dict]:
+    """One row per run (controller x gains x {no wind, wind}), JSON-ready."""
+    known = controller_modules()
+    for name in config.controllers:
+        if name not in known:
+            raise ValueError(f"unknown controller {name!r} (choose from {', '.join(known)})")
+    rows = []
+    for name in config.controllers:
+        for gains in config.gain_sets:
+            for windy in (False, True):
+                wind = config.wind if windy else WindField.none()
+                start = time.perf_counter()
+                result = simulate(name, gains, helix=config.helix, wind=wind, params=config.params,
+                                  rate_hz=config.rate_hz)
+                metrics = run_metrics(result, config.wind.step_time_s if windy else None)
+                row = {"controller": name, "gains": gains, "wind": windy}
+                row.update(metrics.as_dict())
+                row["wall_seconds"] = time.perf_counter() - start  # includes compiling the loop once
+                published = PUBLISHED.get((name, windy))
+                if published is not None:
+                    row["published"] = {"max_abs_error_m": list(published[:3]),
+                                        "max_abs_yaw_error_rad": published[3], "control": published[4]}
+                rows.append(row)
+    return rows
+
+
+def _fmt(v, width: int = 9, missing: str = "diverges") -> str:
+    if v is None:
+        return missing.rjust(width)
+    if isinstance(v, str):
+        return v.rjust(width)
+    return " " + f"{v:.3g}".rjust(width - 1)
+
+
+def format_table(rows: list[dict], config: CompareConfig) -> str:
+    """A text table in the shape of Table 4.3, the thesis's figures above ours for each case."""
+    h = config.helix
+    w = config.wind
+    lines = [
+        f"Helix: R = {h.radius_m:g} m, period {h.period_s:g} s, climb {h.climb_m_s:g} m/s, z0 {h.z0_m:g} m, "
+        f"{h.duration_s:g} s at {config.rate_hz:g} Hz; wind case: {tuple(w.after_m_s)} m/s from "
+        f"{w.step_time_s:g} s; drag {config.params.drag_n_s_per_m:g} N s/m",
+        "errors are reference - vehicle; 'settled' = max |e| from 5 s after the wind step (or after 5 s); "
+        "TV = total variation per second; sat = time with a clipped command",
+        "",
+        f"{'case':<26}{'|e_x| m':>9}{'|e_y| m':>9}{'|e_z| m':>9}{'|e_psi|':>9}{'RMS m':>9}"
+        f"{'settled m':>10}{'TV u1':>9}{'TV u2':>9}{'sat s':>7}  control / status",
+    ]
+    for row in rows:
+        case = f"{'wind' if row['wind'] else 'no wind'} {row['controller'].upper()}"
+        pub = row.get("published")
+        if pub and row["gains"] == config.gain_sets[0]:
+            e = pub["max_abs_error_m"]
+            lines.append(f"{case + ' thesis':<26}{_fmt(e[0])}{_fmt(e[1])}{_fmt(e[2])}"
+                         f"{_fmt(pub['max_abs_yaw_error_rad'])}{'':>9}{'':>10}{'':>9}{'':>9}{'':>7}"
+                         f"  {pub['control']}")
+        e = row["max_abs_error_m"]
+        settled = row["max_abs_error_after_settle_m"]
+        settled_max = max((s for s in settled if s is not None), default=None)
+        lines.append(
+            f"{case + ' ' + row['gains']:<26}{_fmt(e[0])}{_fmt(e[1])}{_fmt(e[2])}"
+            f"{_fmt(row['max_abs_yaw_error_rad'])}{_fmt(row['rms_error_m'])}{_fmt(settled_max, 10, 'n/a')}"
+            f"{_fmt(row['thrust_variation_n_per_s'])}{_fmt(row['torque_variation_n_m_per_s'])}"
+            f"{row['saturation_s']:7.2f}  {row['status']}")
+    return "\n".join(lines)

@@ -1,0 +1,1 @@
+"""groundstation: the user's side of the link (helix missions, flight scripts, Rerun logs)."""

@@ -1,0 +1,126 @@
+"""Re-tune a controller's `tuned` gain set the way the thesis did (an evolutionary search), reproducibly.
+
+    python tools/tune.py pd [--maxiter 30] [--popsize 10] [--seed 1] [--json]
+
+scipy's differential_evolution (fixed seed) searches a few structural gains of one controller against the
+default helix with and without the seed wind step. The cost is the worst of the error goals, each as a
+fraction of its bound (calm: 5 mm and 5 mrad; wind: 50 mm, 50 mrad, 10 mm after settling), plus a small
+penalty on the torque's total variation so the search does not buy accuracy with chattering. It prints the
+best gains and their figures; copy them into the controller's GainTable (the `tuned` column).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+
+import numpy as np
+from scipy.optimize import differential_evolution
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+from flightstack.control import controller_module  # noqa: E402
+from flightstack.metrics import run_metrics  # noqa: E402
+from flightstack.simulate import simulate  # noqa: E402
+from sitl.wind import WindField  # noqa: E402
+
+# Searched dimensions per controller: (name, low, high, setter). The PD loops are searched as critically
+# damped bandwidths (kp = w^2, kd = 2 w) so the search cannot trade damping for a smaller error.
+
+
+def _pd_pair(kp_names, kd_names):
+    def put(values, w):
+        for n in kp_names:
+            values[n] = w * w
+        for n in kd_names:
+            values[n] = 2.0 * w
+    return put
+
+
+def _same(*names):
+    def put(values, v):
+        for n in names:
+            values[n] = v
+    return put
+
+
+SPACE = {
+    "pd": [
+        ("position_bw", 2.0, 15.0, _pd_pair(("kp_x", "kp_y", "kp_z"), ("kd_x", "kd_y", "kd_z"))),
+        ("dob", 0.0, 60.0, _same("dob_bandwidth")),
+        ("attitude_bw", 25.0, 150.0, _pd_pair(("kp_phi", "kp_theta", "kp_psi"), ("kd_phi", "kd_theta", "kd_psi"))),
+    ],
+    "smc": [
+        ("position_bw", 2.0, 15.0, _pd_pair(("kp_x", "kp_y", "kp_z"), ("kd_x", "kd_y", "kd_z"))),
+        ("dob", 0.0, 60.0, _same("dob_bandwidth")),
+        ("lambda", 10.0, 200.0, _same("lambda_phi", "lambda_theta", "lambda_psi")),
+        ("k", 55.0, 2000.0, _same("k_phi", "k_theta", "k_psi")),
+        ("boundary", 0.05, 10.0, _same("boundary")),
+    ],
+    "bsc": [
+        ("position_bw", 2.0, 15.0, _pd_pair(("kp_x", "kp_y"), ("kd_x", "kd_y"))),
+        ("dob", 0.0, 60.0, _same("dob_bandwidth")),
+        ("c_att", 10.0, 200.0, _same("c1", "c2", "c3", "c4", "c5", "c6")),
+        ("c_alt", 1.0, 20.0, _same("c7", "c8")),
+    ],
+}
+
+TV_REFERENCE_N_M_PER_S = 0.01  # torque variation that costs 0.1 in the objective
+
+
+def gains_for(name: str, vector: np.ndarray) -> dict[str, float]:
+    """The full gain dict: the current tuned set with the searched dimensions replaced."""
+    values = controller_module(name).GAINS.values("tuned")
+    for (_, _, _, put), v in zip(SPACE[name], vector, strict=True):
+        put(values, float(v))
+    return values
+
+
+def evaluate(name: str, gains: dict[str, float]) -> dict:
+    """Figures of the calm and wind runs and the cost."""
+    calm = run_metrics(simulate(name, gains), None)
+    wind = run_metrics(simulate(name, gains, wind=WindField.seed_step()), 25.0)
+    if calm.status != "complete" or wind.status != "complete":
+        return {"cost": 1e6, "calm": calm.as_dict(), "wind": wind.as_dict()}
+    ratios = [max(calm.max_abs_error_m) / 0.005, calm.max_abs_yaw_error_rad / 0.005,
+              max(wind.max_abs_error_m) / 0.05, wind.max_abs_yaw_error_rad / 0.05,
+              max(wind.max_abs_error_after_settle_m) / 0.01]
+    cost = max(ratios) + 0.1 * wind.torque_variation_n_m_per_s / TV_REFERENCE_N_M_PER_S
+    return {"cost": cost, "calm": calm.as_dict(), "wind": wind.as_dict()}
+
+
+def _objective(vector: np.ndarray, name: str) -> float:
+    return evaluate(name, gains_for(name, vector))["cost"]
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Search and print the best gains."""
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("controller", choices=sorted(SPACE))
+    parser.add_argument("--maxiter", type=int, default=30)
+    parser.add_argument("--popsize", type=int, default=10)
+    parser.add_argument("--seed", type=int, default=1)
+    parser.add_argument("--json", action="store_true")
+    args = parser.parse_args(argv)
+    bounds = [(lo, hi) for _, lo, hi, _ in SPACE[args.controller]]
+    result = differential_evolution(_objective, bounds, args=(args.controller,), seed=args.seed,
+                                    maxiter=args.maxiter, popsize=args.popsize, polish=False, tol=1e-3)
+    best = gains_for(args.controller, result.x)
+    report = evaluate(args.controller, best)
+    searched = {dim: float(v) for (dim, _, _, _), v in zip(SPACE[args.controller], result.x, strict=True)}
+    if args.json:
+        print(json.dumps({"controller": args.controller, "searched": searched, "gains": best, **report}))
+    else:
+        print(f"{args.controller}: cost {report['cost']:.4f} after {result.nfev} evaluations")
+        for dim, v in searched.items():
+            print(f"  {dim:10s} {v:.6g}")
+        print(f"  calm max |e| {max(report['calm']['max_abs_error_m']):.3g} m, "
+              f"wind max |e| {max(report['wind']['max_abs_error_m']):.3g} m, "
+              f"settled {max(report['wind']['max_abs_error_after_settle_m']):.3g} m")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
