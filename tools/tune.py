@@ -27,7 +27,9 @@ from flightstack.simulate import simulate  # noqa: E402
 from sitl.wind import WindField  # noqa: E402
 
 # Searched dimensions per controller: (name, low, high, setter). The PD loops are searched as critically
-# damped bandwidths (kp = w^2, kd = 2 w) so the search cannot trade damping for a smaller error.
+# damped bandwidths (kp = w^2, kd = 2 w) so the search cannot trade damping for a smaller error, and the
+# attitude loops are capped (about 100 rad/s, K <= 600 rad/s^2) so the result stays well inside what a
+# 1 kHz zero-order-hold loop and real actuators allow; without the caps the search runs to the bounds.
 
 
 def _pd_pair(kp_names, kd_names):
@@ -49,20 +51,20 @@ def _same(*names):
 SPACE = {
     "pd": [
         ("position_bw", 2.0, 15.0, _pd_pair(("kp_x", "kp_y", "kp_z"), ("kd_x", "kd_y", "kd_z"))),
-        ("dob", 0.0, 60.0, _same("dob_bandwidth")),
-        ("attitude_bw", 25.0, 150.0, _pd_pair(("kp_phi", "kp_theta", "kp_psi"), ("kd_phi", "kd_theta", "kd_psi"))),
+        ("dob", 0.0, 60.0, _same("dob_bw")),
+        ("attitude_bw", 25.0, 100.0, _pd_pair(("kp_phi", "kp_theta", "kp_psi"), ("kd_phi", "kd_theta", "kd_psi"))),
     ],
     "smc": [
         ("position_bw", 2.0, 15.0, _pd_pair(("kp_x", "kp_y", "kp_z"), ("kd_x", "kd_y", "kd_z"))),
-        ("dob", 0.0, 60.0, _same("dob_bandwidth")),
-        ("lambda", 10.0, 200.0, _same("lambda_phi", "lambda_theta", "lambda_psi")),
-        ("k", 55.0, 2000.0, _same("k_phi", "k_theta", "k_psi")),
-        ("boundary", 0.05, 10.0, _same("boundary")),
+        ("dob", 0.0, 60.0, _same("dob_bw")),
+        ("lambda", 10.0, 100.0, _same("lambda_phi", "lambda_theta", "lambda_psi")),
+        ("k", 55.0, 600.0, _same("k_phi", "k_theta", "k_psi")),
+        ("boundary", 0.5, 10.0, _same("boundary")),
     ],
     "bsc": [
         ("position_bw", 2.0, 15.0, _pd_pair(("kp_x", "kp_y"), ("kd_x", "kd_y"))),
-        ("dob", 0.0, 60.0, _same("dob_bandwidth")),
-        ("c_att", 10.0, 200.0, _same("c1", "c2", "c3", "c4", "c5", "c6")),
+        ("dob", 0.0, 60.0, _same("dob_bw")),
+        ("c_att", 10.0, 100.0, _same("c1", "c2", "c3", "c4", "c5", "c6")),
         ("c_alt", 1.0, 20.0, _same("c7", "c8")),
     ],
 }

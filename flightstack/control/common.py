@@ -218,7 +218,7 @@ def position_gains(seed_kp, seed_kd, tuned_kp, tuned_kd, tuned_ki, tuned_int_lim
     for axis, ti in zip("xyz", tuned_ki, strict=True):
         gains.append(Gain(f"ki_{axis}", 0.0, ti, "1/s^3", f"integral gain on the {axis} position error"))
     gains.append(Gain("int_limit", 1.0, tuned_int_limit, "m s", "clamp on each position-error integral"))
-    gains.append(Gain("dob_bandwidth", 0.0, tuned_dob, "rad/s",
+    gains.append(Gain("dob_bw", 0.0, tuned_dob, "rad/s",
                       "translational disturbance observer bandwidth (0 = off)", 0.0, 200.0))
     gains.append(Gain("exact", 0.0, 1.0, "-",
                       "1 = exact attitude inversion and Euler kinematics, 0 = hover approximations", 0.0, 1.0))

@@ -1,0 +1,78 @@
+"""The MAVLink dialect the vehicle speaks: pymavlink's `common` plus PROTOCOL_VERSION (id 300).
+
+pymavlink's shipped dialects lack PROTOCOL_VERSION, which QGroundControl and MAVSDK ask for. Rather than
+hand-pack its bytes, the dialect is generated once with pymavlink's own mavgen from common.xml plus the
+message's XML definition (as in the MAVLink repository), cached per pymavlink version, and imported.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import hashlib
+import importlib.util
+import io
+import os
+import shutil
+import sys
+import tempfile
+from pathlib import Path
+from types import ModuleType
+
+import pymavlink
+from pymavlink.generator import mavgen
+
+EXTRA_XML = """<?xml version="1.0"?>
+<mavlink>
+  <include>common.xml</include>
+  <messages>
+    <message id="300" name="PROTOCOL_VERSION">
+      <description>Version and capability of protocol version.</description>
+      <field type="uint16_t" name="version">Currently active MAVLink version number * 100.</field>
+      <field type="uint16_t" name="min_version">Minimum MAVLink version supported</field>
+      <field type="uint16_t" name="max_version">Maximum MAVLink version supported</field>
+      <field type="uint8_t[8]" name="spec_version_hash">The first 8 bytes of the git hash.</field>
+      <field type="uint8_t[8]" name="library_version_hash">The first 8 bytes of the git hash.</field>
+    </message>
+  </messages>
+</mavlink>
+"""
+
+MODULE_NAME = "flightstack_mavlink_dialect"
+
+
+def _cache_dir() -> Path:
+    base = os.environ.get("FLIGHTSTACK_CACHE") or os.environ.get("XDG_CACHE_HOME") or str(Path.home() / ".cache")
+    version = getattr(pymavlink, "__version__", "unknown")
+    digest = hashlib.sha256(EXTRA_XML.encode()).hexdigest()[:12]
+    return Path(base) / "flightstack" / f"dialect-{version}-{digest}"
+
+
+def _generate(target: Path) -> None:
+    source = Path(pymavlink.__file__).parent / "dialects" / "v20"
+    target.mkdir(parents=True, exist_ok=True)
+    with tempfile.TemporaryDirectory(dir=target) as tmp:
+        tmpdir = Path(tmp)
+        for name in ("common.xml", "standard.xml", "minimal.xml"):
+            shutil.copy(source / name, tmpdir / name)
+        xml = tmpdir / "flightstack.xml"
+        xml.write_text(EXTRA_XML)
+        out = tmpdir / f"{MODULE_NAME}.py"
+        opts = mavgen.Opts(str(out), wire_protocol="2.0", language="Python3", validate=False)
+        with contextlib.redirect_stdout(io.StringIO()), contextlib.redirect_stderr(io.StringIO()):
+            mavgen.mavgen(opts, [str(xml)])
+        os.replace(out, target / f"{MODULE_NAME}.py")  # atomic: a concurrent reader sees all or nothing
+
+
+def load() -> ModuleType:
+    """The generated dialect module (generating it on first use)."""
+    if MODULE_NAME in sys.modules:
+        return sys.modules[MODULE_NAME]
+    target = _cache_dir()
+    path = target / f"{MODULE_NAME}.py"
+    if not path.exists():
+        _generate(target)
+    spec = importlib.util.spec_from_file_location(MODULE_NAME, path)
+    module = importlib.util.module_from_spec(spec)
+    sys.modules[MODULE_NAME] = module
+    spec.loader.exec_module(module)
+    return module

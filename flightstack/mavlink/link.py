@@ -1,0 +1,199 @@
+"""UDP links chosen by URL with pymavlink's conventions, under a small socket layer of our own.
+
+- ``udpin:HOST:PORT`` (or ``udp:``): bind and answer the peers that sent a valid MAVLink message; peers are
+  bounded in number and forgotten after a silence (sim time).
+- ``udpout:HOST:PORT``: send to that address (from an ephemeral port, or the one given as ``bind_port``,
+  as PX4 SITL binds 18570 and sends to 14550); whoever answers validly becomes a peer too.
+
+Each datagram is parsed from a clean parser state by pymavlink's generated parser (robust mode), so a
+truncated frame cannot swallow the next datagram. Bad frames (CRC, length, prefix) and unknown message ids
+are dropped and counted, never returned; nothing from a datagram can raise out of `poll`.
+"""
+
+from __future__ import annotations
+
+import errno
+import socket
+from dataclasses import dataclass, field
+from types import ModuleType
+
+#: How many peers a udpin link answers at most, and how long (sim s) a silent peer is remembered.
+MAX_PEERS = 8
+PEER_TIMEOUT_S = 10.0
+#: Datagrams read per poll at most (bounds the work one tick can be made to do).
+MAX_DATAGRAMS_PER_POLL = 512
+MAX_DATAGRAM_BYTES = 65535
+
+
+class LinkUrlError(ValueError):
+    """A --mavlink URL that cannot be used."""
+
+
+@dataclass(frozen=True)
+class LinkUrl:
+    """A parsed link URL: mode ``udpin`` or ``udpout``, host and port."""
+
+    mode: str
+    host: str
+    port: int
+
+    @classmethod
+    def parse(cls, text: str) -> LinkUrl:
+        """Parse ``udpin:HOST:PORT`` / ``udp:HOST:PORT`` / ``udpout:HOST:PORT``."""
+        scheme, sep, rest = text.partition(":")
+        if not sep or scheme not in ("udpin", "udp", "udpout"):
+            raise LinkUrlError(f"unsupported link {text!r}: use udpin:HOST:PORT or udpout:HOST:PORT")
+        host, sep, port_text = rest.rpartition(":")
+        if not sep or not host:
+            raise LinkUrlError(f"link {text!r} needs HOST:PORT")
+        try:
+            port = int(port_text)
+        except ValueError:
+            raise LinkUrlError(f"link {text!r}: port {port_text!r} is not a number") from None
+        if not 0 < port < 65536 and not (port == 0 and scheme != "udpout"):
+            raise LinkUrlError(f"link {text!r}: port must be 1-65535")
+        return cls("udpout" if scheme == "udpout" else "udpin", host, port)
+
+
+@dataclass
+class LinkStats:
+    """Counters of one link."""
+
+    datagrams: int = 0
+    messages: int = 0
+    dropped_bad: int = 0  # CRC, length, prefix, undecodable
+    dropped_unknown: int = 0  # message id not in the dialect
+    dropped_peer_limit: int = 0
+    sent: int = 0
+    send_errors: int = 0
+    by_reason: dict[str, int] = field(default_factory=dict)
+
+
+class UdpLink:
+    """One MAVLink UDP link with its own sequence numbers, parser, peers and stream profile."""
+
+    def __init__(self, url: LinkUrl | str, dialect: ModuleType, system_id: int, component_id: int,
+                 profile: str = "normal", bind_port: int | None = None, name: str = "") -> None:
+        self.url = LinkUrl.parse(url) if isinstance(url, str) else url
+        self.profile = profile
+        self.name = name or f"{self.url.mode}:{self.url.host}:{self.url.port}"
+        self.dialect = dialect
+        self.mav = dialect.MAVLink(None, srcSystem=system_id, srcComponent=component_id)
+        self._parser = dialect.MAVLink(None, srcSystem=system_id, srcComponent=component_id)
+        self._parser.robust_parsing = True
+        self.stats = LinkStats()
+        self.peers: dict[tuple[str, int], float] = {}
+        self.remote: tuple[str, int] | None = None
+        self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        try:
+            self.sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 1 << 21)
+            self.sock.setsockopt(socket.SOL_SOCKET, socket.SO_SNDBUF, 1 << 21)
+        except OSError:
+            pass
+        try:
+            if self.url.mode == "udpin":
+                self.sock.bind((self.url.host, self.url.port))
+            else:
+                self.remote = (socket.gethostbyname(self.url.host), self.url.port)
+                local = "127.0.0.1" if self.remote[0].startswith("127.") else "0.0.0.0"
+                self.sock.bind((local, bind_port or 0))
+        except OSError as exc:
+            self.sock.close()
+            raise LinkUrlError(f"cannot open {self.name}: {exc.strerror or exc}") from None
+        self.sock.setblocking(False)
+
+    @property
+    def local_port(self) -> int:
+        """The UDP port this link is bound to."""
+        return self.sock.getsockname()[1]
+
+    def destinations(self) -> list[tuple[str, int]]:
+        """Where telemetry goes: the fixed remote (udpout) and the live peers."""
+        out = list(self.peers)
+        if self.remote is not None and self.remote not in self.peers:
+            out.append(self.remote)
+        return out
+
+    def _reset_parser(self) -> None:
+        p = self._parser
+        p.buf = bytearray()
+        p.buf_index = 0
+        p.expected_length = self.dialect.HEADER_LEN_V1 + 2
+        p.have_prefix_error = False
+
+    def _parse(self, data: bytes) -> list:
+        self._reset_parser()
+        good = []
+        try:
+            msgs = self._parser.parse_buffer(data) or []
+        except Exception:  # a datagram must never take the vehicle down; count and drop it
+            self.stats.dropped_bad += 1
+            return good
+        for msg in msgs:
+            kind = msg.get_type()
+            if kind == "BAD_DATA":
+                self.stats.dropped_bad += 1
+            elif kind.startswith("UNKNOWN"):
+                self.stats.dropped_unknown += 1
+            else:
+                good.append(msg)
+        return good
+
+    def poll(self, now_s: float, limit: int = MAX_DATAGRAMS_PER_POLL) -> list[tuple[object, tuple[str, int]]]:
+        """Read what is waiting (at most `limit` datagrams): the valid messages with their sender address."""
+        out = []
+        for _ in range(limit):
+            try:
+                data, addr = self.sock.recvfrom(MAX_DATAGRAM_BYTES)
+            except BlockingIOError:
+                break
+            except OSError as exc:  # e.g. ICMP port unreachable reported on the next call
+                if exc.errno in (errno.ECONNREFUSED, errno.ECONNRESET):
+                    continue
+                break
+            self.stats.datagrams += 1
+            msgs = self._parse(data)
+            if not msgs:
+                continue
+            if addr in self.peers or len(self.peers) < MAX_PEERS:
+                self.peers[addr] = now_s
+            else:
+                self.stats.dropped_peer_limit += 1
+            self.stats.messages += len(msgs)
+            out.extend((m, addr) for m in msgs)
+        self.expire_peers(now_s)
+        return out
+
+    def expire_peers(self, now_s: float) -> None:
+        """Forget peers silent for longer than PEER_TIMEOUT_S (sim s)."""
+        stale = [a for a, t in self.peers.items() if now_s - t > PEER_TIMEOUT_S or t > now_s]
+        for a in stale:
+            del self.peers[a]
+
+    def pack(self, msg) -> bytes:
+        """Frame a message with this link's ids and sequence number."""
+        return msg.pack(self.mav)
+
+    def send(self, msg) -> None:
+        """Send to every destination."""
+        dests = self.destinations()
+        if not dests:
+            return
+        self.send_bytes(self.pack(msg), dests)
+
+    def send_to(self, msg, addr: tuple[str, int]) -> None:
+        """Send to one address (a reply)."""
+        self.send_bytes(self.pack(msg), [addr])
+
+    def send_bytes(self, buf: bytes, dests) -> None:
+        """Send an already framed message."""
+        for addr in dests:
+            try:
+                self.sock.sendto(buf, addr)
+                self.stats.sent += 1
+            except OSError:
+                self.stats.send_errors += 1
+
+    def close(self) -> None:
+        """Close the socket."""
+        self.sock.close()

@@ -1,0 +1,138 @@
+"""Smooth point-to-point references for the flight modes (world z-up, SI units).
+
+A `MinJerkSegment` moves from rest at A to rest at B along a straight line with the quintic min-jerk
+profile, its duration chosen from a speed and an acceleration limit. References fill the R_* layout
+(position, velocity, acceleration, jerk, snap, yaw) so every inner loop gets its feed-forward terms.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from flightstack.reference.layout import R_ACC, R_JERK, R_POS, R_SIZE, R_SNAP, R_VEL, R_YAW
+
+# Peak speed and acceleration of the quintic s(u) = 10u^3 - 15u^4 + 6u^5 per unit distance and time.
+_PEAK_SPEED = 1.875
+_PEAK_ACC = 5.7735026918962584  # 10 / sqrt(3)
+
+
+def hold_reference(position_m, yaw_rad: float, out: np.ndarray | None = None) -> np.ndarray:
+    """A reference at rest at position_m (world z-up) with yaw_rad."""
+    ref = np.zeros(R_SIZE) if out is None else out
+    ref[:] = 0.0
+    ref[R_POS:R_POS + 3] = position_m
+    ref[R_YAW] = yaw_rad
+    return ref
+
+
+class QuinticSegment:
+    """Quintic per axis from (p0, v0, a0) at t0_s to (p1, v1, a1) after duration_s (world z-up)."""
+
+    def __init__(self, p0, v0, a0, p1, v1, a1, t0_s: float, duration_s: float, yaw_rad: float = 0.0) -> None:
+        self.t0 = float(t0_s)
+        self.duration = max(float(duration_s), 0.0)
+        self.yaw = float(yaw_rad)
+        self.end = np.asarray(p1, dtype=float).copy()
+        self.end_vel = np.asarray(v1, dtype=float).copy()
+        T = self.duration
+        p0, v0, a0 = (np.asarray(v, dtype=float) for v in (p0, v0, a0))
+        v1, a1 = self.end_vel, np.asarray(a1, dtype=float)
+        if T <= 0.0:
+            self.coeffs = np.zeros((6, 3))
+            self.coeffs[0] = self.end
+            return
+        # c0 + c1 t + ... + c5 t^5 with the six boundary conditions
+        c3 = (20 * (self.end - p0) - (8 * v1 + 12 * v0) * T - (3 * a0 - a1) * T ** 2) / (2 * T ** 3)
+        c4 = (30 * (p0 - self.end) + (14 * v1 + 16 * v0) * T + (3 * a0 - 2 * a1) * T ** 2) / (2 * T ** 4)
+        c5 = (12 * (self.end - p0) - (6 * v1 + 6 * v0) * T - (a0 - a1) * T ** 2) / (2 * T ** 5)
+        self.coeffs = np.array([p0, v0, a0 / 2, c3, c4, c5])
+
+    @property
+    def end_time_s(self) -> float:
+        """When the segment ends, sim s."""
+        return self.t0 + self.duration
+
+    def done(self, t_s: float) -> bool:
+        """True once the segment has ended."""
+        return t_s >= self.end_time_s
+
+    def evaluate(self, t_s: float, out: np.ndarray) -> np.ndarray:
+        """Fill out (R_*) with the reference at t_s (after the end: the end point, moving at the end velocity)."""
+        out[:] = 0.0
+        out[R_YAW] = self.yaw
+        if t_s >= self.end_time_s:
+            out[R_POS:R_POS + 3] = self.end + self.end_vel * (t_s - self.end_time_s)
+            out[R_VEL:R_VEL + 3] = self.end_vel
+            return out
+        t = max(0.0, t_s - self.t0)
+        c = self.coeffs
+        out[R_POS:R_POS + 3] = c[0] + t * (c[1] + t * (c[2] + t * (c[3] + t * (c[4] + t * c[5]))))
+        out[R_VEL:R_VEL + 3] = c[1] + t * (2 * c[2] + t * (3 * c[3] + t * (4 * c[4] + t * 5 * c[5])))
+        out[R_ACC:R_ACC + 3] = 2 * c[2] + t * (6 * c[3] + t * (12 * c[4] + t * 20 * c[5]))
+        out[R_JERK:R_JERK + 3] = 6 * c[3] + t * (24 * c[4] + t * 60 * c[5])
+        out[R_SNAP:R_SNAP + 3] = 24 * c[4] + t * 120 * c[5]
+        return out
+
+
+def stop_segment(position_m, velocity_m_s, t0_s: float, accel_m_s2: float, yaw_rad: float) -> QuinticSegment:
+    """A smooth stop from the current motion to rest (a hold point ahead of the vehicle)."""
+    v = np.asarray(velocity_m_s, dtype=float)
+    speed = float(np.linalg.norm(v))
+    accel = max(float(accel_m_s2), 0.1)
+    duration = 2.0 * speed / accel if speed > 1e-3 else 0.0
+    end = np.asarray(position_m, dtype=float) + 0.5 * v * duration
+    return QuinticSegment(position_m, v, np.zeros(3), end, np.zeros(3), np.zeros(3), t0_s, duration, yaw_rad)
+
+
+class MinJerkSegment:
+    """Rest-to-rest straight move from start_m to end_m starting at t0_s, under speed and accel limits."""
+
+    def __init__(self, start_m, end_m, t0_s: float, speed_m_s: float, accel_m_s2: float,
+                 yaw_rad: float = 0.0) -> None:
+        self.start = np.asarray(start_m, dtype=float).copy()
+        self.end = np.asarray(end_m, dtype=float).copy()
+        self.t0 = float(t0_s)
+        self.yaw = float(yaw_rad)
+        delta = self.end - self.start
+        self.length = float(np.linalg.norm(delta))
+        self.direction = delta / self.length if self.length > 0 else np.zeros(3)
+        speed = max(float(speed_m_s), 1e-3)
+        accel = max(float(accel_m_s2), 1e-3)
+        if self.length > 0:
+            self.duration = max(_PEAK_SPEED * self.length / speed, math.sqrt(_PEAK_ACC * self.length / accel))
+        else:
+            self.duration = 0.0
+
+    @property
+    def end_time_s(self) -> float:
+        """When the move ends, sim s."""
+        return self.t0 + self.duration
+
+    def done(self, t_s: float) -> bool:
+        """True once the move has ended."""
+        return t_s >= self.end_time_s
+
+    def evaluate(self, t_s: float, out: np.ndarray) -> np.ndarray:
+        """Fill out (R_*) with the reference at t_s."""
+        out[:] = 0.0
+        out[R_YAW] = self.yaw
+        if self.duration <= 0.0 or t_s >= self.end_time_s:
+            out[R_POS:R_POS + 3] = self.end
+            return out
+        T = self.duration
+        u = max(0.0, (t_s - self.t0) / T)
+        u2, u3 = u * u, u * u * u
+        s = 10 * u3 - 15 * u3 * u + 6 * u3 * u2
+        s1 = (30 * u2 - 60 * u3 + 30 * u3 * u) / T
+        s2 = (60 * u - 180 * u2 + 120 * u3) / T ** 2
+        s3 = (60 - 360 * u + 360 * u2) / T ** 3
+        s4 = (-360 + 720 * u) / T ** 4
+        d = self.direction * self.length
+        out[R_POS:R_POS + 3] = self.start + d * s
+        out[R_VEL:R_VEL + 3] = d * s1
+        out[R_ACC:R_ACC + 3] = d * s2
+        out[R_JERK:R_JERK + 3] = d * s3
+        out[R_SNAP:R_SNAP + 3] = d * s4
+        return out

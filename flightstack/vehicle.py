@@ -1,0 +1,302 @@
+"""The emulated vehicle: plant, inner loops, arming and modes, stepped on the simulation clock.
+
+No sockets and no wall clock: the MAVLink server reads and commands it, the app loop paces it. Everything
+here is in the sim's z-up world, positions relative to the home point (the local origin).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from collections import deque
+
+import numpy as np
+
+from flightstack.control import Controller, controller_module, controller_modules
+from flightstack.control.common import M_COMMON
+from flightstack.modes import FlightMode, OffboardMode, all_modes
+from flightstack.params import ParamStore
+from flightstack.reference.layout import R_SIZE
+from sitl import Quadrotor, QuadrotorParams, WindField
+from sitl.dynamics import O_EULER, O_SIZE, X_POS, X_VEL, initial_state, observe
+
+CONTROLLER_ORDER = ("pd", "smc", "bsc")  # CTRL_TYPE 0, 1, 2
+#: A controller switch crossfades the commands over this long (sim s), so the command does not jump.
+CONTROLLER_BLEND_S = 0.5
+#: Touching the ground and slower than this (m/s) counts as landed.
+LANDED_SPEED_M_S = 0.2
+
+# MAV_LANDED_STATE
+LANDED_UNDEFINED, LANDED_ON_GROUND, LANDED_IN_AIR, LANDED_TAKEOFF, LANDED_LANDING = range(5)
+# MAV_SEVERITY
+SEVERITY_WARNING = 4
+SEVERITY_NOTICE = 5
+SEVERITY_INFO = 6
+
+
+class ControllerBank:
+    """All inner loops with their gains from the parameters; switching crossfades old into new."""
+
+    def __init__(self, params: ParamStore, model: QuadrotorParams) -> None:
+        self.controllers: dict[str, Controller] = {
+            name: Controller(module, params.gains_for(name), model) for name, module in controller_modules().items()
+        }
+        self.active = CONTROLLER_ORDER[int(params.get("CTRL_TYPE"))]
+        self.previous: str | None = None
+        self.blend_left_s = 0.0
+        self.command = np.zeros(4)
+
+    def select(self, name: str) -> None:
+        """Switch to controller `name` (a crossfade of CONTROLLER_BLEND_S; memory handed over)."""
+        if name == self.active:
+            return
+        controller_module(name)  # raises on an unknown name
+        new = self.controllers[name]
+        new.mem[:M_COMMON] = self.controllers[self.active].mem[:M_COMMON]
+        self.previous = self.active
+        self.active = name
+        self.blend_left_s = CONTROLLER_BLEND_S
+
+    def reset(self) -> None:
+        """Forget every controller's integrators and observer (the vehicle is on the ground)."""
+        for c in self.controllers.values():
+            c.reset()
+
+    def update(self, obs: np.ndarray, ref: np.ndarray, dt_s: float) -> np.ndarray:
+        """The command [u1 N, tau N m body FLU] of the active loop (blended during a switch)."""
+        cmd = self.controllers[self.active].update(obs, ref, dt_s)
+        if self.blend_left_s > 0.0 and self.previous is not None:
+            old = self.controllers[self.previous].update(obs, ref, dt_s)
+            w = self.blend_left_s / CONTROLLER_BLEND_S
+            cmd = w * old + (1.0 - w) * cmd
+            self.blend_left_s = max(0.0, self.blend_left_s - dt_s)
+        self.command = cmd
+        return cmd
+
+
+class Battery:
+    """A simple battery: current from the thrust, voltage sagging with charge and load."""
+
+    CAPACITY_MAH = 1500.0
+    CELLS = 1
+    IDLE_A = 0.2
+    HOVER_A = 3.0
+
+    def __init__(self, hover_thrust_n: float) -> None:
+        self.hover_thrust_n = hover_thrust_n
+        self.used_mah = 0.0
+        self.current_a = 0.0
+
+    @property
+    def remaining(self) -> float:
+        """State of charge, 0..1."""
+        return max(0.0, 1.0 - self.used_mah / self.CAPACITY_MAH)
+
+    @property
+    def voltage_v(self) -> float:
+        """Terminal voltage, V."""
+        return self.CELLS * (3.5 + 0.7 * self.remaining) - 0.02 * self.current_a
+
+    def step(self, thrust_n: float, armed: bool, dt_s: float) -> None:
+        """Draw current for dt_s seconds."""
+        load = max(thrust_n, 0.0) / self.hover_thrust_n
+        self.current_a = (self.IDLE_A + self.HOVER_A * load ** 1.5) if armed else 0.05
+        self.used_mah += self.current_a * dt_s / 3.6
+
+
+@dataclasses.dataclass
+class StatusText:
+    """A message for the ground (STATUSTEXT)."""
+
+    text: str
+    severity: int
+
+
+class Vehicle:
+    """The simulated quadrotor with its autopilot state; `step()` advances one physics tick."""
+
+    def __init__(self, params: ParamStore, wind: WindField | None = None, rate_hz: float = 1000.0,
+                 plant: QuadrotorParams | None = None) -> None:
+        self.params = params
+        self.plant = plant or QuadrotorParams(drag_n_s_per_m=float(params.get("SIM_DRAG")))
+        self.quad = Quadrotor(self.plant, wind or WindField.none(), rate_hz, initial_state())
+        self.bank = ControllerBank(params, self.plant)
+        self.modes: dict[str, FlightMode] = all_modes()
+        self.mode: FlightMode = self.modes["AUTO.LOITER"]
+        self.armed = False
+        self.armed_at_s = 0.0
+        self.took_off = False
+        self.failsafe = False
+        self.battery = Battery(self.plant.hover_thrust_n)
+        self.statustexts: deque[StatusText] = deque(maxlen=64)
+        self.ref = np.zeros(R_SIZE)
+        self.obs = np.zeros(O_SIZE)
+        self.command = np.zeros(4)
+        self._pending_mode: tuple[str, str] | None = None
+        self.mode_changes = 0
+        observe(self.quad.x, self.obs)
+        self.mode.on_activation(self)
+        params.subscribe(self._on_params)
+
+    # ----- ModeContext -----
+    @property
+    def now_s(self) -> float:
+        """Sim time, s."""
+        return self.quad.time_s
+
+    @property
+    def position_m(self) -> np.ndarray:
+        """Position, world z-up, m, relative to home."""
+        return self.quad.x[X_POS:X_POS + 3]
+
+    @property
+    def velocity_m_s(self) -> np.ndarray:
+        """Velocity, world z-up, m/s."""
+        return self.quad.x[X_VEL:X_VEL + 3]
+
+    @property
+    def yaw_rad(self) -> float:
+        """ZXY yaw psi, rad."""
+        return float(self.obs[O_EULER + 2])
+
+    @property
+    def on_ground(self) -> bool:
+        """Touching the ground plane."""
+        return self.quad.x[X_POS + 2] <= 1e-6
+
+    @property
+    def landed(self) -> bool:
+        """On the ground and (nearly) still."""
+        return self.on_ground and float(np.linalg.norm(self.velocity_m_s)) < LANDED_SPEED_M_S
+
+    def param(self, name: str) -> float:
+        """A parameter value."""
+        return float(self.params.get(name))
+
+    def say(self, text: str, severity: int = SEVERITY_INFO) -> None:
+        """Queue a STATUSTEXT."""
+        self.statustexts.append(StatusText(text, severity))
+
+    def switch_mode(self, name: str, reason: str) -> None:
+        """Ask for a mode change at the end of this tick."""
+        self._pending_mode = (name, reason)
+
+    # ----- commands -----
+    @property
+    def landed_state(self) -> int:
+        """MAV_LANDED_STATE."""
+        if self.landed:
+            return LANDED_ON_GROUND
+        if self.mode.name == "AUTO.TAKEOFF":
+            return LANDED_TAKEOFF
+        if self.mode.name == "AUTO.LAND" or (self.mode.name == "AUTO.RTL" and getattr(self.mode, "landing", False)):
+            return LANDED_LANDING
+        return LANDED_IN_AIR
+
+    def arm(self, force: bool = False) -> str | None:
+        """Arm; None on success, else the reason it was refused."""
+        if self.armed:
+            return None
+        if not force and not self.landed:
+            return "arming denied: not landed"
+        if not force and self.battery.remaining < self.param("BAT_CRIT_THR"):
+            return "arming denied: battery critical"
+        self.armed = True
+        self.armed_at_s = self.now_s
+        self.took_off = False
+        self.bank.reset()
+        self.say("Armed")
+        return None
+
+    def disarm(self, reason: str = "", force: bool = False) -> str | None:
+        """Disarm; refused in the air unless forced. None on success, else the reason."""
+        if not self.armed:
+            return None
+        if not force and not self.landed:
+            return "disarming denied: not landed"
+        self.armed = False
+        self.say("Disarmed" + (f" ({reason})" if reason else ""))
+        if self.mode.name != "AUTO.LOITER":
+            self._activate(self.modes["AUTO.LOITER"])
+        return None
+
+    def set_mode(self, name: str, reason: str = "commanded") -> str | None:
+        """Change mode now; None on success, else the reason."""
+        mode = self.modes.get(name)
+        if mode is None:
+            return f"mode {name} not supported"
+        why = mode.can_activate(self)
+        if why is not None:
+            return why
+        if name == "AUTO.TAKEOFF" and not self.armed:
+            return "takeoff denied: disarmed"
+        if mode is not self.mode or name in ("AUTO.TAKEOFF", "AUTO.LAND", "AUTO.RTL"):
+            self._activate(mode)
+            if reason != "commanded":
+                self.say(f"{name}: {reason}", SEVERITY_NOTICE)
+        return None
+
+    def _activate(self, mode: FlightMode) -> None:
+        self.mode = mode
+        self.mode_changes += 1
+        mode.on_activation(self)
+
+    @property
+    def offboard(self) -> OffboardMode:
+        """The offboard mode object (setpoints go there)."""
+        return self.modes["OFFBOARD"]  # type: ignore[return-value]
+
+    # ----- parameters -----
+    def _on_params(self, store: ParamStore, changed: frozenset[str]) -> None:
+        for name, ctrl in self.bank.controllers.items():
+            prefix = name.upper() + "_"
+            if any(c.startswith(prefix) for c in changed):
+                ctrl.set_gains(store.gains_for(name))
+        if "CTRL_TYPE" in changed:
+            self.bank.select(CONTROLLER_ORDER[int(store.get("CTRL_TYPE"))])
+        if "SIM_DRAG" in changed:
+            self.plant = dataclasses.replace(self.plant, drag_n_s_per_m=float(store.get("SIM_DRAG")))
+            self.quad.params = self.plant
+            self.quad._p[:] = self.plant.packed()
+
+    # ----- the tick -----
+    def step(self) -> None:
+        """One physics tick: mode reference, inner loop, RK4."""
+        dt = self.quad.dt_s
+        observe(self.quad.x, self.obs)
+        idle = (not self.armed) or (self.landed and not self.mode.flies_from_ground
+                                    and not (self.mode.name == "AUTO.TAKEOFF"))
+        self.mode.on_active(self, self.ref)
+        if idle:
+            self.bank.reset()
+            self.command[:] = 0.0
+        else:
+            self.command[:] = self.bank.update(self.obs, self.ref, dt)
+            if not np.all(np.isfinite(self.command)):
+                self.command[:] = 0.0
+                self.failsafe = True
+                self.say("Controller output not finite: motors stopped", 2)
+            if not self.on_ground:
+                self.took_off = True
+        self.quad.step(self.command[0], self.command[1:4])
+        self.battery.step(self.command[0], self.armed, dt)
+        if self._pending_mode is not None:
+            name, reason = self._pending_mode
+            self._pending_mode = None
+            if self.set_mode(name, reason) is not None:
+                self._activate(self.modes["AUTO.LOITER"])
+        if self.armed and not self.took_off:
+            delay = self.param("COM_DISARM_PRFLT")
+            if delay > 0 and self.now_s - self.armed_at_s > delay and self.landed:
+                self.disarm("no takeoff")
+        if not np.all(np.isfinite(self.quad.x)):
+            self.failsafe = True
+            self.quad.x[:] = initial_state(position_m=(float(np.nan_to_num(self.quad.x[0])),
+                                                       float(np.nan_to_num(self.quad.x[1])), 0.0))
+            self.armed = False
+            self.say("Physics left its envelope: vehicle reset on the ground", 2)
+
+    @property
+    def tilt_rad(self) -> float:
+        """Tilt of the thrust axis from vertical, rad."""
+        return float(math.acos(max(-1.0, min(1.0, math.cos(self.obs[O_EULER]) * math.cos(self.obs[O_EULER + 1])))))
