@@ -74,7 +74,68 @@ def build_parser() -> argparse.ArgumentParser:
                      help="translational drag coefficient, N s/m")
     cmp.add_argument("--rate", type=finite_float, default=1000.0, help="physics and control rate, Hz")
     cmp.set_defaults(func=cmd_compare)
+
+    run = sub.add_parser("run", help="run the emulated PX4-like vehicle over MAVLink/UDP",
+                         description="Start the simulated quadrotor and speak MAVLink 2 like a PX4 SITL instance. "
+                                     "Without --mavlink: a GCS link bound on 18570+N sending to 127.0.0.1:14550 "
+                                     "and an API link bound on 14580+N sending to 127.0.0.1:14540+N.")
+    run.add_argument("--controller", default="pd", help="inner loop: pd, smc or bsc (parameter CTRL_TYPE)")
+    run.add_argument("--gains", default="tuned", help="gain set: seed or tuned")
+    run.add_argument("--speedup", type=finite_float, default=1.0, help="sim time per wall time (1 = real time)")
+    run.add_argument("--mavlink", action="append", default=[], metavar="URL",
+                     help="udpin:HOST:PORT or udpout:HOST:PORT[,onboard]; repeatable")
+    run.add_argument("--instance", type=int, default=0, help="PX4 SITL instance number N (ports)")
+    run.add_argument("--sysid", type=int, default=1, help="MAVLink system id (1-250)")
+    run.add_argument("--home", type=vector3, default=None, help="home LAT,LON,ALT (deg, deg, m AMSL)")
+    run.add_argument("--wind", type=vector3, default=(0.0, 0.0, 0.0), help="wind VX,VY,VZ m/s (z-up world)")
+    run.add_argument("--wind-at", type=finite_float, default=0.0, help="sim time the wind starts, s")
+    run.add_argument("--duration", type=finite_float, default=None, help="stop after this many sim seconds")
+    run.set_defaults(func=cmd_run)
     return parser
+
+
+def cmd_run(args: argparse.Namespace) -> int:
+    """Validate the options and run the vehicle."""
+    from flightstack.app import DEFAULT_HOME, RunConfig, run_main
+    from flightstack.mavlink.link import LinkUrl, LinkUrlError
+    from flightstack.vehicle import CONTROLLER_ORDER
+
+    if args.controller not in CONTROLLER_ORDER:
+        raise CliError(f"unknown controller {args.controller!r} (choose from {', '.join(CONTROLLER_ORDER)})")
+    if args.gains not in ("seed", "tuned"):
+        raise CliError(f"unknown gain set {args.gains!r} (choose from seed, tuned)")
+    if not 0.01 <= args.speedup <= 10000:
+        raise CliError("--speedup must be between 0.01 and 10000")
+    if not 0 <= args.instance <= 99:
+        raise CliError("--instance must be between 0 and 99")
+    if not 1 <= args.sysid <= 250:
+        raise CliError("--sysid must be between 1 and 250")
+    if args.wind_at < 0:
+        raise CliError("--wind-at must be a non-negative time in seconds")
+    if args.duration is not None and args.duration <= 0:
+        raise CliError("--duration must be positive")
+    home = args.home or DEFAULT_HOME
+    if not (-90 <= home[0] <= 90 and -180 <= home[1] <= 180 and -500 <= home[2] <= 10000):
+        raise CliError("--home must be LAT,LON,ALT with |LAT| <= 90, |LON| <= 180 and ALT in -500..10000 m")
+    links = []
+    for text in args.mavlink:
+        url, _, profile = text.partition(",")
+        profile = profile or "normal"
+        if profile not in ("normal", "onboard"):
+            raise CliError(f"link profile {profile!r} unknown (normal or onboard)")
+        try:
+            LinkUrl.parse(url)
+        except LinkUrlError as exc:
+            raise CliError(str(exc)) from None
+        links.append((url, profile, None))
+    wind = WindField.step(args.wind, args.wind_at) if any(args.wind) else WindField.none()
+    config = RunConfig(controller=args.controller, gains=args.gains, speedup=args.speedup, links=links,
+                       instance=args.instance, system_id=args.sysid, home=home, wind=wind,
+                       duration_s=args.duration)
+    try:
+        return run_main(config)
+    except (OSError, ValueError) as exc:
+        raise CliError(str(exc)) from None
 
 
 def cmd_compare(args: argparse.Namespace) -> int:

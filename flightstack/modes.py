@@ -42,6 +42,7 @@ class ModeContext(Protocol):
     velocity_m_s: np.ndarray
     yaw_rad: float
     landed: bool
+    cruise_speed_m_s: float
 
     def param(self, name: str) -> float:
         """A parameter's value (SI)."""
@@ -106,7 +107,7 @@ class HoldMode(FlightMode):
 
     def hold_at(self, ctx: ModeContext, position_m, yaw_rad: float) -> None:
         """Fly smoothly to position_m (world z-up) and hold there (DO_REPOSITION)."""
-        self.segment = MinJerkSegment(ctx.position_m, position_m, ctx.now_s, ctx.param("MPC_XY_CRUISE"),
+        self.segment = MinJerkSegment(ctx.position_m, position_m, ctx.now_s, ctx.cruise_speed_m_s,
                                       ctx.param("MPC_ACC_HOR"), yaw_rad)
         self.yaw = yaw_rad
 
@@ -212,7 +213,7 @@ class ReturnMode(FlightMode):
         super().on_activation(ctx)
         pos = np.array(ctx.position_m, dtype=float)
         alt = max(pos[2], ctx.param("RTL_RETURN_ALT"))
-        cruise = ctx.param("MPC_XY_CRUISE")
+        cruise = ctx.cruise_speed_m_s
         acc = ctx.param("MPC_ACC_HOR")
         up = np.array([pos[0], pos[1], alt])
         over_home = np.array([0.0, 0.0, alt])

@@ -134,6 +134,7 @@ class Vehicle:
         self.command = np.zeros(4)
         self._pending_mode: tuple[str, str] | None = None
         self.mode_changes = 0
+        self.cruise_speed_override_m_s: float | None = None  # DO_CHANGE_SPEED
         observe(self.quad.x, self.obs)
         self.mode.on_activation(self)
         params.subscribe(self._on_params)
@@ -172,6 +173,13 @@ class Vehicle:
     def param(self, name: str) -> float:
         """A parameter value."""
         return float(self.params.get(name))
+
+    @property
+    def cruise_speed_m_s(self) -> float:
+        """Horizontal cruise speed: the last DO_CHANGE_SPEED, else MPC_XY_CRUISE (m/s)."""
+        if self.cruise_speed_override_m_s is not None:
+            return self.cruise_speed_override_m_s
+        return self.param("MPC_XY_CRUISE")
 
     def say(self, text: str, severity: int = SEVERITY_INFO) -> None:
         """Queue a STATUSTEXT."""

@@ -7,6 +7,14 @@ default helix with and without the seed wind step. The cost is the worst of the 
 fraction of its bound (calm: 5 mm and 5 mrad; wind: 50 mm, 50 mrad, 10 mm after settling), plus a small
 penalty on the torque's total variation so the search does not buy accuracy with chattering. It prints the
 best gains and their figures; copy them into the controller's GainTable (the `tuned` column).
+
+The shipped tuned sets (run with --maxiter 25 --popsize 10 --seed 1 on this model):
+- smc: the search's result (position 12 rad/s, observer 40.6 rad/s, lambda 45, K 515) with the boundary layer
+  widened from its 0.51 to 1.3 rad/s, so that K / boundary (the loop's gain inside the layer) stays below
+  400 1/s, a margin for the 1 kHz loop; the cost rose from 0.132 to 0.136;
+- bsc: the search's result (position 14.2 rad/s, observer 22 rad/s, c1..c6 100, c7 = c8 = 10.6);
+- pd: the hand-placed poles (position 7 rad/s, attitude 80 rad/s, both critically damped, observer 30 rad/s),
+  cost 0.181: the search ended at 0.192 and did not beat them.
 """
 
 from __future__ import annotations

@@ -46,12 +46,12 @@ G_C = G_POSITION_BLOCK  # 8: c1..c8 (roll, pitch, yaw pairs, then altitude c7, c
 GAINS = GainTable(
     # kp_z / kd_z of the block are unused: the altitude is the backstepping law with c7, c8.
     position_gains(seed_kp=(10.0, 10.0, 0.0), seed_kd=(1.0, 1.0, 0.0),
-                   tuned_kp=(49.0, 49.0, 0.0), tuned_kd=(14.0, 14.0, 0.0), tuned_ki=(0.0, 0.0, 0.0),
-                   tuned_int_limit=1.0, tuned_dob=30.0)
-    + [Gain(f"c{i}", 100.0, 80.0, "1/s", f"backstepping gain c{i} ({axis})")
+                   tuned_kp=(196.0, 196.0, 0.0), tuned_kd=(28.0, 28.0, 0.0), tuned_ki=(0.0, 0.0, 0.0),
+                   tuned_int_limit=1.0, tuned_dob=22.0)
+    + [Gain(f"c{i}", 100.0, 100.0, "1/s", f"backstepping gain c{i} ({axis})")
        for i, axis in ((1, "roll"), (2, "roll"), (3, "pitch"), (4, "pitch"), (5, "yaw"), (6, "yaw"))]
-    + [Gain("c7", 1.0, 7.0, "1/s", "backstepping gain c7 (altitude)"),
-       Gain("c8", 1.0, 7.0, "1/s", "backstepping gain c8 (altitude)")]
+    + [Gain("c7", 1.0, 10.6, "1/s", "backstepping gain c7 (altitude)"),
+       Gain("c8", 1.0, 10.6, "1/s", "backstepping gain c8 (altitude)")]
 )
 
 MEMORY_SIZE = M_COMMON

@@ -203,7 +203,8 @@ G_KI = 6  # 3: position I gains, 1/s^3
 G_INT_LIMIT = 9  # clamp on each integral, m s
 G_DOB = 10  # disturbance-observer bandwidth, rad/s (0 = off)
 G_EXACT = 11  # 1 = exact attitude inversion and Euler kinematics, 0 = the seed's hover approximations
-G_POSITION_BLOCK = 12
+G_ACC_MAX_XY = 12  # limit on the commanded horizontal acceleration, m/s^2 (0 = none, the seed)
+G_POSITION_BLOCK = 13
 
 
 def position_gains(seed_kp, seed_kd, tuned_kp, tuned_kd, tuned_ki, tuned_int_limit, tuned_dob):
@@ -222,6 +223,8 @@ def position_gains(seed_kp, seed_kd, tuned_kp, tuned_kd, tuned_ki, tuned_int_lim
                       "translational disturbance observer bandwidth (0 = off)", 0.0, 200.0))
     gains.append(Gain("exact", 0.0, 1.0, "-",
                       "1 = exact attitude inversion and Euler kinematics, 0 = hover approximations", 0.0, 1.0))
+    gains.append(Gain("acc_max_xy", 0.0, 7.0, "m/s^2",
+                      "limit on the commanded horizontal acceleration, a tilt limit (0 = none)", 0.0, 50.0))
     return gains
 
 
@@ -232,6 +235,12 @@ def position_loop(obs: np.ndarray, ref: np.ndarray, gains: np.ndarray, model: np
     observer_update(obs, model, mem, gains[G_DOB], dt)
     integrate_position_error(obs, ref, mem, gains[G_KI:G_KI + 3], gains[G_INT_LIMIT], dt)
     outer_acceleration(obs, ref, gains[G_KP:G_KP + 3], gains[G_KD:G_KD + 3], gains[G_KI:G_KI + 3], mem, acc)
+    limit = gains[G_ACC_MAX_XY]
+    if limit > 0.0:
+        horizontal = math.sqrt(acc[0] * acc[0] + acc[1] * acc[1])
+        if horizontal > limit:
+            acc[0] *= limit / horizontal
+            acc[1] *= limit / horizontal
 
 
 def wrap_pi_array(a: np.ndarray) -> np.ndarray:

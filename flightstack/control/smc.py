@@ -43,11 +43,11 @@ G_BOUNDARY = G_POSITION_BLOCK + 6  # boundary-layer width on s, rad/s (0 = sign(
 
 GAINS = GainTable(
     position_gains(seed_kp=(20.0, 10.0, 4.0), seed_kd=(30.0, 10.0, 4.0),
-                   tuned_kp=(49.0, 49.0, 49.0), tuned_kd=(14.0, 14.0, 14.0), tuned_ki=(0.0, 0.0, 0.0),
-                   tuned_int_limit=1.0, tuned_dob=30.0)
-    + [Gain(f"lambda_{a}", 100.0, 80.0, "1/s", f"sliding-surface slope for {a}") for a in ("phi", "theta", "psi")]
-    + [Gain(f"k_{a}", 55.0, 400.0, "rad/s^2", f"switching gain for {a}") for a in ("phi", "theta", "psi")]
-    + [Gain("boundary", 0.0, 2.0, "rad/s", "boundary-layer width on s (0 = the seed's sign())", 0.0, 100.0)]
+                   tuned_kp=(144.0, 144.0, 144.0), tuned_kd=(24.0, 24.0, 24.0), tuned_ki=(0.0, 0.0, 0.0),
+                   tuned_int_limit=1.0, tuned_dob=40.0)
+    + [Gain(f"lambda_{a}", 100.0, 45.0, "1/s", f"sliding-surface slope for {a}") for a in ("phi", "theta", "psi")]
+    + [Gain(f"k_{a}", 55.0, 515.0, "rad/s^2", f"switching gain for {a}") for a in ("phi", "theta", "psi")]
+    + [Gain("boundary", 0.0, 1.3, "rad/s", "boundary-layer width on s (0 = the seed's sign())", 0.0, 100.0)]
 )
 
 MEMORY_SIZE = M_COMMON

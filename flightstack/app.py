@@ -1,0 +1,139 @@
+"""`flightstack run`: one process, one thread, one fixed-step loop on the simulation clock.
+
+Each physics tick (1 kHz) the vehicle steps; every IO_TICKS ticks the MAVLink server drains its sockets and
+sends the telemetry that is due. Pacing against wall time (`--speedup`) sleeps between ticks and never
+changes what a tick does. The only wall-clock reads are here, in the pacing and the boot time stamp.
+"""
+
+from __future__ import annotations
+
+import enum
+import signal
+import sys
+import time
+from dataclasses import dataclass, field
+
+from flightstack import frames
+from flightstack.mavlink import dialect as dialect_module
+from flightstack.mavlink.link import LinkUrl, UdpLink
+from flightstack.mavlink.server import MavlinkServer
+from flightstack.mavlink.streams import SystemTimeStream
+from flightstack.params import ParamStore
+from flightstack.vehicle import CONTROLLER_ORDER, Vehicle
+from sitl import WindField
+
+#: MAVLink I/O every this many physics ticks (4 ms at 1 kHz: 250 Hz, above the fastest stream).
+IO_TICKS = 4
+#: When the loop falls behind the wall clock by more than this (wall s), it stops trying to catch up.
+MAX_LAG_S = 0.25
+#: PX4 SITL's default home (Zurich, as in PX4's sitl_gazebo worlds).
+DEFAULT_HOME = (47.397742, 8.545594, 488.0)
+
+
+class ExitReason(enum.Enum):
+    """Why the run loop ended."""
+
+    SIGNAL = "signal"
+    DURATION = "duration"
+
+
+@dataclass
+class RunConfig:
+    """Everything `flightstack run` needs."""
+
+    controller: str = "pd"
+    gains: str = "tuned"
+    speedup: float = 1.0
+    links: list[tuple[str, str, int | None]] = field(default_factory=list)  # (url, profile, bind port)
+    instance: int = 0
+    system_id: int = 1
+    home: tuple[float, float, float] = DEFAULT_HOME
+    wind: WindField = field(default_factory=WindField.none)
+    duration_s: float | None = None
+    rate_hz: float = 1000.0
+
+
+def default_links(instance: int) -> list[tuple[str, str, int | None]]:
+    """PX4 SITL's layout: GCS link 18570+N -> 14550 (normal), API link 14580+N -> 14540+N (onboard)."""
+    return [(f"udpout:127.0.0.1:{14550}", "normal", 18570 + instance),
+            (f"udpout:127.0.0.1:{14540 + instance}", "onboard", 14580 + instance)]
+
+
+class App:
+    """The emulator process: vehicle, links, server and the paced loop."""
+
+    def __init__(self, config: RunConfig) -> None:
+        self.config = config
+        self.params = ParamStore(config.gains)
+        self.params.set("CTRL_TYPE", CONTROLLER_ORDER.index(config.controller))
+        self.params.set("MAV_SYS_ID", config.system_id)
+        self.projection = frames.LocalProjection(*config.home)
+        self.vehicle = Vehicle(self.params, wind=config.wind, rate_hz=config.rate_hz)
+        dialect = dialect_module.load()
+        specs = config.links or default_links(config.instance)
+        self.links: list[UdpLink] = []
+        try:
+            for url, profile, bind_port in specs:
+                self.links.append(UdpLink(LinkUrl.parse(url), dialect, config.system_id, 1, profile, bind_port))
+        except Exception:
+            self.close()
+            raise
+        self.server = MavlinkServer(self.vehicle, self.params, self.links, self.projection, config.system_id, 1)
+        SystemTimeStream.boot_unix_us = int(time.time() * 1e6)
+        self._stop = False
+
+    def stop(self, *_args) -> None:
+        """Ask the loop to end (signal handler)."""
+        self._stop = True
+
+    def close(self) -> None:
+        """Close every socket."""
+        for link in self.links:
+            link.close()
+
+    def describe(self) -> str:
+        """One line naming the links, for the log and for tests to wait on."""
+        parts = [f"{lk.profile}:{lk.url.mode}:{lk.url.host}:{lk.url.port} (local {lk.local_port})"
+                 for lk in self.links]
+        return "flightstack ready: sysid {} controller {} gains {} speedup {:g}; links {}".format(
+            self.config.system_id, self.config.controller, self.config.gains, self.config.speedup, ", ".join(parts))
+
+    def run(self) -> ExitReason:
+        """The paced loop until a signal or the duration (sim s)."""
+        vehicle = self.vehicle
+        dt = vehicle.quad.dt_s
+        speedup = self.config.speedup
+        wall0 = time.monotonic()
+        sim0 = vehicle.now_s
+        ticks = 0
+        while not self._stop:
+            if self.config.duration_s is not None and vehicle.now_s >= self.config.duration_s:
+                return ExitReason.DURATION
+            target = sim0 + (time.monotonic() - wall0) * speedup
+            if target - vehicle.now_s > MAX_LAG_S * speedup:
+                # we cannot keep up: forget the debt instead of racing to repay it
+                wall0 = time.monotonic()
+                sim0 = vehicle.now_s
+                target = sim0
+            if vehicle.now_s + dt > target:
+                time.sleep(min(0.002, max(0.0, (vehicle.now_s + dt - target) / speedup)))
+                continue
+            vehicle.step()
+            ticks += 1
+            if ticks % IO_TICKS == 0:
+                self.server.io()
+        return ExitReason.SIGNAL
+
+
+def run_main(config: RunConfig) -> int:
+    """Start, announce, loop, close; exit code 0."""
+    app = App(config)
+    signal.signal(signal.SIGTERM, app.stop)
+    signal.signal(signal.SIGINT, app.stop)
+    print(app.describe(), flush=True)
+    try:
+        reason = app.run()
+    finally:
+        app.close()
+    print(f"flightstack stopped ({reason.value}) at sim {app.vehicle.now_s:.3f} s", file=sys.stderr, flush=True)
+    return 0

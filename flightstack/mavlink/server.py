@@ -1,0 +1,462 @@
+"""The vehicle's MAVLink endpoint: links, streams, and the protocol handlers (PX4 behaviour).
+
+`io(now)` is called by the app loop at the I/O rate: it drains every link, hands each valid message to its
+handler, and sends what the stream schedule says is due. Handlers validate every field; a bad value is
+answered with the protocol's own refusal and changes nothing.
+"""
+
+from __future__ import annotations
+
+import math
+from collections import deque
+from dataclasses import dataclass
+
+import numpy as np
+
+from flightstack import frames
+from flightstack.mavlink.link import UdpLink
+from flightstack.mavlink.streams import STREAM_CLASSES, Snapshot, default_interval_us, streams_for, take_snapshot
+from flightstack.modes import MAIN_AUTO, OffboardSetpoint, mode_for_custom
+from flightstack.params import ParamStore, normalize_param_id
+from flightstack.vehicle import Vehicle
+
+FLIGHT_SW_VERSION = 0x010F00FF  # 1.15.0 release, PX4's encoding
+#: MAVLink commands retransmitted (same sender and command, higher confirmation) within this window run once.
+RETRANSMIT_WINDOW_S = 5.0
+#: PARAM_VALUE messages sent per I/O tick while answering PARAM_REQUEST_LIST.
+PARAMS_PER_TICK = 30
+FORCE_ARM_MAGIC = (21196, 2989)
+
+
+@dataclass
+class ServerStats:
+    """What the endpoint refused or ignored, by kind."""
+
+    wrong_target: int = 0
+    bad_fields: int = 0
+    unhandled: int = 0
+    handler_errors: int = 0
+
+
+class LinkState:
+    """Per-link state: the link, its streams and pending parameter list transfer."""
+
+    def __init__(self, link: UdpLink) -> None:
+        self.link = link
+        self.streams = streams_for(link.profile)
+        self.param_queue: deque[tuple[int, tuple[str, int]]] = deque()
+
+
+class MavlinkServer:
+    """All links of one vehicle and the handlers of every message we understand."""
+
+    def __init__(self, vehicle: Vehicle, params: ParamStore, links: list[UdpLink],
+                 projection: frames.LocalProjection, system_id: int = 1, component_id: int = 1) -> None:
+        self.vehicle = vehicle
+        self.params = params
+        self.links = [LinkState(link) for link in links]
+        self.projection = projection
+        self.system_id = system_id
+        self.component_id = component_id
+        self.stats = ServerStats()
+        self.dialect = links[0].dialect if links else None
+        self._acks: dict[tuple[int, int, int], tuple[float, int, int]] = {}  # -> (time, confirmation, result)
+        self._snap: Snapshot | None = None
+        self.last_gcs_heartbeat_s: float | None = None
+        self._handlers = {
+            "HEARTBEAT": self.on_heartbeat,
+            "PARAM_REQUEST_LIST": self.on_param_request_list,
+            "PARAM_REQUEST_READ": self.on_param_request_read,
+            "PARAM_SET": self.on_param_set,
+            "COMMAND_LONG": self.on_command_long,
+            "COMMAND_INT": self.on_command_int,
+            "SET_MODE": self.on_set_mode,
+            "SET_POSITION_TARGET_LOCAL_NED": self.on_set_position_target_local_ned,
+            "TIMESYNC": self.on_timesync,
+            "MISSION_REQUEST_LIST": self.on_mission_request_list,
+            "MISSION_CLEAR_ALL": self.on_mission_clear_all,
+            "MISSION_COUNT": self.on_mission_count,
+            "SYSTEM_TIME": lambda *a: None,
+            "MISSION_ACK": lambda *a: None,
+        }
+
+    # ----- loop -----
+    def io(self) -> None:
+        """Drain the links, handle what arrived, send due telemetry and queued STATUSTEXTs."""
+        now_s = self.vehicle.now_s
+        self._snap = None
+        for ls in self.links:
+            for msg, addr in ls.link.poll(now_s):
+                self.dispatch(ls, msg, addr)
+        texts = list(self.vehicle.statustexts)
+        self.vehicle.statustexts.clear()
+        now_us = self.vehicle.quad.clock.time_us
+        for ls in self.links:
+            for text in texts:
+                ls.link.send(ls.link.mav.statustext_encode(text.severity, text.text.encode()[:50]))
+            for stream in ls.streams.values():
+                if stream.due(now_us):
+                    self._send_stream(ls, stream)
+            for _ in range(min(PARAMS_PER_TICK, len(ls.param_queue))):
+                index, addr = ls.param_queue.popleft()
+                self._send_param(ls, index, addr)
+
+    def snapshot(self) -> Snapshot:
+        """The vehicle in MAVLink frames at this I/O tick."""
+        if self._snap is None:
+            self._snap = take_snapshot(self.vehicle, self.projection)
+        return self._snap
+
+    def _send_stream(self, ls: LinkState, stream, addr=None) -> None:
+        msg = stream.build(ls.link.mav, self.vehicle, self.snapshot())
+        if msg is None:
+            return
+        if addr is None:
+            ls.link.send(msg)
+        else:
+            ls.link.send_to(msg, addr)
+
+    def dispatch(self, ls: LinkState, msg, addr) -> None:
+        """Hand one message to its handler; nothing it contains can raise out of here."""
+        handler = self._handlers.get(msg.get_type())
+        if handler is None:
+            self.stats.unhandled += 1
+            return
+        target = getattr(msg, "target_system", None)
+        if target is not None and target not in (0, self.system_id):
+            self.stats.wrong_target += 1
+            return
+        comp = getattr(msg, "target_component", None)
+        if comp is not None and comp not in (0, self.component_id) and msg.get_type() != "PARAM_REQUEST_LIST":
+            self.stats.wrong_target += 1
+            return
+        try:
+            handler(ls, msg, addr)
+        except Exception:  # a handler bug must not stop the vehicle; count it
+            self.stats.handler_errors += 1
+
+    # ----- heartbeat, time -----
+    def on_heartbeat(self, ls, msg, addr) -> None:
+        d = self.dialect
+        if msg.type == d.MAV_TYPE_GCS or msg.get_srcComponent() in (d.MAV_COMP_ID_MISSIONPLANNER, 190):
+            self.last_gcs_heartbeat_s = self.vehicle.now_s
+
+    def on_timesync(self, ls, msg, addr) -> None:
+        if msg.tc1 == 0:
+            ls.link.send_to(ls.link.mav.timesync_encode(self.vehicle.quad.clock.time_us * 1000, msg.ts1), addr)
+
+    # ----- parameters -----
+    def _send_param(self, ls: LinkState, index: int, addr) -> None:
+        pdef = self.params.def_by_index(index)
+        value, ptype = self.params.wire_value(pdef.name)
+        msg = ls.link.mav.param_value_encode(pdef.name.encode(), value, int(ptype), len(self.params), index)
+        ls.link.send_to(msg, addr)
+
+    def on_param_request_list(self, ls, msg, addr) -> None:
+        if msg.target_component not in (0, self.component_id):
+            self.stats.wrong_target += 1
+            return
+        ls.param_queue = deque((i, addr) for i in range(len(self.params)))
+
+    def on_param_request_read(self, ls, msg, addr) -> None:
+        if msg.param_index >= 0:
+            if msg.param_index < len(self.params):
+                self._send_param(ls, msg.param_index, addr)
+            return
+        try:
+            name = normalize_param_id(msg.param_id)
+        except (ValueError, TypeError):
+            self.stats.bad_fields += 1
+            return
+        if name in self.params:
+            self._send_param(ls, self.params.index_of(name), addr)
+
+    def on_param_set(self, ls, msg, addr) -> None:
+        try:
+            name = normalize_param_id(msg.param_id)
+        except (ValueError, TypeError):
+            self.stats.bad_fields += 1
+            return
+        if name not in self.params:
+            self.stats.bad_fields += 1
+            return
+        result = self.params.set_from_wire(name, msg.param_value, msg.param_type)
+        if not result.accepted:
+            self.stats.bad_fields += 1
+            self.vehicle.say(f"param {name}: {result.reason}"[:50], 4)
+        # echo the value now held (the old one when refused) to everyone, as PX4 does
+        index = self.params.index_of(name)
+        value, ptype = self.params.wire_value(name)
+        echo = ls.link.mav.param_value_encode(name.encode(), value, int(ptype), len(self.params), index)
+        for other in self.links:
+            other.link.send(echo)
+        if addr not in ls.link.destinations():
+            ls.link.send_to(echo, addr)
+
+    # ----- commands -----
+    def _ack(self, ls, msg, addr, command: int, result: int) -> None:
+        ack = ls.link.mav.command_ack_encode(command, result, 0, 0, msg.get_srcSystem(), msg.get_srcComponent())
+        ls.link.send_to(ack, addr)
+
+    def on_command_long(self, ls, msg, addr) -> None:
+        params = (msg.param1, msg.param2, msg.param3, msg.param4, msg.param5, msg.param6, msg.param7)
+        self._command(ls, msg, addr, msg.command, params, msg.confirmation, None)
+
+    def on_command_int(self, ls, msg, addr) -> None:
+        params = (msg.param1, msg.param2, msg.param3, msg.param4, msg.x, msg.y, msg.z)
+        self._command(ls, msg, addr, msg.command, params, 0, msg.frame)
+
+    def _command(self, ls, msg, addr, command: int, p, confirmation: int, frame: int | None) -> None:
+        key = (msg.get_srcSystem(), msg.get_srcComponent(), command)
+        now = self.vehicle.now_s
+        previous = self._acks.get(key)
+        if (previous is not None and confirmation > previous[1] and now - previous[0] < RETRANSMIT_WINDOW_S):
+            self._acks[key] = (now, confirmation, previous[2])
+            self._ack(ls, msg, addr, command, previous[2])  # a retransmission: answer again, do not run twice
+            return
+        result = self.run_command(ls, addr, command, p, frame)
+        self._acks[key] = (now, confirmation, result)
+        if len(self._acks) > 256:
+            self._acks = {k: v for k, v in self._acks.items() if now - v[0] < RETRANSMIT_WINDOW_S}
+        self._ack(ls, msg, addr, command, result)
+
+    def run_command(self, ls, addr, command: int, p, frame: int | None) -> int:
+        """Execute one command; the MAV_RESULT."""
+        d = self.dialect
+        v = self.vehicle
+        ok, denied, unsupported = d.MAV_RESULT_ACCEPTED, d.MAV_RESULT_DENIED, d.MAV_RESULT_UNSUPPORTED
+        if command == d.MAV_CMD_COMPONENT_ARM_DISARM:
+            if not math.isfinite(p[0]) or p[0] not in (0.0, 1.0):
+                return denied
+            force = int(p[1]) in FORCE_ARM_MAGIC if math.isfinite(p[1]) else False
+            why = v.arm(force) if p[0] == 1.0 else v.disarm("commanded", force)
+            if why:
+                v.say(why, 4)
+                return denied
+            return ok
+        if command == d.MAV_CMD_NAV_TAKEOFF:
+            if not v.armed:
+                v.say("takeoff denied: disarmed", 4)
+                return denied
+            takeoff = v.modes["AUTO.TAKEOFF"]
+            alt = p[6]
+            if math.isfinite(alt):
+                takeoff.altitude_m = alt - self.projection.home[2]
+                if takeoff.altitude_m <= 0:
+                    return denied
+            else:
+                takeoff.altitude_m = None
+            return ok if v.set_mode("AUTO.TAKEOFF") is None else denied
+        if command == d.MAV_CMD_NAV_LAND:
+            return ok if v.set_mode("AUTO.LAND") is None else denied
+        if command == d.MAV_CMD_NAV_RETURN_TO_LAUNCH:
+            return ok if v.set_mode("AUTO.RTL") is None else denied
+        if command == d.MAV_CMD_DO_SET_MODE:
+            if not all(math.isfinite(x) for x in p[:3]) or not (int(p[0]) & 1):
+                return denied
+            return self._set_custom_mode(int(p[1]), int(p[2]))
+        if command == d.MAV_CMD_MISSION_START:
+            return ok if v.set_mode("AUTO.MISSION") is None else denied
+        if command == d.MAV_CMD_DO_REPOSITION:
+            return self._reposition(p, frame)
+        if command == d.MAV_CMD_DO_CHANGE_SPEED:
+            if not math.isfinite(p[1]) or (p[1] <= 0 and p[1] != -1) or p[1] > self.params.definition(
+                    "MPC_XY_VEL_MAX").maximum:
+                return denied
+            if p[1] > 0:
+                v.cruise_speed_override_m_s = float(p[1])
+            return ok
+        if command == d.MAV_CMD_REQUEST_MESSAGE:
+            if not math.isfinite(p[0]):
+                return denied
+            return self._send_requested(ls, addr, int(p[0]))
+        if command == d.MAV_CMD_SET_MESSAGE_INTERVAL:
+            return self._set_interval(ls, p)
+        if command == d.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES:
+            self._send_autopilot_version(ls, addr)
+            return ok
+        if command == d.MAV_CMD_REQUEST_PROTOCOL_VERSION:
+            self._send_protocol_version(ls, addr)
+            return ok
+        return unsupported
+
+    def _set_custom_mode(self, main: int, sub: int) -> int:
+        d = self.dialect
+        name = mode_for_custom(main, sub)
+        if name is None:
+            return d.MAV_RESULT_DENIED if main in (1, 2, 5, 7) else d.MAV_RESULT_UNSUPPORTED
+        if main == MAIN_AUTO and name == "AUTO.TAKEOFF":
+            self.vehicle.modes[name].altitude_m = None
+        why = self.vehicle.set_mode(name)
+        if why:
+            self.vehicle.say(f"{name}: {why}"[:50], 4)
+            return d.MAV_RESULT_DENIED
+        return d.MAV_RESULT_ACCEPTED
+
+    def _reposition(self, p, frame: int | None) -> int:
+        d = self.dialect
+        v = self.vehicle
+        if frame not in (d.MAV_FRAME_GLOBAL, d.MAV_FRAME_GLOBAL_INT, d.MAV_FRAME_GLOBAL_RELATIVE_ALT,
+                         d.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT):
+            return d.MAV_RESULT_UNSUPPORTED
+        if not v.armed or v.landed:
+            return d.MAV_RESULT_DENIED
+        here = frames.enu_to_ned(v.position_m)
+        lat_e7, lon_e7, alt = p[4], p[5], p[6]
+        if frame in (d.MAV_FRAME_GLOBAL, d.MAV_FRAME_GLOBAL_RELATIVE_ALT):
+            return d.MAV_RESULT_UNSUPPORTED  # COMMAND_LONG carries no int lat/lon; PX4 wants COMMAND_INT
+        north, east = float(here[0]), float(here[1])
+        if lat_e7 != 0 or lon_e7 != 0:
+            if abs(lat_e7) > 900_000_000 or abs(lon_e7) > 1_800_000_000:
+                return d.MAV_RESULT_DENIED
+            north, east, _ = self.projection.to_local(lat_e7 * 1e-7, lon_e7 * 1e-7, self.projection.home[2])
+        down = float(here[2])
+        if math.isfinite(alt):
+            rel = alt if frame == d.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT else alt - self.projection.home[2]
+            if rel < 0 or rel > 1000:
+                return d.MAV_RESULT_DENIED
+            down = -rel
+        target = frames.ned_to_enu(np.array([north, east, down]))
+        if float(np.linalg.norm(target - v.position_m)) > 10_000:
+            return d.MAV_RESULT_DENIED
+        yaw = v.yaw_rad if not math.isfinite(p[3]) else float(frames.yaw_ned_to_enu(math.radians(p[3])))
+        if v.set_mode("AUTO.LOITER") is not None:
+            return d.MAV_RESULT_DENIED
+        v.modes["AUTO.LOITER"].hold_at(v, target, yaw)
+        return d.MAV_RESULT_ACCEPTED
+
+    def _send_requested(self, ls, addr, msg_id: int) -> int:
+        d = self.dialect
+        if msg_id == d.MAVLINK_MSG_ID_AUTOPILOT_VERSION:
+            self._send_autopilot_version(ls, addr)
+        elif msg_id == d.MAVLINK_MSG_ID_PROTOCOL_VERSION:
+            self._send_protocol_version(ls, addr)
+        else:
+            name = _message_name(d, msg_id)
+            if name not in STREAM_CLASSES:
+                return d.MAV_RESULT_UNSUPPORTED
+            stream = ls.streams[name]
+            self._send_stream(ls, stream, addr)
+        return d.MAV_RESULT_ACCEPTED
+
+    def _set_interval(self, ls, p) -> int:
+        d = self.dialect
+        if not math.isfinite(p[0]) or not math.isfinite(p[1]):
+            return d.MAV_RESULT_DENIED
+        name = _message_name(d, int(p[0]))
+        if name not in STREAM_CLASSES:
+            return d.MAV_RESULT_UNSUPPORTED
+        interval = int(p[1])
+        if interval == 0:
+            interval = default_interval_us(ls.link.profile, name)
+        elif interval == -1:
+            interval = 0
+        elif interval < 0 or interval < 1000:
+            return d.MAV_RESULT_DENIED  # faster than 1 kHz or a meaningless negative
+        ls.streams[name].set_interval(interval, self.vehicle.quad.clock.time_us)
+        return d.MAV_RESULT_ACCEPTED
+
+    def _send_autopilot_version(self, ls, addr) -> None:
+        d = self.dialect
+        caps = (d.MAV_PROTOCOL_CAPABILITY_MISSION_FLOAT | d.MAV_PROTOCOL_CAPABILITY_PARAM_FLOAT
+                | d.MAV_PROTOCOL_CAPABILITY_MISSION_INT | d.MAV_PROTOCOL_CAPABILITY_COMMAND_INT
+                | d.MAV_PROTOCOL_CAPABILITY_SET_POSITION_TARGET_LOCAL_NED | d.MAV_PROTOCOL_CAPABILITY_MAVLINK2)
+        msg = ls.link.mav.autopilot_version_encode(caps, FLIGHT_SW_VERSION, 0, 0, 0, [0] * 8, [0] * 8, [0] * 8,
+                                                   0, 0, 0x50583446 + self.system_id)
+        ls.link.send_to(msg, addr)
+
+    def _send_protocol_version(self, ls, addr) -> None:
+        msg = ls.link.mav.protocol_version_encode(200, 100, 200, [0] * 8, [0] * 8)
+        ls.link.send_to(msg, addr)
+
+    def on_set_mode(self, ls, msg, addr) -> None:
+        if not msg.base_mode & self.dialect.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED:
+            self.stats.bad_fields += 1
+            return
+        main = (msg.custom_mode >> 16) & 0xFF
+        sub = (msg.custom_mode >> 24) & 0xFF
+        self._set_custom_mode(main, sub)
+
+    # ----- offboard -----
+    def on_set_position_target_local_ned(self, ls, msg, addr) -> None:
+        d = self.dialect
+        mask = msg.type_mask
+        frame = msg.coordinate_frame
+        if frame not in (d.MAV_FRAME_LOCAL_NED, d.MAV_FRAME_BODY_NED, d.MAV_FRAME_LOCAL_OFFSET_NED,
+                         d.MAV_FRAME_BODY_OFFSET_NED):
+            self.stats.bad_fields += 1
+            return
+        use_pos = not mask & 0b111
+        use_vel = not mask & 0b111000
+        use_acc = not mask & 0b111000000 and not mask & (1 << 9)
+        use_yaw = not mask & (1 << 10)
+        use_yaw_rate = not mask & (1 << 11)
+        fields = []
+        if use_pos:
+            fields += [msg.x, msg.y, msg.z]
+        if use_vel:
+            fields += [msg.vx, msg.vy, msg.vz]
+        if use_acc:
+            fields += [msg.afx, msg.afy, msg.afz]
+        if use_yaw:
+            fields.append(msg.yaw)
+        if use_yaw_rate:
+            fields.append(msg.yaw_rate)
+        if not fields or not all(math.isfinite(f) and abs(f) < 1e6 for f in fields):
+            self.stats.bad_fields += 1
+            return
+        v = self.vehicle
+        here_ned = frames.enu_to_ned(v.position_m)
+        yaw_ned = float(frames.yaw_enu_to_ned(v.yaw_rad))
+        body = frame in (d.MAV_FRAME_BODY_NED, d.MAV_FRAME_BODY_OFFSET_NED)
+
+        def rotate(vec):
+            if not body:
+                return np.asarray(vec, dtype=float)
+            c, s = math.cos(yaw_ned), math.sin(yaw_ned)
+            return np.array([c * vec[0] - s * vec[1], s * vec[0] + c * vec[1], vec[2]])
+
+        pos = vel = acc = None
+        if use_pos:
+            p = rotate([msg.x, msg.y, msg.z])
+            if frame in (d.MAV_FRAME_LOCAL_OFFSET_NED, d.MAV_FRAME_BODY_OFFSET_NED, d.MAV_FRAME_BODY_NED):
+                p = p + here_ned
+            pos = frames.ned_to_enu(p)
+        if use_vel:
+            vel = frames.ned_to_enu(rotate([msg.vx, msg.vy, msg.vz]))
+        if use_acc:
+            acc = frames.ned_to_enu(rotate([msg.afx, msg.afy, msg.afz]))
+        yaw = float(frames.yaw_ned_to_enu(msg.yaw)) if use_yaw else None
+        yaw_rate = -float(msg.yaw_rate) if use_yaw_rate else None
+        now = v.now_s
+        stamp = msg.time_boot_ms / 1000.0
+        valid_from = stamp if 0.0 <= now - stamp <= 0.5 else now
+        v.offboard.accept(OffboardSetpoint(pos, vel, acc, yaw, yaw_rate, received_s=now, valid_from_s=valid_from))
+
+    # ----- missions (the mission issue fills these in): an empty mission, answered properly -----
+    def on_mission_request_list(self, ls, msg, addr) -> None:
+        mission_type = getattr(msg, "mission_type", 0)
+        ls.link.send_to(ls.link.mav.mission_count_encode(msg.get_srcSystem(), msg.get_srcComponent(), 0,
+                                                         mission_type), addr)
+
+    def on_mission_clear_all(self, ls, msg, addr) -> None:
+        mission_type = getattr(msg, "mission_type", 0)
+        ls.link.send_to(ls.link.mav.mission_ack_encode(msg.get_srcSystem(), msg.get_srcComponent(),
+                                                       self.dialect.MAV_MISSION_ACCEPTED, mission_type), addr)
+
+    def on_mission_count(self, ls, msg, addr) -> None:
+        mission_type = getattr(msg, "mission_type", 0)
+        result = self.dialect.MAV_MISSION_ACCEPTED if msg.count == 0 else self.dialect.MAV_MISSION_UNSUPPORTED
+        ls.link.send_to(ls.link.mav.mission_ack_encode(msg.get_srcSystem(), msg.get_srcComponent(), result,
+                                                       mission_type), addr)
+
+
+_NAMES: dict[int, str] = {}
+
+
+def _message_name(dialect, msg_id: int) -> str | None:
+    if not _NAMES:
+        for name in dir(dialect):
+            if name.startswith("MAVLINK_MSG_ID_"):
+                _NAMES[getattr(dialect, name)] = name[len("MAVLINK_MSG_ID_"):]
+    return _NAMES.get(msg_id)
