@@ -22,8 +22,8 @@ from flightstack.params import ParamStore
 from flightstack.vehicle import CONTROLLER_ORDER, Vehicle
 from sitl import WindField
 
-#: MAVLink I/O every this many physics ticks (4 ms at 1 kHz: 250 Hz, above the fastest stream).
-IO_TICKS = 4
+#: MAVLink I/O every this many physics ticks (5 ms at 1 kHz: 200 Hz, twice the fastest default stream).
+IO_TICKS = 5
 #: When the loop falls behind the wall clock by more than this (wall s), it stops trying to catch up.
 MAX_LAG_S = 0.25
 #: PX4 SITL's default home (Zurich, as in PX4's sitl_gazebo worlds).
@@ -105,7 +105,6 @@ class App:
         speedup = self.config.speedup
         wall0 = time.monotonic()
         sim0 = vehicle.now_s
-        ticks = 0
         while not self._stop:
             if self.config.duration_s is not None and vehicle.now_s >= self.config.duration_s:
                 return ExitReason.DURATION
@@ -115,13 +114,11 @@ class App:
                 wall0 = time.monotonic()
                 sim0 = vehicle.now_s
                 target = sim0
-            if vehicle.now_s + dt > target:
-                time.sleep(min(0.002, max(0.0, (vehicle.now_s + dt - target) / speedup)))
+            if vehicle.now_s + IO_TICKS * dt > target + 1e-9:
+                time.sleep(min(0.002, max(0.0, (vehicle.now_s + IO_TICKS * dt - target) / speedup)))
                 continue
-            vehicle.step()
-            ticks += 1
-            if ticks % IO_TICKS == 0:
-                self.server.io()
+            vehicle.step(IO_TICKS)
+            self.server.io()
         return ExitReason.SIGNAL
 
 

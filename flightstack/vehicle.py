@@ -12,6 +12,7 @@ from collections import deque
 
 import numpy as np
 
+from flightstack.chunk import chunk_runner, compile_all, taylor_reference
 from flightstack.control import Controller, controller_module, controller_modules
 from flightstack.control.common import M_COMMON
 from flightstack.modes import FlightMode, OffboardMode, all_modes
@@ -133,11 +134,15 @@ class Vehicle:
         self.obs = np.zeros(O_SIZE)
         self.command = np.zeros(4)
         self._pending_mode: tuple[str, str] | None = None
+        self._zero3 = np.zeros(3)
+        self._ref_k = np.zeros(R_SIZE)
+        self._out = np.zeros(4)
         self.mode_changes = 0
         self.cruise_speed_override_m_s: float | None = None  # DO_CHANGE_SPEED
         observe(self.quad.x, self.obs)
         self.mode.on_activation(self)
         params.subscribe(self._on_params)
+        compile_all(m.module for m in self.bank.controllers.values())
 
     # ----- ModeContext -----
     @property
@@ -268,26 +273,43 @@ class Vehicle:
             self.quad._p[:] = self.plant.packed()
 
     # ----- the tick -----
-    def step(self) -> None:
-        """One physics tick: mode reference, inner loop, RK4."""
+    def step(self, n: int = 1) -> None:
+        """Advance n physics ticks: the mode's reference once, then n ticks of inner loop and RK4."""
         dt = self.quad.dt_s
         observe(self.quad.x, self.obs)
-        idle = (not self.armed) or (self.landed and not self.mode.flies_from_ground
-                                    and not (self.mode.name == "AUTO.TAKEOFF"))
         self.mode.on_active(self, self.ref)
+        idle = (not self.armed) or (self.landed and not self.mode.flies_from_ground)
+        thrust_sum = 0.0
         if idle:
             self.bank.reset()
             self.command[:] = 0.0
+            for _ in range(n):
+                self.quad.step(0.0, self._zero3)
+        elif self.bank.blend_left_s > 0.0:
+            for k in range(n):
+                if k:
+                    observe(self.quad.x, self.obs)
+                    taylor_reference(self.ref, k * dt, self._ref_k)
+                else:
+                    self._ref_k[:] = self.ref
+                self.command[:] = self.bank.update(self.obs, self._ref_k, dt)
+                if not np.all(np.isfinite(self.command)):
+                    self._nonfinite()
+                    break
+                self.quad.step(self.command[0], self.command[1:4])
+                thrust_sum += self.command[0]
         else:
-            self.command[:] = self.bank.update(self.obs, self.ref, dt)
-            if not np.all(np.isfinite(self.command)):
-                self.command[:] = 0.0
-                self.failsafe = True
-                self.say("Controller output not finite: motors stopped", 2)
-            if not self.on_ground:
-                self.took_off = True
-        self.quad.step(self.command[0], self.command[1:4])
-        self.battery.step(self.command[0], self.armed, dt)
+            ctrl = self.bank.controllers[self.bank.active]
+            run = chunk_runner(ctrl.module)
+            q = self.quad
+            done, _clipped, thrust_sum, ok = run(q.x, self.ref, n, q.time_s, dt, ctrl.gains, ctrl.model, q._p,
+                                                 ctrl.mem, q._w, self.obs, self._out, self.command, q._work)
+            q.clock.ticks += done
+            if not ok:
+                self._nonfinite()
+        if not idle and not self.on_ground:
+            self.took_off = True
+        self.battery.step(thrust_sum / n if n else 0.0, self.armed, dt * n)
         if self._pending_mode is not None:
             name, reason = self._pending_mode
             self._pending_mode = None
@@ -303,6 +325,13 @@ class Vehicle:
                                                        float(np.nan_to_num(self.quad.x[1])), 0.0))
             self.armed = False
             self.say("Physics left its envelope: vehicle reset on the ground", 2)
+
+    def _nonfinite(self) -> None:
+        """The inner loop produced NaN / inf: stop the motors and say why, instead of raising."""
+        self.command[:] = 0.0
+        self.failsafe = True
+        self.armed = False
+        self.say("Controller output not finite: motors stopped", 2)
 
     @property
     def tilt_rad(self) -> float:

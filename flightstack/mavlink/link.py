@@ -23,6 +23,8 @@ PEER_TIMEOUT_S = 10.0
 #: Datagrams read per poll at most (bounds the work one tick can be made to do).
 MAX_DATAGRAMS_PER_POLL = 512
 MAX_DATAGRAM_BYTES = 65535
+#: Outgoing frames are packed several to a datagram up to this size (as PX4 does), then sent by flush().
+MAX_SEND_DATAGRAM = 1400
 
 
 class LinkUrlError(ValueError):
@@ -101,6 +103,7 @@ class UdpLink:
             self.sock.close()
             raise LinkUrlError(f"cannot open {self.name}: {exc.strerror or exc}") from None
         self.sock.setblocking(False)
+        self._pending: dict[tuple[str, int], bytearray] = {}
 
     @property
     def local_port(self) -> int:
@@ -186,14 +189,35 @@ class UdpLink:
         self.send_bytes(self.pack(msg), [addr])
 
     def send_bytes(self, buf: bytes, dests) -> None:
-        """Send an already framed message."""
+        """Queue an already framed message for each destination (sent by flush, or when a datagram fills)."""
         for addr in dests:
-            try:
-                self.sock.sendto(buf, addr)
-                self.stats.sent += 1
-            except OSError:
-                self.stats.send_errors += 1
+            pending = self._pending.get(addr)
+            if pending is None:
+                pending = self._pending[addr] = bytearray()
+            elif len(pending) + len(buf) > MAX_SEND_DATAGRAM:
+                self._sendto(bytes(pending), addr)
+                pending.clear()
+            pending += buf
+            self.stats.sent += 1
+
+    def flush(self) -> None:
+        """Send every queued datagram."""
+        for addr, pending in self._pending.items():
+            if pending:
+                self._sendto(bytes(pending), addr)
+                pending.clear()
+        if len(self._pending) > 4 * MAX_PEERS:
+            self._pending = {a: p for a, p in self._pending.items() if p}
+
+    def _sendto(self, data: bytes, addr) -> None:
+        try:
+            self.sock.sendto(data, addr)
+        except OSError:
+            self.stats.send_errors += 1
 
     def close(self) -> None:
-        """Close the socket."""
-        self.sock.close()
+        """Send what is queued and close the socket."""
+        try:
+            self.flush()
+        finally:
+            self.sock.close()

@@ -100,6 +100,7 @@ class MavlinkServer:
             for _ in range(min(PARAMS_PER_TICK, len(ls.param_queue))):
                 index, addr = ls.param_queue.popleft()
                 self._send_param(ls, index, addr)
+            ls.link.flush()
 
     def snapshot(self) -> Snapshot:
         """The vehicle in MAVLink frames at this I/O tick."""
