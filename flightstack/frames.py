@@ -81,24 +81,32 @@ def _as_vectors(v: np.ndarray) -> np.ndarray:
 def enu_to_ned(v: np.ndarray) -> np.ndarray:
     """World vector(s) (3,) or (N, 3) from ENU (east, north, up) to NED (north, east, down); any unit."""
     a = _as_vectors(v)
+    if a.ndim == 1:
+        return np.array((a[1], a[0], -a[2]))
     return np.stack([a[..., 1], a[..., 0], -a[..., 2]], axis=-1)
 
 
 def ned_to_enu(v: np.ndarray) -> np.ndarray:
     """World vector(s) (3,) or (N, 3) from NED (north, east, down) to ENU (east, north, up); any unit."""
     a = _as_vectors(v)
+    if a.ndim == 1:
+        return np.array((a[1], a[0], -a[2]))
     return np.stack([a[..., 1], a[..., 0], -a[..., 2]], axis=-1)
 
 
 def flu_to_frd(v: np.ndarray) -> np.ndarray:
     """Body vector(s) (3,) or (N, 3) (rates rad/s, torques N m, forces N) from FLU to FRD: (x, -y, -z)."""
     a = _as_vectors(v)
+    if a.ndim == 1:
+        return np.array((a[0], -a[1], -a[2]))
     return np.stack([a[..., 0], -a[..., 1], -a[..., 2]], axis=-1)
 
 
 def frd_to_flu(v: np.ndarray) -> np.ndarray:
     """Body vector(s) (3,) or (N, 3) (rates rad/s, torques N m, forces N) from FRD to FLU: (x, -y, -z)."""
     a = _as_vectors(v)
+    if a.ndim == 1:
+        return np.array((a[0], -a[1], -a[2]))
     return np.stack([a[..., 0], -a[..., 1], -a[..., 2]], axis=-1)
 
 
@@ -138,8 +146,28 @@ def _canonical(q: np.ndarray) -> np.ndarray:
     return np.where(out[..., :1] < 0.0, -out, out)
 
 
+def _convert_one(q: np.ndarray) -> np.ndarray:
+    """q_NED<-ENU * q * q_FLU<-FRD for one quaternion, in plain floats (the hot path of the telemetry)."""
+    w, x, y, z = (float(c) for c in q)
+    n = math.sqrt(w * w + x * x + y * y + z * z)
+    if not math.isfinite(n) or n < 1.0e-12:
+        raise ValueError("quaternion must be finite and non-zero")
+    h = math.sqrt(0.5) / n
+    # p = (0, h, h, 0) * q, then p * (0, 1, 0, 0) = (-p_x, p_w, p_z, -p_y)
+    pw = -h * (x + y)
+    px = h * (w + z)
+    py = h * (w - z)
+    pz = h * (y - x)
+    if -px < 0.0:
+        return np.array((px, -pw, -pz, py))
+    return np.array((-px, pw, pz, -py))
+
+
 def quat_enu_flu_to_ned_frd(q: np.ndarray) -> np.ndarray:
     """Attitude (w, x, y, z), (4,) or (N, 4): simulator FLU-body-to-ENU into MAVLink FRD-body-to-NED, w >= 0."""
+    arr = np.asarray(q, dtype=float)
+    if arr.shape == (4,):
+        return _convert_one(arr)
     return _canonical(_quat_mul(_quat_mul(_Q_NED_ENU, _as_quats(q)), _Q_FLU_FRD))
 
 
@@ -157,8 +185,33 @@ def wrap_pi(angle_rad: float | np.ndarray) -> float | np.ndarray:
     return float(wrapped) if wrapped.ndim == 0 else wrapped
 
 
+def _euler_one(q: np.ndarray) -> tuple[float, float, float]:
+    """euler_ned_from_quat for one quaternion, in plain floats."""
+    w, x, y, z = (float(c) for c in q)
+    n = math.sqrt(w * w + x * x + y * y + z * z)
+    if not math.isfinite(n) or n < 1.0e-12:
+        raise ValueError("quaternion must be finite and non-zero")
+    w, x, y, z = w / n, x / n, y / n, z / n
+    r20 = 2.0 * (x * z - w * y)
+    pitch = math.asin(max(-1.0, min(1.0, -r20)))
+    if abs(pitch - 0.5 * math.pi) < _GIMBAL_LOCK_RAD:
+        roll, yaw = 0.0, math.atan2(2.0 * (y * z - w * x), 2.0 * (x * z + w * y))
+    elif abs(pitch + 0.5 * math.pi) < _GIMBAL_LOCK_RAD:
+        roll, yaw = 0.0, math.atan2(-2.0 * (y * z - w * x), -2.0 * (x * z + w * y))
+    else:
+        roll = math.atan2(2.0 * (y * z + w * x), 1.0 - 2.0 * (x * x + y * y))
+        yaw = math.atan2(2.0 * (x * y + w * z), 1.0 - 2.0 * (y * y + z * z))
+    yaw = (yaw + math.pi) % (2.0 * math.pi) - math.pi
+    if yaw >= math.pi:
+        yaw -= 2.0 * math.pi
+    return roll, pitch, yaw
+
+
 def euler_ned_from_quat(q_ned_frd: np.ndarray) -> tuple[float, float, float] | tuple[np.ndarray, ...]:
     """Aerospace ZYX (roll, pitch, yaw) in rad of an FRD-to-NED quaternion, as in MAVLink ATTITUDE; yaw in [-pi, pi)."""
+    arr = np.asarray(q_ned_frd, dtype=float)
+    if arr.shape == (4,):
+        return _euler_one(arr)
     q = _canonical(_as_quats(q_ned_frd))
     w, x, y, z = q[..., 0], q[..., 1], q[..., 2], q[..., 3]
     r00 = 1.0 - 2.0 * (y * y + z * z)
@@ -245,6 +298,11 @@ class LocalProjection:
         return f"LocalProjection(lat_deg={self.lat0_deg!r}, lon_deg={self.lon0_deg!r}, alt_m={self.alt0_m!r})"
 
     @property
+    def home_int(self) -> tuple[int, int, int]:
+        """Home as MAVLink integers (lat_e7, lon_e7, alt_mm AMSL)."""
+        return self.to_global_int(0.0, 0.0, 0.0)
+
+    @property
     def home(self) -> tuple[float, float, float]:
         """Home (lat_deg, lon_deg, alt_m AMSL)."""
         return self.lat0_deg, self.lon0_deg, self.alt0_m
@@ -264,6 +322,8 @@ class LocalProjection:
 
     def to_global(self, north_m: float, east_m: float, down_m: float) -> tuple[float, float, float]:
         """Global (lat_deg, lon_deg, alt_m AMSL) of a local NED position in metres: PX4 MapProjection::reproject."""
+        if all(isinstance(v, (float, int)) for v in (north_m, east_m, down_m)):
+            return self._to_global_one(float(north_m), float(east_m), float(down_m))
         x = np.asarray(north_m, dtype=float) / CONSTANTS_RADIUS_OF_EARTH
         y = np.asarray(east_m, dtype=float) / CONSTANTS_RADIUS_OF_EARTH
         c = np.hypot(x, y)
@@ -278,6 +338,22 @@ class LocalProjection:
         lon_deg = np.where((lon_deg >= 180.0) | (lon_deg < -180.0), np.mod(lon_deg + 180.0, 360.0) - 180.0, lon_deg)
         alt = self.alt0_m - np.asarray(down_m, dtype=float)
         return _scalars(np.degrees(lat), lon_deg, alt)
+
+    def _to_global_one(self, north_m: float, east_m: float, down_m: float) -> tuple[float, float, float]:
+        """to_global for Python floats (the telemetry's hot path)."""
+        x = north_m / CONSTANTS_RADIUS_OF_EARTH
+        y = east_m / CONSTANTS_RADIUS_OF_EARTH
+        c = math.hypot(x, y)
+        if c > 0.0:
+            sin_c, cos_c = math.sin(c), math.cos(c)
+            lat = math.asin(max(-1.0, min(1.0, cos_c * self._sin_lat0 + x * sin_c * self._cos_lat0 / c)))
+            lon = self._lon0 + math.atan2(y * sin_c, c * self._cos_lat0 * cos_c - x * self._sin_lat0 * sin_c)
+        else:
+            lat, lon = self._lat0, self._lon0
+        lon_deg = math.degrees(lon)
+        if lon_deg >= 180.0 or lon_deg < -180.0:
+            lon_deg = (lon_deg + 180.0) % 360.0 - 180.0
+        return math.degrees(lat), lon_deg, self.alt0_m - down_m
 
     def to_global_int(self, north_m: float, east_m: float, down_m: float) -> tuple[int, int, int]:
         """Global (lat_e7, lon_e7, alt_mm AMSL) integers of a local NED position in metres, rounded to nearest."""

@@ -49,25 +49,25 @@ class Snapshot:
 
     time_us: int
     time_boot_ms: int
-    position_ned_m: np.ndarray
-    velocity_ned_m_s: np.ndarray
-    quat_ned_frd: np.ndarray
+    position_ned_m: list[float]
+    velocity_ned_m_s: list[float]
+    quat_ned_frd: list[float]
     roll_rad: float
     pitch_rad: float
     yaw_rad: float
-    rates_frd_rad_s: np.ndarray
+    rates_frd_rad_s: list[float]
     lat_e7: int
     lon_e7: int
     alt_amsl_mm: int
     home: tuple[int, int, int]
-    ref_position_ned_m: np.ndarray
-    ref_velocity_ned_m_s: np.ndarray
-    ref_accel_ned_m_s2: np.ndarray
+    ref_position_ned_m: list[float]
+    ref_velocity_ned_m_s: list[float]
+    ref_accel_ned_m_s2: list[float]
     ref_yaw_ned_rad: float
     ref_yaw_rate_ned_rad_s: float
-    target_quat_ned_frd: np.ndarray
+    target_quat_ned_frd: list[float]
     thrust_n: float
-    torque_frd_n_m: np.ndarray
+    torque_frd_n_m: list[float]
     thrust_max_n: float
     specific_force_frd_m_s2: np.ndarray
 
@@ -81,7 +81,8 @@ def take_snapshot(vehicle: Vehicle, projection: frames.LocalProjection) -> Snaps
     q = frames.quat_enu_flu_to_ned_frd(quad.x[X_QUAT:X_QUAT + 4])
     roll, pitch, yaw = frames.euler_ned_from_quat(q)
     rates = frames.flu_to_frd(vehicle.obs[O_OMEGA:O_OMEGA + 3])
-    lat, lon, alt = projection.to_global_int(float(pos[0]), float(pos[1]), float(pos[2]))
+    north, east, down = pos.tolist()
+    lat, lon, alt = projection.to_global_int(north, east, down)
     ref = vehicle.ref
     phi_c, theta_c = tilt_from_acceleration(float(ref[R_ACC]), float(ref[R_ACC + 1]), float(ref[R_ACC + 2]),
                                             float(ref[R_YAW]), GRAVITY_M_S2, True)
@@ -91,18 +92,19 @@ def take_snapshot(vehicle: Vehicle, projection: frames.LocalProjection) -> Snaps
     f_body = np.array([0.0, 0.0, cmd[0] / vehicle.plant.mass_kg])
     if vehicle.on_ground and cmd[0] < vehicle.plant.hover_thrust_n:
         f_body = np.array([0.0, 0.0, GRAVITY_M_S2])  # the ground carries the weight
-    home = projection.to_global_int(0.0, 0.0, 0.0)
+    home = projection.home_int
     return Snapshot(
-        time_us=time_us, time_boot_ms=time_us // 1000, position_ned_m=pos, velocity_ned_m_s=vel, quat_ned_frd=q,
-        roll_rad=float(roll), pitch_rad=float(pitch), yaw_rad=float(yaw), rates_frd_rad_s=rates,
-        lat_e7=lat, lon_e7=lon, alt_amsl_mm=alt, home=home,
-        ref_position_ned_m=frames.enu_to_ned(ref[R_POS:R_POS + 3]),
-        ref_velocity_ned_m_s=frames.enu_to_ned(ref[R_VEL:R_VEL + 3]),
-        ref_accel_ned_m_s2=frames.enu_to_ned(ref[R_ACC:R_ACC + 3]),
+        time_us=time_us, time_boot_ms=time_us // 1000, position_ned_m=pos.tolist(), velocity_ned_m_s=vel.tolist(),
+        quat_ned_frd=q.tolist(), roll_rad=float(roll), pitch_rad=float(pitch), yaw_rad=float(yaw),
+        rates_frd_rad_s=rates.tolist(), lat_e7=lat, lon_e7=lon, alt_amsl_mm=alt, home=home,
+        ref_position_ned_m=frames.enu_to_ned(ref[R_POS:R_POS + 3]).tolist(),
+        ref_velocity_ned_m_s=frames.enu_to_ned(ref[R_VEL:R_VEL + 3]).tolist(),
+        ref_accel_ned_m_s2=frames.enu_to_ned(ref[R_ACC:R_ACC + 3]).tolist(),
         ref_yaw_ned_rad=float(frames.yaw_enu_to_ned(float(ref[R_YAW]))),
         ref_yaw_rate_ned_rad_s=-float(ref[R_YAW_RATE]),
-        target_quat_ned_frd=target_q, thrust_n=float(cmd[0]), torque_frd_n_m=frames.flu_to_frd(cmd[1:4]),
-        thrust_max_n=vehicle.plant.thrust_max_n, specific_force_frd_m_s2=frames.flu_to_frd(f_body),
+        target_quat_ned_frd=target_q.tolist(), thrust_n=float(cmd[0]),
+        torque_frd_n_m=frames.flu_to_frd(cmd[1:4]).tolist(), thrust_max_n=vehicle.plant.thrust_max_n,
+        specific_force_frd_m_s2=frames.flu_to_frd(f_body),
     )
 
 
@@ -280,7 +282,7 @@ class HighresImuStream(Stream):
         a = snap.specific_force_frd_m_s2
         acc = -a  # an accelerometer at rest reads -g along FRD z
         w = snap.rates_frd_rad_s
-        rot = quat_to_matrix(snap.quat_ned_frd)
+        rot = quat_to_matrix(np.asarray(snap.quat_ned_frd))
         mag = rot.T @ MAG_NED_GAUSS
         alt = snap.alt_amsl_mm / 1000.0
         pressure = SEA_LEVEL_HPA * (1.0 - 2.25577e-5 * alt) ** 5.25588

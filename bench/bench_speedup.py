@@ -1,0 +1,137 @@
+"""Highest speedup at which `flightstack run` keeps its sim-time rates with both links streaming.
+
+    .venv/bin/python bench/bench_speedup.py [--speedups 10,25,50,75,100,150] [--sim-seconds 20]
+
+For each speedup a fresh vehicle runs with a GCS link (normal profile) and an API link (onboard profile),
+each sending to a reader in a second process that receives every datagram and decodes every frame header
+(message id and time_boot_ms of ATTITUDE). The vehicle is armed and hovering (takeoff) so the whole loop
+works. A speedup "keeps up" when the vehicle's clock advanced at >= 97% of the asked rate over the window and
+the ATTITUDE stream arrived at its table rate (normal 50 Hz, onboard 100 Hz) within 3% in sim time.
+"""
+
+from __future__ import annotations
+
+import argparse
+import multiprocessing as mp
+import os
+import socket
+import struct
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+os.environ.setdefault("MAVLINK20", "1")
+
+ATTITUDE_ID = 30
+
+
+def free_port() -> int:
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def reader(port: int, wall_s: float, queue) -> None:
+    """Receive for wall_s seconds; count frames and ATTITUDE time stamps (ms) from the frame headers."""
+    sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 1 << 22)
+    sock.bind(("127.0.0.1", port))
+    sock.settimeout(0.2)
+    frames = 0
+    stamps = []
+    end = time.monotonic() + wall_s
+    while time.monotonic() < end:
+        try:
+            data, _ = sock.recvfrom(65535)
+        except TimeoutError:
+            continue
+        i = 0
+        while i + 12 <= len(data) and data[i] == 0xFD:
+            length = data[i + 1]
+            incompat = data[i + 2]
+            msgid = data[i + 7] | (data[i + 8] << 8) | (data[i + 9] << 16)
+            if msgid == ATTITUDE_ID and length >= 4:
+                stamps.append((time.monotonic(), struct.unpack_from("<I", data, i + 10)[0]))
+            frames += 1
+            i += 12 + length + (13 if incompat & 1 else 0)
+    sock.close()
+    queue.put((frames, stamps))
+
+
+def command(port_out: int, vehicle_port: int) -> None:
+    """Arm and take off through the GCS link (pymavlink), waiting for the ACKs."""
+    from pymavlink import mavutil
+
+    m = mavutil.mavlink_connection(f"udpout:127.0.0.1:{vehicle_port}", source_system=255, source_component=190)
+    m.mav.heartbeat_send(6, 8, 0, 0, 0)
+    m.recv_match(type="HEARTBEAT", blocking=True, timeout=10)
+    for cmd, params in ((400, [1, 0, 0, 0, 0, 0, 0]), (22, [float("nan")] * 7)):
+        m.mav.command_long_send(1, 1, cmd, 0, *params)
+        m.recv_match(type="COMMAND_ACK", blocking=True, timeout=5)
+    m.close()
+
+
+def measure(speedup: float, sim_seconds: float) -> dict:
+    """Run one speedup; the figures."""
+    gcs, api, ctl = free_port(), free_port(), free_port()
+    wall_s = max(sim_seconds / speedup, 3.0)
+    queue = mp.Queue()
+    readers = [mp.Process(target=reader, args=(p, wall_s + 1.0, queue)) for p in (gcs, api)]
+    for r in readers:
+        r.start()
+    proc = subprocess.Popen([sys.executable, "-m", "flightstack", "run", "--speedup", str(speedup),
+                             "--mavlink", f"udpout:127.0.0.1:{gcs}", "--mavlink", f"udpout:127.0.0.1:{api},onboard",
+                             "--mavlink", f"udpin:127.0.0.1:{ctl}"], cwd=ROOT, stdout=subprocess.PIPE,
+                            stderr=subprocess.DEVNULL, text=True)
+    try:
+        proc.stdout.readline()
+        command(0, ctl)
+        results = [queue.get(timeout=wall_s + 60) for _ in readers]
+    finally:
+        proc.terminate()
+        proc.wait(timeout=10)
+        proc.stdout.close()
+        for r in readers:
+            r.join(timeout=10)
+    out = {"speedup": speedup, "frames": 0, "rate_ok": True}
+    achieved = []
+    for (frames, stamps), expected_hz in zip(sorted(results, key=lambda r: len(r[1])), (50.0, 100.0), strict=True):
+        out["frames"] += frames
+        window = stamps[len(stamps) // 5:]  # skip the start-up and the commands
+        if len(window) < 10:
+            return {**out, "keeps_up": False}
+        sim_span = (window[-1][1] - window[0][1]) / 1000.0
+        wall_span = window[-1][0] - window[0][0]
+        rate = (len(window) - 1) / sim_span if sim_span > 0 else 0.0
+        out[f"attitude_{int(expected_hz)}hz"] = rate
+        out["rate_ok"] = out["rate_ok"] and abs(rate - expected_hz) <= 0.03 * expected_hz
+        achieved.append(sim_span / wall_span if wall_span > 0 else 0.0)
+        out["frames_per_wall_s"] = out.get("frames_per_wall_s", 0.0) + frames / max(wall_span, 1e-9)
+    out["achieved_speedup"] = min(achieved)
+    out["keeps_up"] = bool(out["rate_ok"]) and out["achieved_speedup"] >= 0.97 * speedup
+    return out
+
+
+def main() -> int:
+    """Print one line per speedup and the highest that keeps up."""
+    parser = argparse.ArgumentParser()
+    parser.add_argument("--speedups", default="10,25,50,75,100,150")
+    parser.add_argument("--sim-seconds", type=float, default=20.0)
+    args = parser.parse_args()
+    best = None
+    for text in args.speedups.split(","):
+        r = measure(float(text), args.sim_seconds)
+        print(f"speedup {r['speedup']:6g}: achieved {r.get('achieved_speedup', 0):7.1f}x, ATTITUDE "
+              f"{r.get('attitude_50hz', 0):6.2f} Hz (normal), {r.get('attitude_100hz', 0):6.2f} Hz (onboard), "
+              f"{r.get('frames_per_wall_s', 0):8.0f} frames/s, keeps up: {r['keeps_up']}", flush=True)
+        if r["keeps_up"]:
+            best = r["speedup"]
+    print(f"highest speedup that keeps up: {best}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
