@@ -2,11 +2,12 @@
 
     .venv/bin/python bench/bench_speedup.py [--speedups 10,25,50,75,100,150] [--sim-seconds 20]
 
-For each speedup a fresh vehicle runs with a GCS link (normal profile) and an API link (onboard profile),
-each sending to a reader in a second process that receives every datagram and decodes every frame header
-(message id and time_boot_ms of ATTITUDE). The vehicle is armed and hovering (takeoff) so the whole loop
-works. A speedup "keeps up" when the vehicle's clock advanced at >= 97% of the asked rate over the window and
-the ATTITUDE stream arrived at its table rate (normal 50 Hz, onboard 100 Hz) within 3% in sim time.
+For each speedup a fresh vehicle runs with a GCS link (normal profile) and an API link (onboard profile), both
+sending to one reader in a second process that receives every datagram and walks every frame header (message
+id, and time_boot_ms of ATTITUDE): two processes for the two cores. The vehicle is armed and taking off so
+the whole loop works. A speedup "keeps up" when the vehicle's clock advanced at >= 97% of the asked rate over
+the window and the ATTITUDE stream arrived at its table rate (normal 50 Hz, onboard 100 Hz) within 3% in sim
+time.
 """
 
 from __future__ import annotations
@@ -34,31 +35,41 @@ def free_port() -> int:
         return s.getsockname()[1]
 
 
-def reader(port: int, wall_s: float, queue) -> None:
-    """Receive for wall_s seconds; count frames and ATTITUDE time stamps (ms) from the frame headers."""
-    sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-    sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 1 << 22)
-    sock.bind(("127.0.0.1", port))
-    sock.settimeout(0.2)
-    frames = 0
-    stamps = []
+def reader(ports: tuple[int, int], wall_s: float, queue) -> None:
+    """One process reading both links for wall_s seconds: frames per link and (wall, time_boot_ms) of ATTITUDE."""
+    import select
+
+    socks = []
+    for port in ports:
+        sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 1 << 22)
+        sock.bind(("127.0.0.1", port))
+        sock.setblocking(False)
+        socks.append(sock)
+    frames = [0, 0]
+    stamps: list[list] = [[], []]
     end = time.monotonic() + wall_s
     while time.monotonic() < end:
-        try:
-            data, _ = sock.recvfrom(65535)
-        except TimeoutError:
-            continue
-        i = 0
-        while i + 12 <= len(data) and data[i] == 0xFD:
-            length = data[i + 1]
-            incompat = data[i + 2]
-            msgid = data[i + 7] | (data[i + 8] << 8) | (data[i + 9] << 16)
-            if msgid == ATTITUDE_ID and length >= 4:
-                stamps.append((time.monotonic(), struct.unpack_from("<I", data, i + 10)[0]))
-            frames += 1
-            i += 12 + length + (13 if incompat & 1 else 0)
-    sock.close()
-    queue.put((frames, stamps))
+        ready, _, _ = select.select(socks, [], [], 0.2)
+        for sock in ready:
+            k = socks.index(sock)
+            while True:
+                try:
+                    data = sock.recv(65535)
+                except BlockingIOError:
+                    break
+                now = time.monotonic()
+                i = 0
+                while i + 12 <= len(data) and data[i] == 0xFD:
+                    length = data[i + 1]
+                    msgid = data[i + 7] | (data[i + 8] << 8) | (data[i + 9] << 16)
+                    if msgid == ATTITUDE_ID and length >= 4:
+                        stamps[k].append((now, struct.unpack_from("<I", data, i + 10)[0]))
+                    frames[k] += 1
+                    i += 12 + length + (13 if data[i + 2] & 1 else 0)
+    for sock in socks:
+        sock.close()
+    queue.put(list(zip(frames, stamps, strict=True)))
 
 
 def command(port_out: int, vehicle_port: int) -> None:
@@ -79,7 +90,7 @@ def measure(speedup: float, sim_seconds: float) -> dict:
     gcs, api, ctl = free_port(), free_port(), free_port()
     wall_s = max(sim_seconds / speedup, 3.0)
     queue = mp.Queue()
-    readers = [mp.Process(target=reader, args=(p, wall_s + 1.0, queue)) for p in (gcs, api)]
+    readers = [mp.Process(target=reader, args=((gcs, api), wall_s + 1.0, queue))]
     for r in readers:
         r.start()
     proc = subprocess.Popen([sys.executable, "-m", "flightstack", "run", "--speedup", str(speedup),
@@ -89,7 +100,7 @@ def measure(speedup: float, sim_seconds: float) -> dict:
     try:
         proc.stdout.readline()
         command(0, ctl)
-        results = [queue.get(timeout=wall_s + 60) for _ in readers]
+        results = queue.get(timeout=wall_s + 60)
     finally:
         proc.terminate()
         proc.wait(timeout=10)
@@ -98,7 +109,7 @@ def measure(speedup: float, sim_seconds: float) -> dict:
             r.join(timeout=10)
     out = {"speedup": speedup, "frames": 0, "rate_ok": True}
     achieved = []
-    for (frames, stamps), expected_hz in zip(sorted(results, key=lambda r: len(r[1])), (50.0, 100.0), strict=True):
+    for (frames, stamps), expected_hz in zip(results, (50.0, 100.0), strict=True):
         out["frames"] += frames
         window = stamps[len(stamps) // 5:]  # skip the start-up and the commands
         if len(window) < 10:

@@ -15,15 +15,15 @@ from dataclasses import dataclass, field
 
 from flightstack import frames
 from flightstack.mavlink import dialect as dialect_module
-from flightstack.mavlink.link import LinkUrl, UdpLink
+from flightstack.mavlink.link import PEER_TIMEOUT_S, LinkUrl, UdpLink
 from flightstack.mavlink.server import MavlinkServer
 from flightstack.mavlink.streams import SystemTimeStream
 from flightstack.params import ParamStore
 from flightstack.vehicle import CONTROLLER_ORDER, Vehicle
 from sitl import WindField
 
-#: MAVLink I/O every this many physics ticks (5 ms at 1 kHz: 200 Hz, twice the fastest default stream).
-IO_TICKS = 5
+#: MAVLink I/O every this many physics ticks (10 ms at 1 kHz: 100 Hz, the fastest default stream).
+IO_TICKS = 10
 #: When the loop falls behind the wall clock by more than this (wall s), it stops trying to catch up.
 MAX_LAG_S = 0.25
 #: PX4 SITL's default home (Zurich, as in PX4's sitl_gazebo worlds).
@@ -79,6 +79,8 @@ class App:
             self.close()
             raise
         self.server = MavlinkServer(self.vehicle, self.params, self.links, self.projection, config.system_id, 1)
+        for link in self.links:
+            link.peer_timeout_s = PEER_TIMEOUT_S * max(1.0, config.speedup)  # 10 s of the peer's (wall) time
         SystemTimeStream.boot_unix_us = int(time.time() * 1e6)
         self._stop = False
 

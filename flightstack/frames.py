@@ -179,6 +179,9 @@ def quat_ned_frd_to_enu_flu(q: np.ndarray) -> np.ndarray:
 
 def wrap_pi(angle_rad: float | np.ndarray) -> float | np.ndarray:
     """Angle(s) in rad wrapped to [-pi, pi)."""
+    if isinstance(angle_rad, float):
+        wrapped = (angle_rad + math.pi) % (2.0 * math.pi) - math.pi
+        return wrapped - 2.0 * math.pi if wrapped >= math.pi else wrapped
     wrapped = np.mod(np.asarray(angle_rad, dtype=float) + math.pi, 2.0 * math.pi) - math.pi
     # np.mod can round up to exactly 2 pi for tiny negative inputs; keep the half-open interval.
     wrapped = np.where(wrapped >= math.pi, wrapped - 2.0 * math.pi, wrapped)

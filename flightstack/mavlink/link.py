@@ -85,6 +85,8 @@ class UdpLink:
         self._parser.robust_parsing = True
         self.stats = LinkStats()
         self.peers: dict[tuple[str, int], float] = {}
+        #: Silence (sim s) after which a peer is forgotten; the app scales PEER_TIMEOUT_S by the speedup.
+        self.peer_timeout_s = PEER_TIMEOUT_S
         self.remote: tuple[str, int] | None = None
         self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         try:
@@ -168,8 +170,8 @@ class UdpLink:
         return out
 
     def expire_peers(self, now_s: float) -> None:
-        """Forget peers silent for longer than PEER_TIMEOUT_S (sim s)."""
-        stale = [a for a, t in self.peers.items() if now_s - t > PEER_TIMEOUT_S or t > now_s]
+        """Forget peers silent for longer than peer_timeout_s (sim s)."""
+        stale = [a for a, t in self.peers.items() if now_s - t > self.peer_timeout_s or t > now_s]
         for a in stale:
             del self.peers[a]
 

@@ -8,6 +8,7 @@ answered with the protocol's own refusal and changes nothing.
 from __future__ import annotations
 
 import math
+import select
 from collections import deque
 from dataclasses import dataclass
 
@@ -44,6 +45,7 @@ class LinkState:
     def __init__(self, link: UdpLink) -> None:
         self.link = link
         self.streams = streams_for(link.profile)
+        self.next_due_us = 0  # earliest next_us of any stream: no stream is looked at before then
         self.param_queue: deque[tuple[int, tuple[str, int]]] = deque()
 
 
@@ -55,6 +57,7 @@ class MavlinkServer:
         self.vehicle = vehicle
         self.params = params
         self.links = [LinkState(link) for link in links]
+        self._socks = [link.sock for link in links]
         self.projection = projection
         self.system_id = system_id
         self.component_id = component_id
@@ -85,18 +88,27 @@ class MavlinkServer:
         """Drain the links, handle what arrived, send due telemetry and queued STATUSTEXTs."""
         now_s = self.vehicle.now_s
         self._snap = None
+        readable, _, _ = select.select(self._socks, [], [], 0)
         for ls in self.links:
-            for msg, addr in ls.link.poll(now_s):
-                self.dispatch(ls, msg, addr)
+            if ls.link.sock in readable:
+                for msg, addr in ls.link.poll(now_s):
+                    self.dispatch(ls, msg, addr)
+            elif ls.link.peers:
+                ls.link.expire_peers(now_s)
         texts = list(self.vehicle.statustexts)
         self.vehicle.statustexts.clear()
         now_us = self.vehicle.quad.clock.time_us
         for ls in self.links:
             for text in texts:
                 ls.link.send(ls.link.mav.statustext_encode(text.severity, text.text.encode()[:50]))
-            for stream in ls.streams.values():
-                if stream.due(now_us):
-                    self._send_stream(ls, stream)
+            if now_us >= ls.next_due_us:
+                next_due = None
+                for stream in ls.streams.values():
+                    if stream.due(now_us):
+                        self._send_stream(ls, stream)
+                    if stream.interval_us > 0 and (next_due is None or stream.next_us < next_due):
+                        next_due = stream.next_us
+                ls.next_due_us = next_due if next_due is not None else now_us + 1_000_000
             for _ in range(min(PARAMS_PER_TICK, len(ls.param_queue))):
                 index, addr = ls.param_queue.popleft()
                 self._send_param(ls, index, addr)
@@ -355,6 +367,7 @@ class MavlinkServer:
         elif interval < 0 or interval < 1000:
             return d.MAV_RESULT_DENIED  # faster than 1 kHz or a meaningless negative
         ls.streams[name].set_interval(interval, self.vehicle.quad.clock.time_us)
+        ls.next_due_us = 0
         return d.MAV_RESULT_ACCEPTED
 
     def _send_autopilot_version(self, ls, addr) -> None:

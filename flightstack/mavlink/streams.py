@@ -7,7 +7,7 @@ message from a `Snapshot` of the vehicle that is already in MAVLink's frames (NE
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from functools import cached_property
 
 import numpy as np
 
@@ -43,69 +43,121 @@ MAG_NED_GAUSS = np.array([0.21, 0.01, 0.42])
 SEA_LEVEL_HPA = 1013.25
 
 
-@dataclass
 class Snapshot:
-    """The vehicle at one instant in MAVLink's frames (computed once per I/O tick)."""
+    """The vehicle at one instant in MAVLink's frames; each quantity is computed on first use (per I/O tick)."""
 
-    time_us: int
-    time_boot_ms: int
-    position_ned_m: list[float]
-    velocity_ned_m_s: list[float]
-    quat_ned_frd: list[float]
-    roll_rad: float
-    pitch_rad: float
-    yaw_rad: float
-    rates_frd_rad_s: list[float]
-    lat_e7: int
-    lon_e7: int
-    alt_amsl_mm: int
-    home: tuple[int, int, int]
-    ref_position_ned_m: list[float]
-    ref_velocity_ned_m_s: list[float]
-    ref_accel_ned_m_s2: list[float]
-    ref_yaw_ned_rad: float
-    ref_yaw_rate_ned_rad_s: float
-    target_quat_ned_frd: list[float]
-    thrust_n: float
-    torque_frd_n_m: list[float]
-    thrust_max_n: float
-    specific_force_frd_m_s2: np.ndarray
+    def __init__(self, vehicle: Vehicle, projection: frames.LocalProjection) -> None:
+        self.vehicle = vehicle
+        self.projection = projection
+        self.time_us = vehicle.quad.clock.time_us
+        self.time_boot_ms = self.time_us // 1000
+        self.home = projection.home_int
+        self.thrust_n = float(vehicle.command[0])
+        self.thrust_max_n = vehicle.plant.thrust_max_n
+
+    @cached_property
+    def position_ned_m(self) -> list[float]:
+        """Local position, NED, m."""
+        return frames.enu_to_ned(self.vehicle.position_m).tolist()
+
+    @cached_property
+    def velocity_ned_m_s(self) -> list[float]:
+        """Velocity, NED, m/s."""
+        return frames.enu_to_ned(self.vehicle.velocity_m_s).tolist()
+
+    @cached_property
+    def quat_ned_frd(self) -> list[float]:
+        """Attitude quaternion (w, x, y, z), FRD body to NED."""
+        return frames.quat_enu_flu_to_ned_frd(self.vehicle.quad.x[X_QUAT:X_QUAT + 4]).tolist()
+
+    @cached_property
+    def euler_ned_rad(self) -> tuple[float, float, float]:
+        """Roll, pitch, yaw (ZYX, NED), rad."""
+        return frames.euler_ned_from_quat(np.asarray(self.quat_ned_frd))
+
+    @property
+    def roll_rad(self) -> float:
+        return self.euler_ned_rad[0]
+
+    @property
+    def pitch_rad(self) -> float:
+        return self.euler_ned_rad[1]
+
+    @property
+    def yaw_rad(self) -> float:
+        return self.euler_ned_rad[2]
+
+    @cached_property
+    def rates_frd_rad_s(self) -> list[float]:
+        """Body rates, FRD, rad/s."""
+        return frames.flu_to_frd(self.vehicle.obs[O_OMEGA:O_OMEGA + 3]).tolist()
+
+    @cached_property
+    def global_int(self) -> tuple[int, int, int]:
+        """(lat_e7, lon_e7, alt_mm AMSL) through the home projection."""
+        north, east, down = self.position_ned_m
+        return self.projection.to_global_int(north, east, down)
+
+    @property
+    def lat_e7(self) -> int:
+        return self.global_int[0]
+
+    @property
+    def lon_e7(self) -> int:
+        return self.global_int[1]
+
+    @property
+    def alt_amsl_mm(self) -> int:
+        return self.global_int[2]
+
+    @cached_property
+    def ref_position_ned_m(self) -> list[float]:
+        """The reference position the inner loop tracks, NED, m."""
+        return frames.enu_to_ned(self.vehicle.ref[R_POS:R_POS + 3]).tolist()
+
+    @cached_property
+    def ref_velocity_ned_m_s(self) -> list[float]:
+        return frames.enu_to_ned(self.vehicle.ref[R_VEL:R_VEL + 3]).tolist()
+
+    @cached_property
+    def ref_accel_ned_m_s2(self) -> list[float]:
+        return frames.enu_to_ned(self.vehicle.ref[R_ACC:R_ACC + 3]).tolist()
+
+    @cached_property
+    def ref_yaw_ned_rad(self) -> float:
+        return float(frames.yaw_enu_to_ned(float(self.vehicle.ref[R_YAW])))
+
+    @property
+    def ref_yaw_rate_ned_rad_s(self) -> float:
+        return -float(self.vehicle.ref[R_YAW_RATE])
+
+    @cached_property
+    def target_quat_ned_frd(self) -> list[float]:
+        """Attitude that points the thrust along the reference acceleration, (w, x, y, z) FRD to NED."""
+        ref = self.vehicle.ref
+        yaw = float(ref[R_YAW])
+        phi_c, theta_c = tilt_from_acceleration(float(ref[R_ACC]), float(ref[R_ACC + 1]), float(ref[R_ACC + 2]), yaw,
+                                                GRAVITY_M_S2, True)
+        return frames.quat_enu_flu_to_ned_frd(np.array(euler_zxy_to_quat(phi_c, theta_c, yaw))).tolist()
+
+    @cached_property
+    def torque_frd_n_m(self) -> list[float]:
+        """The inner loop's body torques, FRD, N m."""
+        return frames.flu_to_frd(self.vehicle.command[1:4]).tolist()
+
+    @cached_property
+    def specific_force_frd_m_s2(self) -> np.ndarray:
+        """What an accelerometer measures (thrust / m along the body axis; the ground's push at rest), FRD."""
+        v = self.vehicle
+        f_body = np.array([0.0, 0.0, v.command[0] / v.plant.mass_kg])
+        if v.on_ground and v.command[0] < v.plant.hover_thrust_n:
+            f_body = np.array([0.0, 0.0, GRAVITY_M_S2])
+        return frames.flu_to_frd(f_body)
 
 
 def take_snapshot(vehicle: Vehicle, projection: frames.LocalProjection) -> Snapshot:
-    """Convert the vehicle's state to MAVLink frames."""
-    quad = vehicle.quad
-    time_us = quad.clock.time_us
-    pos = frames.enu_to_ned(vehicle.position_m)
-    vel = frames.enu_to_ned(vehicle.velocity_m_s)
-    q = frames.quat_enu_flu_to_ned_frd(quad.x[X_QUAT:X_QUAT + 4])
-    roll, pitch, yaw = frames.euler_ned_from_quat(q)
-    rates = frames.flu_to_frd(vehicle.obs[O_OMEGA:O_OMEGA + 3])
-    north, east, down = pos.tolist()
-    lat, lon, alt = projection.to_global_int(north, east, down)
-    ref = vehicle.ref
-    phi_c, theta_c = tilt_from_acceleration(float(ref[R_ACC]), float(ref[R_ACC + 1]), float(ref[R_ACC + 2]),
-                                            float(ref[R_YAW]), GRAVITY_M_S2, True)
-    target_q = frames.quat_enu_flu_to_ned_frd(np.array(euler_zxy_to_quat(phi_c, theta_c, float(ref[R_YAW]))))
-    # specific force (what an accelerometer reads) = (thrust - drag) / m in the body; approximated by thrust / m
-    cmd = vehicle.command
-    f_body = np.array([0.0, 0.0, cmd[0] / vehicle.plant.mass_kg])
-    if vehicle.on_ground and cmd[0] < vehicle.plant.hover_thrust_n:
-        f_body = np.array([0.0, 0.0, GRAVITY_M_S2])  # the ground carries the weight
-    home = projection.home_int
-    return Snapshot(
-        time_us=time_us, time_boot_ms=time_us // 1000, position_ned_m=pos.tolist(), velocity_ned_m_s=vel.tolist(),
-        quat_ned_frd=q.tolist(), roll_rad=float(roll), pitch_rad=float(pitch), yaw_rad=float(yaw),
-        rates_frd_rad_s=rates.tolist(), lat_e7=lat, lon_e7=lon, alt_amsl_mm=alt, home=home,
-        ref_position_ned_m=frames.enu_to_ned(ref[R_POS:R_POS + 3]).tolist(),
-        ref_velocity_ned_m_s=frames.enu_to_ned(ref[R_VEL:R_VEL + 3]).tolist(),
-        ref_accel_ned_m_s2=frames.enu_to_ned(ref[R_ACC:R_ACC + 3]).tolist(),
-        ref_yaw_ned_rad=float(frames.yaw_enu_to_ned(float(ref[R_YAW]))),
-        ref_yaw_rate_ned_rad_s=-float(ref[R_YAW_RATE]),
-        target_quat_ned_frd=target_q.tolist(), thrust_n=float(cmd[0]),
-        torque_frd_n_m=frames.flu_to_frd(cmd[1:4]).tolist(), thrust_max_n=vehicle.plant.thrust_max_n,
-        specific_force_frd_m_s2=frames.flu_to_frd(f_body),
-    )
+    """The vehicle in MAVLink frames at this instant (lazy)."""
+    return Snapshot(vehicle, projection)
 
 
 class Stream:
@@ -172,8 +224,8 @@ class AttitudeStream(Stream):
 
     def build(self, mav, vehicle, snap):
         r = snap.rates_frd_rad_s
-        return mav.attitude_encode(snap.time_boot_ms, snap.roll_rad, snap.pitch_rad, snap.yaw_rad,
-                                   float(r[0]), float(r[1]), float(r[2]))
+        roll, pitch, yaw = snap.euler_ned_rad
+        return mav.attitude_encode(snap.time_boot_ms, roll, pitch, yaw, r[0], r[1], r[2])
 
 
 class AttitudeQuaternionStream(Stream):
