@@ -106,6 +106,7 @@ class UdpLink:
             raise LinkUrlError(f"cannot open {self.name}: {exc.strerror or exc}") from None
         self.sock.setblocking(False)
         self._pending: dict[tuple[str, int], bytearray] = {}
+        self._dests: list[tuple[str, int]] | None = None  # destinations(), recomputed when the peers change
 
     @property
     def local_port(self) -> int:
@@ -114,10 +115,12 @@ class UdpLink:
 
     def destinations(self) -> list[tuple[str, int]]:
         """Where telemetry goes: the fixed remote (udpout) and the live peers."""
-        out = list(self.peers)
-        if self.remote is not None and self.remote not in self.peers:
-            out.append(self.remote)
-        return out
+        if self._dests is None:
+            out = list(self.peers)
+            if self.remote is not None and self.remote not in self.peers:
+                out.append(self.remote)
+            self._dests = out
+        return self._dests
 
     def _reset_parser(self) -> None:
         p = self._parser
@@ -161,6 +164,8 @@ class UdpLink:
             if not msgs:
                 continue
             if addr in self.peers or len(self.peers) < MAX_PEERS:
+                if addr not in self.peers:
+                    self._dests = None
                 self.peers[addr] = now_s
             else:
                 self.stats.dropped_peer_limit += 1
@@ -174,6 +179,8 @@ class UdpLink:
         stale = [a for a, t in self.peers.items() if now_s - t > self.peer_timeout_s or t > now_s]
         for a in stale:
             del self.peers[a]
+        if stale:
+            self._dests = None
 
     def pack(self, msg) -> bytes:
         """Frame a message with this link's ids and sequence number."""

@@ -7,6 +7,7 @@ answered with the protocol's own refusal and changes nothing.
 
 from __future__ import annotations
 
+import heapq
 import math
 import select
 from collections import deque
@@ -45,7 +46,12 @@ class LinkState:
     def __init__(self, link: UdpLink) -> None:
         self.link = link
         self.streams = streams_for(link.profile)
-        self.next_due_us = 0  # earliest next_us of any stream: no stream is looked at before then
+        self.reschedule()
+
+    def reschedule(self) -> None:
+        """Rebuild the send schedule: a heap of (next send time us, order, stream) of the streams that are on."""
+        self.schedule = [(st.next_us, i, st) for i, st in enumerate(self.streams.values()) if st.interval_us > 0]
+        heapq.heapify(self.schedule)
         self.param_queue: deque[tuple[int, tuple[str, int]]] = deque()
 
 
@@ -101,14 +107,13 @@ class MavlinkServer:
         for ls in self.links:
             for text in texts:
                 ls.link.send(ls.link.mav.statustext_encode(text.severity, text.text.encode()[:50]))
-            if now_us >= ls.next_due_us:
-                next_due = None
-                for stream in ls.streams.values():
-                    if stream.due(now_us):
-                        self._send_stream(ls, stream)
-                    if stream.interval_us > 0 and (next_due is None or stream.next_us < next_due):
-                        next_due = stream.next_us
-                ls.next_due_us = next_due if next_due is not None else now_us + 1_000_000
+            heap = ls.schedule
+            while heap and heap[0][0] <= now_us:
+                _, order, stream = heapq.heappop(heap)
+                if stream.due(now_us):
+                    self._send_stream(ls, stream)
+                if stream.interval_us > 0:
+                    heapq.heappush(heap, (stream.next_us, order, stream))
             for _ in range(min(PARAMS_PER_TICK, len(ls.param_queue))):
                 index, addr = ls.param_queue.popleft()
                 self._send_param(ls, index, addr)
@@ -367,7 +372,7 @@ class MavlinkServer:
         elif interval < 0 or interval < 1000:
             return d.MAV_RESULT_DENIED  # faster than 1 kHz or a meaningless negative
         ls.streams[name].set_interval(interval, self.vehicle.quad.clock.time_us)
-        ls.next_due_us = 0
+        ls.reschedule()
         return d.MAV_RESULT_ACCEPTED
 
     def _send_autopilot_version(self, ls, addr) -> None:
