@@ -78,7 +78,8 @@ class App:
         except Exception:
             self.close()
             raise
-        self.server = MavlinkServer(self.vehicle, self.params, self.links, self.projection, config.system_id, 1)
+        self.server = MavlinkServer(self.vehicle, self.params, self.links, self.projection, config.system_id, 1,
+                                    time_scale=config.speedup)
         for link in self.links:
             link.peer_timeout_s = PEER_TIMEOUT_S * max(1.0, config.speedup)  # 10 s of the peer's (wall) time
         SystemTimeStream.boot_unix_us = int(time.time() * 1e6)

@@ -86,6 +86,9 @@ class FlightMode:
         """Called every tick: fill ref (R_*)."""
         raise NotImplementedError
 
+    def on_deactivation(self) -> None:
+        """Called once when another mode takes over."""
+
 
 class HoldMode(FlightMode):
     """AUTO.LOITER: brake smoothly, then hold the point where the vehicle stopped."""
@@ -236,17 +239,6 @@ class ReturnMode(FlightMode):
         leg.evaluate(ctx.now_s, ref)
 
 
-class MissionMode(HoldMode):
-    """AUTO.MISSION: the mission executor (filled in by the mission issue); holds until it has a mission."""
-
-    name = "AUTO.MISSION"
-    main_mode = MAIN_AUTO
-    sub_mode = SUB_AUTO_MISSION
-
-    def can_activate(self, ctx: ModeContext) -> str | None:
-        return "no mission uploaded"
-
-
 class OffboardMode(FlightMode):
     """OFFBOARD: follow the latest SET_POSITION_TARGET_LOCAL_NED setpoint; on loss, COM_OBL_RC_ACT."""
 
@@ -333,16 +325,18 @@ class OffboardSetpoint:
 
 
 def all_modes() -> dict[str, FlightMode]:
-    """One instance of every mode, by name."""
+    """One instance of every mode, by name (the mission executor lives in flightstack.mission)."""
+    from flightstack.mission.executor import MissionMode
+
     modes = [HoldMode(), PositionMode(), TakeoffMode(), LandMode(), ReturnMode(), MissionMode(), OffboardMode()]
     return {m.name: m for m in modes}
 
 
 def mode_for_custom(main_mode: int, sub_mode: int) -> str | None:
     """The mode name of a PX4 main/sub pair, None if we do not have it."""
-    for cls in (HoldMode, PositionMode, TakeoffMode, LandMode, ReturnMode, MissionMode, OffboardMode):
-        if cls.main_mode == main_mode and (cls.sub_mode == sub_mode or main_mode != MAIN_AUTO):
-            return cls.name
     if main_mode == MAIN_AUTO and sub_mode == SUB_AUTO_READY:
         return HoldMode.name
+    for mode in all_modes().values():
+        if mode.main_mode == main_mode and (mode.sub_mode == sub_mode or main_mode != MAIN_AUTO):
+            return mode.name
     return None

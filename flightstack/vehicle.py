@@ -250,9 +250,16 @@ class Vehicle:
         return None
 
     def _activate(self, mode: FlightMode) -> None:
+        if mode is not self.mode:
+            self.mode.on_deactivation()
         self.mode = mode
         self.mode_changes += 1
         mode.on_activation(self)
+
+    @property
+    def mission(self):
+        """The mission executor mode object."""
+        return self.modes["AUTO.MISSION"]
 
     @property
     def offboard(self) -> OffboardMode:

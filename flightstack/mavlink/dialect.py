@@ -39,11 +39,36 @@ EXTRA_XML = """<?xml version="1.0"?>
 
 MODULE_NAME = "flightstack_mavlink_dialect"
 
+#: Extension fields of today's MAVLink common.xml that pymavlink 2.4.50's copy lacks. Extensions do not enter
+#: CRC_EXTRA, so frames stay compatible with peers that know only the older definition.
+EXTENSIONS = {
+    "MISSION_COUNT": ['<field type="uint32_t" name="opaque_id">Id of current on-vehicle mission, fence, or rally '
+                      "point plan (0: not supported).</field>"],
+    "MISSION_ACK": ['<field type="uint32_t" name="opaque_id">Id of new on-vehicle mission, fence, or rally point '
+                    "plan (0: not supported).</field>"],
+    "MISSION_CURRENT": ['<field type="uint32_t" name="mission_id">Id of current on-vehicle mission plan.</field>',
+                        '<field type="uint32_t" name="fence_id">Id of current on-vehicle fence plan.</field>',
+                        '<field type="uint32_t" name="rally_points_id">Id of current on-vehicle rally point '
+                        "plan.</field>"],
+}
+
+
+def _patch_common(text: str) -> str:
+    """common.xml with the EXTENSIONS appended to their messages (each once)."""
+    for name, fields in EXTENSIONS.items():
+        start = text.index(f'name="{name}">')
+        end = text.index("</message>", start)
+        body = text[start:end]
+        missing = [f for f in fields if f.split('name="')[1].split('"')[0] not in body]
+        if missing:
+            text = text[:end] + "".join(f"  {f}\n    " for f in missing) + text[end:]
+    return text
+
 
 def _cache_dir() -> Path:
     base = os.environ.get("FLIGHTSTACK_CACHE") or os.environ.get("XDG_CACHE_HOME") or str(Path.home() / ".cache")
     version = getattr(pymavlink, "__version__", "unknown")
-    digest = hashlib.sha256(EXTRA_XML.encode()).hexdigest()[:12]
+    digest = hashlib.sha256((EXTRA_XML + repr(EXTENSIONS)).encode()).hexdigest()[:12]
     return Path(base) / "flightstack" / f"dialect-{version}-{digest}"
 
 
@@ -52,8 +77,9 @@ def _generate(target: Path) -> None:
     target.mkdir(parents=True, exist_ok=True)
     with tempfile.TemporaryDirectory(dir=target) as tmp:
         tmpdir = Path(tmp)
-        for name in ("common.xml", "standard.xml", "minimal.xml"):
+        for name in ("standard.xml", "minimal.xml"):
             shutil.copy(source / name, tmpdir / name)
+        (tmpdir / "common.xml").write_text(_patch_common((source / "common.xml").read_text()))
         xml = tmpdir / "flightstack.xml"
         xml.write_text(EXTRA_XML)
         out = tmpdir / f"{MODULE_NAME}.py"

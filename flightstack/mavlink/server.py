@@ -18,6 +18,7 @@ import numpy as np
 from flightstack import frames
 from flightstack.mavlink.link import UdpLink
 from flightstack.mavlink.streams import STREAM_CLASSES, Snapshot, default_interval_us, streams_for, take_snapshot
+from flightstack.mission.protocol import MissionProtocol
 from flightstack.modes import MAIN_AUTO, OffboardSetpoint, mode_for_custom
 from flightstack.params import ParamStore, normalize_param_id
 from flightstack.vehicle import Vehicle
@@ -59,7 +60,8 @@ class MavlinkServer:
     """All links of one vehicle and the handlers of every message we understand."""
 
     def __init__(self, vehicle: Vehicle, params: ParamStore, links: list[UdpLink],
-                 projection: frames.LocalProjection, system_id: int = 1, component_id: int = 1) -> None:
+                 projection: frames.LocalProjection, system_id: int = 1, component_id: int = 1,
+                 time_scale: float = 1.0) -> None:
         self.vehicle = vehicle
         self.params = params
         self.links = [LinkState(link) for link in links]
@@ -72,6 +74,8 @@ class MavlinkServer:
         self._acks: dict[tuple[int, int, int], tuple[float, int, int]] = {}  # -> (time, confirmation, result)
         self._snap: Snapshot | None = None
         self.last_gcs_heartbeat_s: float | None = None
+        self.missions = MissionProtocol(projection, time_scale, self._mission_changed)
+        self._mission_current_sent: tuple | None = None
         self._handlers = {
             "HEARTBEAT": self.on_heartbeat,
             "PARAM_REQUEST_LIST": self.on_param_request_list,
@@ -82,11 +86,16 @@ class MavlinkServer:
             "SET_MODE": self.on_set_mode,
             "SET_POSITION_TARGET_LOCAL_NED": self.on_set_position_target_local_ned,
             "TIMESYNC": self.on_timesync,
-            "MISSION_REQUEST_LIST": self.on_mission_request_list,
-            "MISSION_CLEAR_ALL": self.on_mission_clear_all,
-            "MISSION_COUNT": self.on_mission_count,
+            "MISSION_REQUEST_LIST": lambda ls, m, a: self.missions.on_request_list(ls, m, a),
+            "MISSION_REQUEST_INT": lambda ls, m, a: self.missions.on_request(ls, m, a, True),
+            "MISSION_REQUEST": lambda ls, m, a: self.missions.on_request(ls, m, a, False),
+            "MISSION_CLEAR_ALL": lambda ls, m, a: self.missions.on_clear_all(ls, m, a),
+            "MISSION_COUNT": lambda ls, m, a: self.missions.on_count(ls, m, a, self.vehicle.now_s),
+            "MISSION_ITEM_INT": lambda ls, m, a: self.missions.on_item(ls, m, a, self.vehicle.now_s, True),
+            "MISSION_ITEM": lambda ls, m, a: self.missions.on_item(ls, m, a, self.vehicle.now_s, False),
+            "MISSION_ACK": lambda ls, m, a: self.missions.on_ack(ls, m, a),
+            "MISSION_SET_CURRENT": self.on_mission_set_current,
             "SYSTEM_TIME": lambda *a: None,
-            "MISSION_ACK": lambda *a: None,
         }
 
     # ----- loop -----
@@ -101,12 +110,23 @@ class MavlinkServer:
                     self.dispatch(ls, msg, addr)
             elif ls.link.peers:
                 ls.link.expire_peers(now_s)
+        self.missions.tick(now_s)
+        executor = self.vehicle.mission
+        reached = list(executor.reached)
+        executor.reached.clear()
         texts = list(self.vehicle.statustexts)
         self.vehicle.statustexts.clear()
+        current = self.mission_current_fields()
+        changed = current != self._mission_current_sent
+        self._mission_current_sent = current
         now_us = self.vehicle.quad.clock.time_us
         for ls in self.links:
             for text in texts:
                 ls.link.send(ls.link.mav.statustext_encode(text.severity, text.text.encode()[:50]))
+            for seq in reached:
+                ls.link.send(ls.link.mav.mission_item_reached_encode(seq))
+            if changed:
+                ls.link.send(ls.link.mav.mission_current_encode(*current))
             heap = ls.schedule
             while heap and heap[0][0] <= now_us:
                 _, order, stream = heapq.heappop(heap)
@@ -274,7 +294,19 @@ class MavlinkServer:
                 return denied
             return self._set_custom_mode(int(p[1]), int(p[2]))
         if command == d.MAV_CMD_MISSION_START:
+            if not v.armed:
+                return denied
+            first = p[0]
+            if math.isfinite(first) and first > 0:
+                if not self.missions.set_current(int(first)):
+                    return denied
+                v.mission.set_current(int(first))
             return ok if v.set_mode("AUTO.MISSION") is None else denied
+        if command == d.MAV_CMD_DO_SET_MISSION_CURRENT:
+            if not math.isfinite(p[0]) or not self.missions.set_current(int(p[0])):
+                return denied
+            v.mission.set_current(int(p[0]), v)
+            return ok
         if command == d.MAV_CMD_DO_REPOSITION:
             return self._reposition(p, frame)
         if command == d.MAV_CMD_DO_CHANGE_SPEED:
@@ -452,22 +484,26 @@ class MavlinkServer:
         valid_from = stamp if 0.0 <= now - stamp <= 0.5 else now
         v.offboard.accept(OffboardSetpoint(pos, vel, acc, yaw, yaw_rate, received_s=now, valid_from_s=valid_from))
 
-    # ----- missions (the mission issue fills these in): an empty mission, answered properly -----
-    def on_mission_request_list(self, ls, msg, addr) -> None:
-        mission_type = getattr(msg, "mission_type", 0)
-        ls.link.send_to(ls.link.mav.mission_count_encode(msg.get_srcSystem(), msg.get_srcComponent(), 0,
-                                                         mission_type), addr)
+    # ----- missions -----
+    def _mission_changed(self, mission_type: int) -> None:
+        ex = self.vehicle.mission
+        if mission_type == 0:
+            ex.set_mission(self.missions.mission, self.projection, self.missions.current_seq, self.missions.ids)
+            self.vehicle.say(f"Mission accepted: {len(self.missions.mission)} items" if self.missions.mission
+                             else "Mission cleared")
+        else:
+            ex.plan_ids = dict(self.missions.ids)
 
-    def on_mission_clear_all(self, ls, msg, addr) -> None:
-        mission_type = getattr(msg, "mission_type", 0)
-        ls.link.send_to(ls.link.mav.mission_ack_encode(msg.get_srcSystem(), msg.get_srcComponent(),
-                                                       self.dialect.MAV_MISSION_ACCEPTED, mission_type), addr)
+    def mission_current_fields(self) -> tuple:
+        """MISSION_CURRENT's fields (from the executor)."""
+        return self.vehicle.mission.current_fields()
 
-    def on_mission_count(self, ls, msg, addr) -> None:
-        mission_type = getattr(msg, "mission_type", 0)
-        result = self.dialect.MAV_MISSION_ACCEPTED if msg.count == 0 else self.dialect.MAV_MISSION_UNSUPPORTED
-        ls.link.send_to(ls.link.mav.mission_ack_encode(msg.get_srcSystem(), msg.get_srcComponent(), result,
-                                                       mission_type), addr)
+    def on_mission_set_current(self, ls, msg, addr) -> None:
+        if self.missions.set_current(msg.seq):
+            self.vehicle.mission.set_current(msg.seq, self.vehicle)
+        else:
+            self.stats.bad_fields += 1
+            self.vehicle.say(f"MISSION_SET_CURRENT: no item {msg.seq}", 4)
 
 
 _NAMES: dict[int, str] = {}

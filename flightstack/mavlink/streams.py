@@ -384,7 +384,17 @@ class ActuatorControlTargetStream(Stream):
                                                                     snap.thrust_n, 0.0, 0.0, 0.0, 0.0])
 
 
+class MissionCurrentStream(Stream):
+    """Current item, total, mission_state and the plan ids (also sent at once on every change)."""
+
+    message = "MISSION_CURRENT"
+
+    def build(self, mav, vehicle, snap):
+        return mav.mission_current_encode(*vehicle.mission.current_fields())
+
+
 STREAM_CLASSES = {cls.message: cls for cls in (
+    MissionCurrentStream,
     HeartbeatStream, SysStatusStream, AttitudeStream, AttitudeQuaternionStream, LocalPositionNedStream,
     GlobalPositionIntStream, GpsRawIntStream, HomePositionStream, GpsGlobalOriginStream, ExtendedSysStateStream,
     AltitudeStream, VfrHudStream, BatteryStatusStream, HighresImuStream, SystemTimeStream, AttitudeTargetStream,
@@ -397,13 +407,14 @@ RATES_HZ = {
         "GLOBAL_POSITION_INT": 50, "GPS_RAW_INT": 5, "LOCAL_POSITION_NED": 50, "ALTITUDE": 1,
         "EXTENDED_SYS_STATE": 1, "HOME_POSITION": 0.5, "BATTERY_STATUS": 0.5, "GPS_GLOBAL_ORIGIN": 1,
         "ATTITUDE_TARGET": 50, "POSITION_TARGET_LOCAL_NED": 50, "ACTUATOR_CONTROL_TARGET": 50, "SYSTEM_TIME": 1,
+        "MISSION_CURRENT": 1,
     },
     "onboard": {
         "HEARTBEAT": 1, "ATTITUDE": 100, "ATTITUDE_QUATERNION": 50, "GLOBAL_POSITION_INT": 50,
         "LOCAL_POSITION_NED": 30, "HIGHRES_IMU": 50, "ALTITUDE": 10, "VFR_HUD": 10, "SYS_STATUS": 5,
         "EXTENDED_SYS_STATE": 5, "HOME_POSITION": 0.5, "SYSTEM_TIME": 1, "BATTERY_STATUS": 0.5, "GPS_RAW_INT": 5,
         "GPS_GLOBAL_ORIGIN": 1, "ATTITUDE_TARGET": 10, "POSITION_TARGET_LOCAL_NED": 10,
-        "ACTUATOR_CONTROL_TARGET": 50,
+        "ACTUATOR_CONTROL_TARGET": 50, "MISSION_CURRENT": 1,
     },
 }
 
