@@ -76,12 +76,26 @@ class QuinticSegment:
         return out
 
 
+#: A stop takes at least this long (s): a shorter quintic would carry huge jerk and snap terms.
+MIN_STOP_S = 0.5
+#: Below this speed (m/s) the vehicle just holds where it is.
+STOP_SPEED_M_S = 0.01
+
+
 def stop_segment(position_m, velocity_m_s, t0_s: float, accel_m_s2: float, yaw_rad: float) -> QuinticSegment:
-    """A smooth stop from the current motion to rest (a hold point ahead of the vehicle)."""
+    """A smooth stop from the current motion to rest (a hold point ahead of the vehicle).
+
+    Regression: a takeoff ending at ~1 mm/s used to get a 0.7 ms stop whose jerk (1e4) and snap (4e7), continued
+    over a 10 ms chunk, asked for ~1700 m/s^2 and nearly flipped the vehicle.
+    """
     v = np.asarray(velocity_m_s, dtype=float)
     speed = float(np.linalg.norm(v))
     accel = max(float(accel_m_s2), 0.1)
-    duration = 2.0 * speed / accel if speed > 1e-3 else 0.0
+    if speed < STOP_SPEED_M_S:
+        v = np.zeros(3)
+        duration = 0.0
+    else:
+        duration = max(2.0 * speed / accel, MIN_STOP_S)
     end = np.asarray(position_m, dtype=float) + 0.5 * v * duration
     return QuinticSegment(position_m, v, np.zeros(3), end, np.zeros(3), np.zeros(3), t0_s, duration, yaw_rad)
 

@@ -71,7 +71,9 @@ class MavlinkServer:
         self.component_id = component_id
         self.stats = ServerStats()
         self.dialect = links[0].dialect if links else None
-        self._acks: dict[tuple[int, int, int], tuple[float, int, int]] = {}  # -> (time, confirmation, result)
+        # (sysid, compid, command) -> (time, confirmation, result, parameters)
+        self._acks: dict[tuple[int, int, int], tuple[float, int, int, tuple]] = {}
+        self.time_scale = max(1.0, float(time_scale))
         self._snap: Snapshot | None = None
         self.last_gcs_heartbeat_s: float | None = None
         self.missions = MissionProtocol(projection, time_scale, self._mission_changed)
@@ -248,14 +250,17 @@ class MavlinkServer:
         key = (msg.get_srcSystem(), msg.get_srcComponent(), command)
         now = self.vehicle.now_s
         previous = self._acks.get(key)
-        if (previous is not None and confirmation > previous[1] and now - previous[0] < RETRANSMIT_WINDOW_S):
-            self._acks[key] = (now, confirmation, previous[2])
-            self._ack(ls, msg, addr, command, previous[2])  # a retransmission: answer again, do not run twice
+        signature = tuple(x if x == x else "nan" for x in p)  # NaN-safe comparison of the parameters
+        if (previous is not None and confirmation > previous[1] and previous[3] == signature
+                and now - previous[0] < RETRANSMIT_WINDOW_S * self.time_scale):
+            # a retransmission (same command and parameters, higher confirmation): answer again, do not run twice
+            self._acks[key] = (now, confirmation, previous[2], signature)
+            self._ack(ls, msg, addr, command, previous[2])
             return
         result = self.run_command(ls, addr, command, p, frame)
-        self._acks[key] = (now, confirmation, result)
+        self._acks[key] = (now, confirmation, result, signature)
         if len(self._acks) > 256:
-            self._acks = {k: v for k, v in self._acks.items() if now - v[0] < RETRANSMIT_WINDOW_S}
+            self._acks = {k: v for k, v in self._acks.items() if now - v[0] < RETRANSMIT_WINDOW_S * self.time_scale}
         self._ack(ls, msg, addr, command, result)
 
     def run_command(self, ls, addr, command: int, p, frame: int | None) -> int:
@@ -279,9 +284,8 @@ class MavlinkServer:
             takeoff = v.modes["AUTO.TAKEOFF"]
             alt = p[6]
             if math.isfinite(alt):
+                # AMSL, as PX4; below the vehicle it is accepted and the takeoff ends at once ("already higher")
                 takeoff.altitude_m = alt - self.projection.home[2]
-                if takeoff.altitude_m <= 0:
-                    return denied
             else:
                 takeoff.altitude_m = None
             return ok if v.set_mode("AUTO.TAKEOFF") is None else denied
@@ -310,8 +314,7 @@ class MavlinkServer:
         if command == d.MAV_CMD_DO_REPOSITION:
             return self._reposition(p, frame)
         if command == d.MAV_CMD_DO_CHANGE_SPEED:
-            if not math.isfinite(p[1]) or (p[1] <= 0 and p[1] != -1) or p[1] > self.params.definition(
-                    "MPC_XY_VEL_MAX").maximum:
+            if not math.isfinite(p[1]) or (p[1] <= 0 and p[1] != -1) or p[1] > v.param("MPC_XY_VEL_MAX"):
                 return denied
             if p[1] > 0:
                 v.cruise_speed_override_m_s = float(p[1])
@@ -369,7 +372,7 @@ class MavlinkServer:
         target = frames.ned_to_enu(np.array([north, east, down]))
         if float(np.linalg.norm(target - v.position_m)) > 10_000:
             return d.MAV_RESULT_DENIED
-        yaw = v.yaw_rad if not math.isfinite(p[3]) else float(frames.yaw_ned_to_enu(math.radians(p[3])))
+        yaw = v.yaw_rad if not math.isfinite(p[3]) else float(frames.yaw_ned_to_enu(float(p[3])))  # rad (spec)
         if v.set_mode("AUTO.LOITER") is not None:
             return d.MAV_RESULT_DENIED
         v.modes["AUTO.LOITER"].hold_at(v, target, yaw)

@@ -31,12 +31,14 @@ SENSOR_YAW_POSITION = 1 << 12
 SENSOR_Z_ALTITUDE_CONTROL = 1 << 13
 SENSOR_XY_POSITION_CONTROL = 1 << 14
 SENSOR_MOTOR_OUTPUTS = 1 << 15
+SENSOR_GEOFENCE = 1 << 20
 SENSOR_AHRS = 1 << 21
 SENSOR_BATTERY = 1 << 25
 SENSOR_PREARM_CHECK = 1 << 28
 SENSORS = (SENSOR_GYRO | SENSOR_ACCEL | SENSOR_MAG | SENSOR_ABS_PRESSURE | SENSOR_GPS | SENSOR_ANGULAR_RATE_CONTROL
            | SENSOR_ATTITUDE_STABILIZATION | SENSOR_YAW_POSITION | SENSOR_Z_ALTITUDE_CONTROL
-           | SENSOR_XY_POSITION_CONTROL | SENSOR_MOTOR_OUTPUTS | SENSOR_AHRS | SENSOR_BATTERY | SENSOR_PREARM_CHECK)
+           | SENSOR_XY_POSITION_CONTROL | SENSOR_MOTOR_OUTPUTS | SENSOR_GEOFENCE | SENSOR_AHRS | SENSOR_BATTERY
+           | SENSOR_PREARM_CHECK)
 
 #: Earth magnetic field used for HIGHRES_IMU, gauss, NED (roughly Zurich).
 MAG_NED_GAUSS = np.array([0.21, 0.01, 0.42])
@@ -331,8 +333,7 @@ class HighresImuStream(Stream):
     message = "HIGHRES_IMU"
 
     def build(self, mav, vehicle, snap):
-        a = snap.specific_force_frd_m_s2
-        acc = -a  # an accelerometer at rest reads -g along FRD z
+        acc = snap.specific_force_frd_m_s2  # what an accelerometer reads: at rest -g along FRD z
         w = snap.rates_frd_rad_s
         rot = quat_to_matrix(np.asarray(snap.quat_ned_frd))
         mag = rot.T @ MAG_NED_GAUSS
@@ -384,6 +385,21 @@ class ActuatorControlTargetStream(Stream):
                                                                     snap.thrust_n, 0.0, 0.0, 0.0, 0.0])
 
 
+class OdometryStream(Stream):
+    """Pose in LOCAL_NED, velocity and rates in BODY_FRD (PX4's convention), covariances unknown."""
+
+    message = "ODOMETRY"
+
+    def build(self, mav, vehicle, snap):
+        p = snap.position_ned_m
+        q = snap.quat_ned_frd
+        v_body = quat_to_matrix(np.asarray(q)).T @ np.asarray(snap.velocity_ned_m_s)
+        r = snap.rates_frd_rad_s
+        unknown = [float("nan")] + [0.0] * 20
+        return mav.odometry_encode(snap.time_us, 1, 12, p[0], p[1], p[2], q, float(v_body[0]), float(v_body[1]),
+                                   float(v_body[2]), r[0], r[1], r[2], unknown, unknown, 0, 0, 100)
+
+
 class MissionCurrentStream(Stream):
     """Current item, total, mission_state and the plan ids (also sent at once on every change)."""
 
@@ -394,7 +410,7 @@ class MissionCurrentStream(Stream):
 
 
 STREAM_CLASSES = {cls.message: cls for cls in (
-    MissionCurrentStream,
+    MissionCurrentStream, OdometryStream,
     HeartbeatStream, SysStatusStream, AttitudeStream, AttitudeQuaternionStream, LocalPositionNedStream,
     GlobalPositionIntStream, GpsRawIntStream, HomePositionStream, GpsGlobalOriginStream, ExtendedSysStateStream,
     AltitudeStream, VfrHudStream, BatteryStatusStream, HighresImuStream, SystemTimeStream, AttitudeTargetStream,
@@ -414,7 +430,7 @@ RATES_HZ = {
         "LOCAL_POSITION_NED": 30, "HIGHRES_IMU": 50, "ALTITUDE": 10, "VFR_HUD": 10, "SYS_STATUS": 5,
         "EXTENDED_SYS_STATE": 5, "HOME_POSITION": 0.5, "SYSTEM_TIME": 1, "BATTERY_STATUS": 0.5, "GPS_RAW_INT": 5,
         "GPS_GLOBAL_ORIGIN": 1, "ATTITUDE_TARGET": 10, "POSITION_TARGET_LOCAL_NED": 10,
-        "ACTUATOR_CONTROL_TARGET": 50, "MISSION_CURRENT": 1,
+        "ACTUATOR_CONTROL_TARGET": 50, "MISSION_CURRENT": 1, "ODOMETRY": 30,
     },
 }
 

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import os
+import select
 import socket
 import subprocess
 import sys
@@ -29,14 +30,20 @@ class VehicleProcess:
         deadline = time.monotonic() + timeout_s
         self.ready = ""
         while time.monotonic() < deadline:
+            readable, _, _ = select.select([self.proc.stdout], [], [], max(0.0, deadline - time.monotonic()))
+            if not readable:
+                break
             line = self.proc.stdout.readline()
             if not line:
                 break
             if line.startswith("flightstack ready"):
                 self.ready = line.strip()
                 return
+        if self.proc.poll() is None:
+            self.proc.kill()
+        _, err = self.proc.communicate(timeout=10)
         self.stop()
-        raise RuntimeError(f"vehicle did not start: {self.proc.stderr.read()[-2000:]}")
+        raise RuntimeError(f"vehicle did not start: {err[-2000:]}")
 
     def alive(self) -> bool:
         """Still running."""
