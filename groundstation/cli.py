@@ -22,7 +22,41 @@ def build_parser() -> argparse.ArgumentParser:
     hx.add_argument("--points", type=int, default=51, help="number of samples (>= 2)")
     hx.add_argument("--json", action="store_true", help="one JSON object instead of CSV")
     hx.set_defaults(func=cmd_helix)
+
+    ms = sub.add_parser("mission", help="write the helix as a mission file (QGC WPL 110) for MAVProxy / QGC")
+    add_helix_arguments(ms)
+    ms.add_argument("--points", type=int, default=None, help="helix waypoints (default: dense enough for 5 cm)")
+    ms.add_argument("--home", default="47.397742,8.545594,488.0", help="home LAT,LON,ALT (the vehicle's)")
+    ms.add_argument("--out", default="-", help="file to write (default: standard output)")
+    ms.set_defaults(func=cmd_mission)
     return parser
+
+
+def cmd_mission(args: argparse.Namespace) -> int:
+    """Write the helix mission as a QGC WPL 110 file."""
+    from flightstack.cli import vector3
+    from groundstation.mission import DEFAULT_POINTS, helix_mission, to_qgc_wpl
+
+    helix = helix_from_args(args)
+    try:
+        home = vector3(args.home)
+    except argparse.ArgumentTypeError as exc:
+        raise CliError(f"--home: {exc}") from None
+    if not (-90 <= home[0] <= 90 and -180 <= home[1] <= 180):
+        raise CliError("--home must be LAT,LON,ALT with |LAT| <= 90 and |LON| <= 180")
+    points = DEFAULT_POINTS if args.points is None else args.points
+    if not 2 <= points <= 1990:
+        raise CliError("--points must be between 2 and 1990 (the vehicle stores 2000 items)")
+    text = to_qgc_wpl(helix_mission(helix, home, points), home)
+    if args.out == "-":
+        sys.stdout.write(text)
+    else:
+        try:
+            with open(args.out, "w") as f:
+                f.write(text)
+        except OSError as exc:
+            raise CliError(f"cannot write {args.out}: {exc.strerror}") from None
+    return 0
 
 
 def cmd_helix(args: argparse.Namespace) -> int:
