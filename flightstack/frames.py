@@ -303,7 +303,10 @@ class LocalProjection:
     @property
     def home_int(self) -> tuple[int, int, int]:
         """Home as MAVLink integers (lat_e7, lon_e7, alt_mm AMSL)."""
-        return self.to_global_int(0.0, 0.0, 0.0)
+        cached = getattr(self, "_home_int", None)
+        if cached is None:
+            cached = self._home_int = self.to_global_int(0.0, 0.0, 0.0)
+        return cached
 
     @property
     def home(self) -> tuple[float, float, float]:

@@ -165,12 +165,16 @@ def test_helix_mission_over_mavlink_tracks_the_helix(controller, windy, record_p
     duration = t_end - t_start
     dist = cross_track(positions, t_start, t_end)
     worst, rms = float(dist.max()), float(np.sqrt(np.mean(dist ** 2)))
+    step_at = wind_at if wind_at is not None else t_start + WIND_AFTER_HELIX_START_S
+    after_step = float(cross_track(positions, step_at, step_at + 5.0).max())  # the wind's window (calm: same time)
     case = f"{controller} {'wind' if windy else 'calm'}"
     onset = "" if wind_at is None else f", wind onset {wind_at - t_start:.2f} s after the helix start"
     print(f"\nhelix mission {case}: cross-track max {worst * 1000:.1f} mm RMS {rms * 1000:.1f} mm over "
-          f"{dist.size} samples; helix part {duration:.2f} s (nominal {HELIX.duration_s:g} s); start->helix "
-          f"{t_start - start_s:.2f} s (model {offset:.2f} s){onset}; flight {wall:.2f} s wall at {SPEEDUP:g}x")
+          f"{dist.size} samples (max {after_step * 1000:.1f} mm in the 5 s from helix start + 25 s); helix part "
+          f"{duration:.2f} s (nominal {HELIX.duration_s:g} s); start->helix {t_start - start_s:.2f} s (model "
+          f"{offset:.2f} s){onset}; flight {wall:.2f} s wall at {SPEEDUP:g}x")
     record_property("cross_track_max_m", worst)
+    record_property("cross_track_max_after_step_m", after_step)
     record_property("cross_track_rms_m", rms)
     record_property("helix_part_s", duration)
     assert abs((t_start - start_s) - offset) < ONSET_TOLERANCE_S, "the mission's timing differs from the model"

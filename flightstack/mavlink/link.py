@@ -107,6 +107,7 @@ class UdpLink:
         self.sock.setblocking(False)
         self._pending: dict[tuple[str, int], bytearray] = {}
         self._dests: list[tuple[str, int]] | None = None  # destinations(), recomputed when the peers change
+        self._broadcast = bytearray()  # frames for every destination, sent by flush
 
     @property
     def local_port(self) -> int:
@@ -187,11 +188,22 @@ class UdpLink:
         return msg.pack(self.mav)
 
     def send(self, msg) -> None:
-        """Send to every destination."""
-        dests = self.destinations()
+        """Send to every destination (frames are gathered into one datagram per flush, as PX4 does)."""
+        dests = self._dests if self._dests is not None else self.destinations()
         if not dests:
             return
-        self.send_bytes(self.pack(msg), dests)
+        buf = msg.pack(self.mav)
+        if len(self._broadcast) + len(buf) > MAX_SEND_DATAGRAM:
+            self._flush_broadcast(dests)
+        self._broadcast += buf
+        self.stats.sent += len(dests)
+
+    def _flush_broadcast(self, dests) -> None:
+        if self._broadcast:
+            data = bytes(self._broadcast)
+            for addr in dests:
+                self._sendto(data, addr)
+            self._broadcast.clear()
 
     def send_to(self, msg, addr: tuple[str, int]) -> None:
         """Send to one address (a reply)."""
@@ -211,6 +223,7 @@ class UdpLink:
 
     def flush(self) -> None:
         """Send every queued datagram."""
+        self._flush_broadcast(self.destinations())
         for addr, pending in self._pending.items():
             if pending:
                 self._sendto(bytes(pending), addr)
