@@ -23,6 +23,20 @@ def build_parser() -> argparse.ArgumentParser:
     hx.add_argument("--json", action="store_true", help="one JSON object instead of CSV")
     hx.set_defaults(func=cmd_helix)
 
+    fl = sub.add_parser("fly", help="fly the helix with a PX4-compatible vehicle and log it to Rerun",
+                        description="Wait for the vehicle, check its health, upload the helix mission and read it "
+                                    "back (--via mission) or stream it as offboard setpoints (--via offboard), arm, "
+                                    "fly, land, and print the cross-track error to the analytic helix.")
+    fl.add_argument("--connect", default="udpin:0.0.0.0:14550", help="pymavlink URL of the vehicle's link")
+    fl.add_argument("--via", choices=("mission", "offboard"), default="mission")
+    add_helix_arguments(fl)
+    fl.add_argument("--points", type=int, default=None, help="helix waypoints of the mission")
+    fl.add_argument("--log-dir", default="logs", help="folder for the .rrd log")
+    fl.add_argument("--rerun", default=None, metavar="URL", help="also stream to a running Rerun viewer")
+    fl.add_argument("--timeout", type=float, default=30.0, help="wall seconds to wait for each step")
+    fl.add_argument("--json", action="store_true", help="print the summary as one JSON object")
+    fl.set_defaults(func=cmd_fly)
+
     ms = sub.add_parser("mission", help="write the helix as a mission file (QGC WPL 110) for MAVProxy / QGC")
     add_helix_arguments(ms)
     ms.add_argument("--points", type=int, default=None, help="helix waypoints (default: dense enough for 5 cm)")
@@ -30,6 +44,62 @@ def build_parser() -> argparse.ArgumentParser:
     ms.add_argument("--out", default="-", help="file to write (default: standard output)")
     ms.set_defaults(func=cmd_mission)
     return parser
+
+
+def cmd_fly(args: argparse.Namespace) -> int:
+    """Fly the helix and print the summary; nonzero exit with the reason on failure."""
+    import signal
+    from pathlib import Path
+
+    from groundstation.fly import Flight, FlightConfig
+    from groundstation.link import FlightError
+
+    helix = helix_from_args(args)
+    if not (args.timeout > 0 and args.timeout < 1e6):
+        raise CliError("--timeout must be a positive number of seconds")
+    if args.points is not None and not 2 <= args.points <= 1990:
+        raise CliError("--points must be between 2 and 1990")
+    config = FlightConfig(connect=args.connect, via=args.via, helix=helix, log_dir=Path(args.log_dir),
+                          rerun_url=args.rerun, timeout_s=args.timeout, points=args.points)
+
+    def recorder(path, helix, controller, via, rerun_url):
+        from groundstation.recorder import FlightRecorder
+
+        return FlightRecorder(path, helix, controller=controller, via=via, rerun_url=rerun_url)
+
+    def stop(signum, _frame):
+        raise KeyboardInterrupt(signal.Signals(signum).name)
+
+    signal.signal(signal.SIGTERM, stop)
+    flight = None
+    summary = None
+    try:
+        flight = Flight(config, recorder)
+        summary = flight.run()
+        code = 0
+    except FlightError as exc:
+        summary = {"ok": False, "error": str(exc)}
+        code = 1
+    except KeyboardInterrupt as exc:
+        summary = {"ok": False, "error": f"interrupted ({exc or 'SIGINT'})"}
+        code = 130
+    finally:
+        if flight is not None:
+            flight.close()
+            if summary is not None and getattr(flight, "log_path", None):
+                summary.setdefault("log", str(flight.log_path))
+    if args.json:
+        print(json.dumps(summary))
+    elif summary.get("ok"):
+        print(f"helix flown by {summary['controller']} via {summary['via']}: max cross-track "
+              f"{summary['max_cross_track_m'] * 100:.2f} cm, RMS {summary['rms_cross_track_m'] * 100:.2f} cm "
+              f"over {summary['duration_s']:.1f} s")
+        print(f"log: {summary['log']}  (open it with: groundstation replay {summary['log']})")
+    else:
+        print(f"groundstation: error: {summary['error']}", file=sys.stderr)
+        if summary.get("log"):
+            print(f"log so far: {summary['log']}", file=sys.stderr)
+    return code
 
 
 def cmd_mission(args: argparse.Namespace) -> int:

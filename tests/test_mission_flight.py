@@ -24,6 +24,8 @@ def mission_items(helix: Helix, points: int = 200) -> list[mi.MissionItem]:
     out = [mi.MissionItem(k, it.frame, it.command, 1 if k == 0 else 0, 1, it.param1, it.param2, it.param3, it.param4,
                           it.x, it.y, it.z) for k, it in enumerate(raw)]
     assert all(mi.validate(it, mi.TYPE_MISSION) == mi.ACCEPTED for it in out)
+    # regression: a takeoff / land "here" (lat = lon = 0) was refused as 5000 km from home
+    assert all(mi.validate_range(it, PROJ) == mi.ACCEPTED for it in out)
     return out
 
 

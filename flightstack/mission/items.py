@@ -193,6 +193,8 @@ def _nan_allowed(command: int, index: int) -> bool:
 
 def validate_range(item: MissionItem, projection: frames.LocalProjection) -> int:
     """ACCEPTED unless a global item lies farther than LOCAL_LIMIT_M from home."""
+    if item.frame in GLOBAL_FRAMES and item.x == 0 and item.y == 0 and item.command in (NAV_TAKEOFF, NAV_LAND):
+        return ACCEPTED  # "here"
     pos = item.local_enu(projection) if item.command in POSITIONAL else None
     if pos is not None and float(np.hypot(pos[0], pos[1])) > LOCAL_LIMIT_M:
         return INVALID_PARAM5_X

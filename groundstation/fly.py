@@ -1,0 +1,296 @@
+"""`groundstation fly`: the helix flown by a PX4-compatible vehicle, as a mission or as offboard setpoints,
+recorded to Rerun and summarised (cross-track error to the analytic helix)."""
+
+from __future__ import annotations
+
+import math
+import sys
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+from scipy.spatial import cKDTree
+
+from flightstack import frames
+from flightstack.reference.helix import Helix
+from flightstack.reference.layout import R_ACC, R_POS, R_VEL
+from groundstation.link import FlightError, VehicleLink
+from groundstation.mission import helix_mission
+
+CONTROLLERS = ("pd", "smc", "bsc")
+PX4_MODES = {(4, 3): "AUTO.LOITER", (4, 2): "AUTO.TAKEOFF", (4, 4): "AUTO.MISSION", (4, 5): "AUTO.RTL",
+             (4, 6): "AUTO.LAND", (3, 0): "POSCTL", (6, 0): "OFFBOARD"}
+PREARM_BIT = 1 << 28
+GPS_BIT = 1 << 5
+#: Offboard setpoints are sent at this rate of vehicle time.
+OFFBOARD_RATE_HZ = 25.0
+
+
+@dataclass
+class FlightConfig:
+    """What `groundstation fly` was asked to do."""
+
+    connect: str = "udpin:0.0.0.0:14550"
+    via: str = "mission"
+    helix: Helix = field(default_factory=Helix)
+    log_dir: Path = Path("logs")
+    rerun_url: str | None = None
+    timeout_s: float = 30.0
+    points: int | None = None
+
+
+def mode_name(hb) -> str:
+    """PX4 mode of a HEARTBEAT."""
+    main = (hb.custom_mode >> 16) & 0xFF
+    sub = (hb.custom_mode >> 24) & 0xFF
+    return PX4_MODES.get((main, sub if main == 4 else 0), f"{main}/{sub}")
+
+
+class Progress:
+    """One status line on a terminal (nothing when not on a terminal)."""
+
+    def __init__(self) -> None:
+        self.tty = sys.stderr.isatty()
+        self._last = 0.0
+
+    def show(self, text: str) -> None:
+        if not self.tty or time.monotonic() - self._last < 0.2:
+            return
+        self._last = time.monotonic()
+        sys.stderr.write("\r" + text[:110].ljust(110))
+        sys.stderr.flush()
+
+    def done(self) -> None:
+        if self.tty:
+            sys.stderr.write("\n")
+
+
+class Flight:
+    """One helix flight: connect, check, upload or stream, arm, fly, land, summarise."""
+
+    def __init__(self, config: FlightConfig, recorder_factory) -> None:
+        self.config = config
+        self.helix = config.helix
+        self.recorder = None
+        self._recorder_factory = recorder_factory
+        self.link = VehicleLink(config.connect, on_message=self._on_message)
+        self.progress = Progress()
+        self.track_t: list[float] = []
+        self.track_ned: list[tuple[float, float, float]] = []
+        self.window: tuple[float, float] | None = None
+        self.time_errors: list[float] = []
+        self.mode = ""
+        self.armed = False
+        self._curve = cKDTree(frames.enu_to_ned(self.helix.curve(40000)))
+        self._helix_t0: float | None = None
+        self.last_error_m = float("nan")
+
+    # ----- telemetry -----
+    def _on_message(self, msg) -> None:
+        if self.recorder is not None:
+            self.recorder.on_message(msg, time.time())
+        kind = msg.get_type()
+        if kind == "HEARTBEAT":
+            self.mode = mode_name(msg)
+            self.armed = bool(msg.base_mode & 128)
+        elif kind == "LOCAL_POSITION_NED":
+            t = msg.time_boot_ms / 1000.0
+            self.track_t.append(t)
+            self.track_ned.append((msg.x, msg.y, msg.z))
+            if self._in_helix(t):
+                d, _ = self._curve.query((msg.x, msg.y, msg.z))
+                self.last_error_m = float(d)
+                if self.recorder is not None:
+                    self.recorder.log_error(t, float(d), self._time_error(t, msg))
+
+    def _in_helix(self, t: float) -> bool:
+        start = self.window[0] if self.window else self._helix_t0
+        end = self.window[1] if self.window else None
+        return start is not None and t >= start and (end is None or t <= end)
+
+    def _time_error(self, t: float, msg):
+        if self.config.via != "offboard" or self._helix_t0 is None:
+            return None
+        ref = self.helix.evaluate(t - self._helix_t0)
+        ned = frames.enu_to_ned(ref[R_POS:R_POS + 3])
+        e = float(np.linalg.norm(ned - np.array([msg.x, msg.y, msg.z])))
+        self.time_errors.append(e)
+        return e
+
+    # ----- steps -----
+    def run(self) -> dict:
+        cfg = self.config
+        link = self.link
+        link.wait_heartbeat(cfg.timeout_s)
+        self.controller = self._controller()
+        stamp = time.strftime("%Y%m%dT%H%M%SZ", time.gmtime())
+        path = cfg.log_dir / f"{stamp}-{self.controller}-{cfg.via}.rrd"
+        self.recorder = self._recorder_factory(path, self.helix, self.controller, cfg.via, cfg.rerun_url)
+        self.log_path = path
+        link.wait_for(lambda m: m.get_type() == "SYS_STATUS" and m.onboard_control_sensors_health & PREARM_BIT
+                      and m.onboard_control_sensors_health & GPS_BIT, cfg.timeout_s, "a healthy SYS_STATUS")
+        home = self._home()
+        if cfg.via == "mission":
+            self._fly_mission(home)
+        else:
+            self._fly_offboard(home)
+        self.progress.done()
+        return self.summary()
+
+    def _controller(self) -> str:
+        try:
+            value = int(self.link.param("CTRL_TYPE"))
+            return CONTROLLERS[value] if 0 <= value < len(CONTROLLERS) else f"ctrl{value}"
+        except FlightError:
+            return "unknown"
+
+    def _home(self) -> tuple[float, float, float]:
+        d = self.link.dialect
+        msg = self.link.last.get("HOME_POSITION")
+        if msg is None:
+            self.link.command(d.MAV_CMD_REQUEST_MESSAGE, [d.MAVLINK_MSG_ID_HOME_POSITION])
+            msg = self.link.wait_for(lambda m: m.get_type() == "HOME_POSITION", self.config.timeout_s,
+                                     "HOME_POSITION")
+        return msg.latitude / 1e7, msg.longitude / 1e7, msg.altitude / 1000.0
+
+    def _arm(self) -> None:
+        d = self.link.dialect
+        result = self.link.command(d.MAV_CMD_COMPONENT_ARM_DISARM, [1])
+        if result != d.MAV_RESULT_ACCEPTED:
+            raise FlightError(f"arming denied (MAV_RESULT {result})")
+
+    def _wait_sim(self, predicate, sim_timeout_s: float, what: str) -> None:
+        """Pump until predicate(); FlightError when the vehicle's time advanced sim_timeout_s without it, or
+        the wall clock passed the config timeout without any sim progress."""
+        start_sim = self.link.sim_time_s
+        last_progress = time.monotonic()
+        last_sim = start_sim
+        while not predicate():
+            self.link.pump(0.05)
+            self.link.check_link()
+            if self.link.sim_time_s > last_sim:
+                last_sim = self.link.sim_time_s
+                last_progress = time.monotonic()
+            if self.link.sim_time_s - start_sim > sim_timeout_s:
+                raise FlightError(f"timed out waiting for {what} ({sim_timeout_s:g} s of vehicle time)")
+            if time.monotonic() - last_progress > self.config.timeout_s:
+                raise FlightError(f"timed out waiting for {what} (the vehicle's clock stopped)")
+            self._show()
+
+    def _show(self) -> None:
+        err = "" if math.isnan(self.last_error_m) else f" | error {self.last_error_m * 100:.1f} cm"
+        cur = self.link.last.get("MISSION_CURRENT")
+        where = f"waypoint {cur.seq + 1}/{cur.total}" if (cur is not None and self.config.via == "mission") else ""
+        if self.config.via == "offboard" and self._helix_t0 is not None:
+            frac = min(1.0, (self.link.sim_time_s - self._helix_t0) / self.helix.duration_s)
+            where = f"helix {frac * 100:.0f}%"
+        self.progress.show(f"{where} | sim {self.link.sim_time_s:7.2f} s{err} | {self.mode}"
+                           f"{' armed' if self.armed else ''}")
+
+    def _fly_mission(self, home) -> None:
+        d = self.link.dialect
+        items = helix_mission(self.helix, home, self.config.points) if self.config.points else \
+            helix_mission(self.helix, home)
+        self.link.upload_mission(items)
+        back = self.link.download_mission()
+        if len(back) != len(items) or any((b.command, b.x, b.y) != (it.command, it.x, it.y) or
+                                          abs(b.z - it.z) > 1e-3 for b, it in zip(back, items, strict=False)):
+            raise FlightError("the mission read back differs from the one uploaded")
+        self._arm()
+        result = self.link.command(d.MAV_CMD_DO_SET_MODE, [1, 4, 4])
+        if result != d.MAV_RESULT_ACCEPTED:
+            raise FlightError(f"the vehicle refused AUTO.MISSION (MAV_RESULT {result})")
+        start_seq, last_seq = 2, len(items) - 2
+        reached: dict[int, float] = {}
+
+        def note_reached():
+            for msg in list(self._reached_queue):
+                reached[msg.seq] = self.link.sim_time_s
+            self._reached_queue.clear()
+            if start_seq in reached and self._helix_t0 is None:
+                self._helix_t0 = reached[start_seq]
+            if last_seq in reached and self.window is None:
+                self.window = (reached[start_seq], reached[last_seq])
+            return self.window is not None and not self.armed  # flown, landed and disarmed
+
+        self._reached_queue = []
+        previous = self.link.on_message
+
+        def hook(msg):
+            previous(msg)
+            if msg.get_type() == "MISSION_ITEM_REACHED":
+                self._reached_queue.append(msg)
+
+        self.link.on_message = hook
+        budget = 3.0 * self.helix.duration_s + 120.0
+        self._wait_sim(note_reached, budget, "the mission to end (landed and disarmed)")
+
+    def _fly_offboard(self, home) -> None:
+        d = self.link.dialect
+        link = self.link
+        self._arm()
+        alt_amsl = home[2] + self.helix.z0_m
+        if link.command(d.MAV_CMD_NAV_TAKEOFF, [0, 0, 0, float("nan"), float("nan"), float("nan"), alt_amsl]) != \
+                d.MAV_RESULT_ACCEPTED:
+            raise FlightError("takeoff refused")
+        self._wait_sim(lambda: self.mode == "AUTO.LOITER" and link.last.get("LOCAL_POSITION_NED") is not None
+                       and abs(-link.last["LOCAL_POSITION_NED"].z - self.helix.z0_m) < 0.1, 60.0, "the takeoff")
+        start = frames.enu_to_ned(self.helix.start_m())
+        mask_pos = 0b110111111000
+        mask_full = 0b110000000000  # position, velocity, acceleration; no yaw rate; yaw
+        # offboard needs setpoints before the switch
+        for _ in range(5):
+            link.mav.set_position_target_local_ned_send(0, link.target_system, link.target_component, 1, mask_pos,
+                                                        *start, 0, 0, 0, 0, 0, 0, math.pi / 2, 0)
+            link.pump(0.01)
+        if link.command(d.MAV_CMD_DO_SET_MODE, [1, 6, 0]) != d.MAV_RESULT_ACCEPTED:
+            raise FlightError("the vehicle refused OFFBOARD")
+
+        def hold_start():
+            link.mav.set_position_target_local_ned_send(0, link.target_system, link.target_component, 1, mask_pos,
+                                                        *start, 0, 0, 0, 0, 0, 0, math.pi / 2, 0)
+            pos = link.last.get("LOCAL_POSITION_NED")
+            return pos is not None and np.linalg.norm(np.array([pos.x, pos.y, pos.z]) - start) < 0.02 and \
+                math.hypot(pos.vx, pos.vy) < 0.02
+
+        self._wait_sim(hold_start, 60.0, "the helix start")
+        self._helix_t0 = link.sim_time_s + 0.1
+        next_send = self._helix_t0
+        end = self._helix_t0 + self.helix.duration_s
+
+        def stream():
+            nonlocal next_send
+            now = link.sim_time_s
+            while next_send <= now + 1.0 / OFFBOARD_RATE_HZ and next_send <= end:
+                ref = self.helix.evaluate(max(0.0, next_send - self._helix_t0))
+                p = frames.enu_to_ned(ref[R_POS:R_POS + 3])
+                v = frames.enu_to_ned(ref[R_VEL:R_VEL + 3])
+                a = frames.enu_to_ned(ref[R_ACC:R_ACC + 3])
+                link.mav.set_position_target_local_ned_send(int(next_send * 1000), link.target_system,
+                                                            link.target_component, 1, mask_full, *p, *v, *a,
+                                                            float(frames.yaw_enu_to_ned(self.helix.yaw_rad)), 0)
+                next_send += 1.0 / OFFBOARD_RATE_HZ
+            return now >= end
+
+        self._wait_sim(stream, self.helix.duration_s + 30.0, "the end of the helix")
+        self.window = (self._helix_t0, end)
+        if link.command(d.MAV_CMD_NAV_LAND, []) != d.MAV_RESULT_ACCEPTED:
+            raise FlightError("landing refused")
+        self._wait_sim(lambda: not self.armed, 120.0, "landing and disarming")
+
+    def summary(self) -> dict:
+        from groundstation.summary import metrics_from_track
+
+        m = metrics_from_track(np.array(self.track_t), np.array(self.track_ned), self.helix, self.window)
+        out = {"ok": True, "log": str(self.log_path), "controller": self.controller, "via": self.config.via,
+               **m}
+        if self.time_errors:
+            out["max_time_indexed_error_m"] = float(np.max(self.time_errors))
+            out["rms_time_indexed_error_m"] = float(np.sqrt(np.mean(np.square(self.time_errors))))
+        return out
+
+    def close(self) -> None:
+        if self.recorder is not None:
+            self.recorder.close()
+        self.link.close()

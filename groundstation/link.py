@@ -1,0 +1,256 @@
+"""The ground station's MAVLink link: pymavlink's connection with the project's dialect, and clients that
+retry as the MAVLink spec says (commands: 0.5 s, 3 retries with rising confirmation; missions: 1.5 s for
+the first request, 0.25 s per item, 5 retries), so a lossy link slows them down but does not fail them.
+
+All waits are bounded in wall time; `LinkLost` and `FlightError` carry a message for the user.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import time
+from collections.abc import Callable
+
+os.environ.setdefault("MAVLINK20", "1")
+
+from pymavlink import mavutil  # noqa: E402
+
+from flightstack.mavlink import dialect as dialect_module  # noqa: E402
+
+COMMAND_TIMEOUT_S = 0.5
+COMMAND_RETRIES = 3
+MISSION_FIRST_TIMEOUT_S = 1.5
+MISSION_ITEM_TIMEOUT_S = 0.25
+MISSION_RETRIES = 5
+#: No HEARTBEAT from the vehicle for this long (wall s) means the link is lost (QGroundControl: 3.5 s).
+LINK_LOSS_S = 3.5
+
+
+class FlightError(Exception):
+    """A reason the flight cannot go on, for the user."""
+
+
+class LinkLost(FlightError):
+    """The vehicle stopped sending HEARTBEATs."""
+
+
+class VehicleLink:
+    """One connection to one vehicle; every received message also goes to `on_message` (the recorder)."""
+
+    def __init__(self, url: str, on_message: Callable | None = None, system_id: int = 255,
+                 component_id: int = 190) -> None:
+        self.dialect = dialect_module.load()
+        try:
+            self.conn = mavutil.mavlink_connection(url, source_system=system_id, source_component=component_id,
+                                                   autoreconnect=False, dialect="common")
+        except Exception as exc:  # pymavlink raises assorted errors for a bad URL
+            raise FlightError(f"cannot open {url}: {exc}") from None
+        # the project's dialect (PROTOCOL_VERSION and today's mission extension fields), same wire format
+        self.conn.mav = self.dialect.MAVLink(self.conn, srcSystem=system_id, srcComponent=component_id)
+        self.conn.mav.robust_parsing = True
+        self.mav = self.conn.mav
+        self.on_message = on_message
+        self.target_system = 0
+        self.target_component = 1
+        self.last_heartbeat_wall = 0.0
+        self.last = {}  # latest message of each type
+        self.sim_time_s = 0.0
+        self._last_gcs_heartbeat = 0.0
+
+    def close(self) -> None:
+        """Close the socket."""
+        try:
+            self.conn.close()
+        except Exception:
+            pass
+
+    # ----- receiving -----
+    def pump(self, timeout_s: float = 0.05) -> list:
+        """Receive what is there (waiting up to timeout_s for the first message); keep heartbeating."""
+        now = time.monotonic()
+        if now - self._last_gcs_heartbeat > 1.0:
+            self.conn.mav.heartbeat_send(self.dialect.MAV_TYPE_GCS, self.dialect.MAV_AUTOPILOT_INVALID, 0, 0, 0)
+            self._last_gcs_heartbeat = now
+        out = []
+        msg = self.conn.recv_match(blocking=True, timeout=timeout_s)
+        while msg is not None:
+            self._note(msg)
+            out.append(msg)
+            if len(out) > 2000:
+                break
+            msg = self.conn.recv_match(blocking=False)
+        return out
+
+    def _note(self, msg) -> None:
+        kind = msg.get_type()
+        if kind == "BAD_DATA" or kind.startswith("UNKNOWN"):
+            return
+        src = msg.get_srcSystem()
+        if kind == "HEARTBEAT":
+            if msg.type == self.dialect.MAV_TYPE_GCS or msg.autopilot == self.dialect.MAV_AUTOPILOT_INVALID:
+                return
+            if self.target_system == 0:
+                self.target_system = src
+                self.target_component = msg.get_srcComponent()
+            if src == self.target_system:
+                self.last_heartbeat_wall = time.monotonic()
+        if self.target_system and src != self.target_system:
+            return
+        stamp = getattr(msg, "time_boot_ms", None)
+        if stamp is not None:
+            self.sim_time_s = max(self.sim_time_s, stamp / 1000.0)
+        self.last[kind] = msg
+        if self.on_message is not None:
+            self.on_message(msg)
+
+    def check_link(self) -> None:
+        """Raise LinkLost when the vehicle has been silent for LINK_LOSS_S."""
+        if self.last_heartbeat_wall and time.monotonic() - self.last_heartbeat_wall > LINK_LOSS_S:
+            raise LinkLost(f"link lost: no HEARTBEAT from the vehicle for {LINK_LOSS_S:g} s")
+
+    def wait_for(self, predicate: Callable, timeout_s: float, what: str):
+        """Pump until predicate(msg) holds for a received message; FlightError after timeout_s (wall)."""
+        end = time.monotonic() + timeout_s
+        while time.monotonic() < end:
+            for msg in self.pump(min(0.05, max(0.0, end - time.monotonic()))):
+                if predicate(msg):
+                    return msg
+            self.check_link()
+        raise FlightError(f"timed out after {timeout_s:g} s waiting for {what}")
+
+    def wait_heartbeat(self, timeout_s: float):
+        """The vehicle's first HEARTBEAT."""
+        return self.wait_for(lambda m: m.get_type() == "HEARTBEAT" and self.target_system != 0
+                             and m.get_srcSystem() == self.target_system, timeout_s, "a vehicle HEARTBEAT")
+
+    # ----- commands -----
+    def command(self, command: int, params, timeout_s: float = COMMAND_TIMEOUT_S,
+                retries: int = COMMAND_RETRIES, use_int: bool = False, frame: int = 0) -> int:
+        """Send a command until its COMMAND_ACK; the MAV_RESULT. FlightError when no ACK comes."""
+        p = [float(x) for x in params] + [0.0] * (7 - len(params))
+        for confirmation in range(retries + 1):
+            if use_int:
+                self.mav.command_int_send(self.target_system, self.target_component, frame, command, 0, 0,
+                                          p[0], p[1], p[2], p[3], int(p[4]), int(p[5]), p[6])
+            else:
+                self.mav.command_long_send(self.target_system, self.target_component, command, confirmation, *p)
+            end = time.monotonic() + timeout_s
+            while time.monotonic() < end:
+                for msg in self.pump(0.02):
+                    if msg.get_type() == "COMMAND_ACK" and msg.command == command:
+                        if msg.result == self.dialect.MAV_RESULT_IN_PROGRESS:
+                            end = time.monotonic() + 3.0
+                            continue
+                        return msg.result
+                self.check_link()
+        raise FlightError(f"no COMMAND_ACK for command {command} after {retries + 1} tries")
+
+    def param(self, name: str, timeout_s: float = 2.0):
+        """Read one parameter (value as the vehicle holds it: INT32 decoded bit for bit)."""
+        import struct
+
+        for _ in range(MISSION_RETRIES):
+            self.mav.param_request_read_send(self.target_system, self.target_component, name.encode(), -1)
+            try:
+                msg = self.wait_for(lambda m: m.get_type() == "PARAM_VALUE" and _param_id(m) == name, timeout_s / 4,
+                                    f"parameter {name}")
+            except FlightError:
+                continue
+            if msg.param_type == self.dialect.MAV_PARAM_TYPE_INT32:
+                return struct.unpack("<i", struct.pack("<f", msg.param_value))[0]
+            return msg.param_value
+        raise FlightError(f"the vehicle did not answer for parameter {name}")
+
+    # ----- missions -----
+    def upload_mission(self, items, mission_type: int = 0) -> int:
+        """Upload items (objects with frame, command, param1-4, x, y, z); the vehicle's opaque_id."""
+        d = self.dialect
+        n = len(items)
+        sent_count_at = time.monotonic()
+        self.mav.mission_count_send(self.target_system, self.target_component, n, mission_type)
+        retries = 0
+        timeout = MISSION_FIRST_TIMEOUT_S
+        while True:
+            msgs = self.pump(0.02)
+            for msg in msgs:
+                kind = msg.get_type()
+                if kind in ("MISSION_REQUEST_INT", "MISSION_REQUEST") and getattr(msg, "mission_type", 0) == \
+                        mission_type:
+                    if not 0 <= msg.seq < n:
+                        continue
+                    it = items[msg.seq]
+                    current = 1 if msg.seq == 0 else 0
+                    if kind == "MISSION_REQUEST_INT":
+                        self.mav.mission_item_int_send(self.target_system, self.target_component, msg.seq, it.frame,
+                                                       it.command, current, 1, it.param1, it.param2, it.param3,
+                                                       it.param4, it.x, it.y, it.z, mission_type)
+                    else:
+                        x, y = (it.x / 1e7, it.y / 1e7) if it.frame in (5, 6) else (float(it.x), float(it.y))
+                        frame = {5: 0, 6: 3}.get(it.frame, it.frame)
+                        self.mav.mission_item_send(self.target_system, self.target_component, msg.seq, frame,
+                                                   it.command, current, 1, it.param1, it.param2, it.param3,
+                                                   it.param4, x, y, it.z, mission_type)
+                    sent_count_at = time.monotonic()
+                    timeout = MISSION_FIRST_TIMEOUT_S
+                    retries = 0
+                elif kind == "MISSION_ACK" and getattr(msg, "mission_type", 0) == mission_type:
+                    if msg.type != d.MAV_MISSION_ACCEPTED:
+                        raise FlightError(f"the vehicle rejected the mission: {_mission_result(d, msg.type)}")
+                    return getattr(msg, "opaque_id", 0)
+            self.check_link()
+            if time.monotonic() - sent_count_at > timeout:
+                retries += 1
+                if retries > MISSION_RETRIES:
+                    raise FlightError("mission upload timed out (the vehicle stopped requesting items)")
+                # no request came: the count (or our last item) was lost; say the count again
+                self.mav.mission_count_send(self.target_system, self.target_component, n, mission_type)
+                sent_count_at = time.monotonic()
+
+    def download_mission(self, mission_type: int = 0) -> list:
+        """The vehicle's mission as MISSION_ITEM_INT messages."""
+        count = None
+        for _ in range(MISSION_RETRIES + 1):
+            self.mav.mission_request_list_send(self.target_system, self.target_component, mission_type)
+            try:
+                count = self.wait_for(lambda m: m.get_type() == "MISSION_COUNT", MISSION_FIRST_TIMEOUT_S,
+                                      "MISSION_COUNT").count
+                break
+            except FlightError:
+                continue
+        if count is None:
+            raise FlightError("mission download timed out (no MISSION_COUNT)")
+        out = []
+        for seq in range(count):
+            for attempt in range(MISSION_RETRIES + 1):
+                self.mav.mission_request_int_send(self.target_system, self.target_component, seq, mission_type)
+                try:
+                    out.append(self.wait_for(lambda m, s=seq: m.get_type() == "MISSION_ITEM_INT" and m.seq == s,
+                                             MISSION_ITEM_TIMEOUT_S * (4 if attempt == 0 else 1),
+                                             f"mission item {seq}"))
+                    break
+                except FlightError:
+                    if attempt == MISSION_RETRIES:
+                        raise FlightError(f"mission download timed out at item {seq}") from None
+        self.mav.mission_ack_send(self.target_system, self.target_component, self.dialect.MAV_MISSION_ACCEPTED,
+                                  mission_type)
+        return out
+
+
+def _param_id(msg) -> str:
+    raw = msg.param_id
+    if isinstance(raw, bytes):
+        raw = raw.decode("ascii", "replace")
+    return raw.split("\x00", 1)[0].strip()
+
+
+def _mission_result(dialect, code: int) -> str:
+    for name in dir(dialect):
+        if name.startswith("MAV_MISSION_") and getattr(dialect, name) == code and "TYPE" not in name:
+            return name[len("MAV_MISSION_"):]
+    return str(code)
+
+
+def finite(x: float) -> bool:
+    """True for a finite number."""
+    return isinstance(x, (int, float)) and math.isfinite(x)
