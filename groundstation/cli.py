@@ -37,6 +37,16 @@ def build_parser() -> argparse.ArgumentParser:
     fl.add_argument("--json", action="store_true", help="print the summary as one JSON object")
     fl.set_defaults(func=cmd_fly)
 
+    sm = sub.add_parser("summary", help="recompute a flight's figures from its .rrd log (no viewer needed)")
+    sm.add_argument("log", help="the .rrd file")
+    sm.add_argument("--json", action="store_true", help="one JSON object")
+    sm.set_defaults(func=cmd_summary)
+
+    rp = sub.add_parser("replay", help="open a .rrd log in the Rerun viewer shipped with rerun-sdk")
+    rp.add_argument("log", help="the .rrd file")
+    rp.add_argument("--web", action="store_true", help="serve the web viewer (headless machines) and print its address")
+    rp.set_defaults(func=cmd_replay)
+
     ms = sub.add_parser("mission", help="write the helix as a mission file (QGC WPL 110) for MAVProxy / QGC")
     add_helix_arguments(ms)
     ms.add_argument("--points", type=int, default=None, help="helix waypoints (default: dense enough for 5 cm)")
@@ -64,8 +74,10 @@ def cmd_fly(args: argparse.Namespace) -> int:
 
     def recorder(path, helix, controller, via, rerun_url):
         from groundstation.recorder import FlightRecorder
+        from groundstation.summary import mission_helix_items
 
-        return FlightRecorder(path, helix, controller=controller, via=via, rerun_url=rerun_url)
+        items = mission_helix_items(args.points) if via == "mission" else None
+        return FlightRecorder(path, helix, controller=controller, via=via, rerun_url=rerun_url, helix_items=items)
 
     def stop(signum, _frame):
         raise KeyboardInterrupt(signal.Signals(signum).name)
@@ -100,6 +112,47 @@ def cmd_fly(args: argparse.Namespace) -> int:
         if summary.get("log"):
             print(f"log so far: {summary['log']}", file=sys.stderr)
     return code
+
+
+def cmd_summary(args: argparse.Namespace) -> int:
+    """Print the metrics recomputed from a log."""
+    from groundstation.summary import summarize
+
+    try:
+        summary = summarize(args.log)
+    except ValueError as exc:
+        raise CliError(str(exc)) from None
+    if args.json:
+        print(json.dumps(summary))
+        return 0
+    print(f"{args.log}: {summary.get('controller') or '?'} via {summary.get('via') or '?'}, "
+          f"{summary['samples']} positions over {summary['duration_s']:.1f} s of vehicle time")
+    if summary.get("max_cross_track_m") is not None:
+        print(f"cross-track to the helix: max {summary['max_cross_track_m'] * 100:.2f} cm, "
+              f"RMS {summary['rms_cross_track_m'] * 100:.2f} cm (window: {summary.get('window_rule')})")
+    if not summary.get("complete", True):
+        print("note: the file has no footer (the recording was cut)")
+    return 0
+
+
+def cmd_replay(args: argparse.Namespace) -> int:
+    """Open the log in the viewer from the same rerun-sdk wheel (the .rrd needs that version)."""
+    import os
+    import subprocess
+    from pathlib import Path
+
+    if not Path(args.log).is_file():
+        raise CliError(f"no such log file: {args.log}")
+    rerun = Path(sys.executable).parent / "rerun"
+    command = [str(rerun), "--web-viewer", args.log] if args.web else [str(rerun), args.log]
+    if args.web:
+        print("serving the web viewer; open the address it prints in a browser (Ctrl-C to stop)", flush=True)
+    try:
+        return subprocess.call(command, env=dict(os.environ))
+    except OSError as exc:
+        raise CliError(f"cannot start the Rerun viewer: {exc}") from None
+    except KeyboardInterrupt:
+        return 130
 
 
 def cmd_mission(args: argparse.Namespace) -> int:

@@ -119,15 +119,31 @@ class Flight:
         return e
 
     # ----- steps -----
+    def _open_log(self) -> None:
+        stamp = time.strftime("%Y%m%dT%H%M%SZ", time.gmtime())
+        path = self.config.log_dir / f"{stamp}-{self.controller}-{self.config.via}.rrd"
+        self.recorder = self._recorder_factory(path, self.helix, self.controller, self.config.via,
+                                               self.config.rerun_url)
+        self.log_path = path
+
     def run(self) -> dict:
+        """Fly; FlightError with the reason (written to the log too, which is always left readable)."""
+        try:
+            return self._run()
+        except FlightError as exc:
+            if self.recorder is None:
+                self.controller = getattr(self, "controller", "unknown")
+                self._open_log()
+            self.recorder.log_text(f"flight failed: {exc}")
+            raise
+
+    def _run(self) -> dict:
         cfg = self.config
         link = self.link
+        self.controller = "unknown"
         link.wait_heartbeat(cfg.timeout_s)
         self.controller = self._controller()
-        stamp = time.strftime("%Y%m%dT%H%M%SZ", time.gmtime())
-        path = cfg.log_dir / f"{stamp}-{self.controller}-{cfg.via}.rrd"
-        self.recorder = self._recorder_factory(path, self.helix, self.controller, cfg.via, cfg.rerun_url)
-        self.log_path = path
+        self._open_log()
         link.wait_for(lambda m: m.get_type() == "SYS_STATUS" and m.onboard_control_sensors_health & PREARM_BIT
                       and m.onboard_control_sensors_health & GPS_BIT, cfg.timeout_s, "a healthy SYS_STATUS")
         home = self._home()
@@ -256,6 +272,7 @@ class Flight:
 
         self._wait_sim(hold_start, 60.0, "the helix start")
         self._helix_t0 = link.sim_time_s + 0.1
+        self.recorder.mark_helix_start(self._helix_t0)
         next_send = self._helix_t0
         end = self._helix_t0 + self.helix.duration_s
 
@@ -275,19 +292,20 @@ class Flight:
 
         self._wait_sim(stream, self.helix.duration_s + 30.0, "the end of the helix")
         self.window = (self._helix_t0, end)
+        self.recorder.mark_helix_end(end)
         if link.command(d.MAV_CMD_NAV_LAND, []) != d.MAV_RESULT_ACCEPTED:
             raise FlightError("landing refused")
         self._wait_sim(lambda: not self.armed, 120.0, "landing and disarming")
 
     def summary(self) -> dict:
-        from groundstation.summary import metrics_from_track
-
-        m = metrics_from_track(np.array(self.track_t), np.array(self.track_ned), self.helix, self.window)
-        out = {"ok": True, "log": str(self.log_path), "controller": self.controller, "via": self.config.via,
-               **m}
-        if self.time_errors:
-            out["max_time_indexed_error_m"] = float(np.max(self.time_errors))
-            out["rms_time_indexed_error_m"] = float(np.sqrt(np.mean(np.square(self.time_errors))))
+        """The flight's figures, computed by the same function `groundstation summary` applies to the log."""
+        self.recorder.flush()
+        m = self.recorder.metrics()
+        if self.config.via == "mission":  # a mission is not flown on the helix's clock: no time-indexed error
+            m = {k: v for k, v in m.items() if "time_indexed" not in k}
+        out = {"ok": True, "log": str(self.log_path), "controller": self.controller, "via": self.config.via, **m}
+        if self.config.via == "offboard" and self.time_errors:
+            out["max_time_indexed_error_live_m"] = float(np.max(self.time_errors))
         return out
 
     def close(self) -> None:

@@ -1,0 +1,528 @@
+"""The ground station's Rerun log: vehicle telemetry (pymavlink messages) into a .rrd file, optionally teed live.
+
+`FlightRecorder` owns one `rr.RecordingStream` (no global Rerun state). Telemetry is buffered per entity in
+Python lists and sent in batches with `send_columns` (every FLUSH_ROWS rows, every FLUSH_WALL_S of wall time,
+on `flush()` / `poll()` and on `close()`), because a per-message `log()` tops out at a few thousand frames per
+second. Every row carries two timelines: `sim_time` (duration, from the message's time_boot_ms / time_usec; a
+message without a stamp takes the latest stamp seen) and `wall_time` (timestamp, the caller's `wall_time_s` or
+time.time()). sim_time never depends on the wall clock.
+
+Entity layout (local NED metres, `world` is ViewCoordinates FRD, i.e. NED):
+
+    meta                        static TextDocument: JSON metadata (format, controller, via, helix, helix_items)
+    world                       static ViewCoordinates.FRD
+    world/reference             static LineStrips3D: the analytic helix (ENU helix centred on home -> NED)
+    world/vehicle               Transform3D: LOCAL_POSITION_NED translation + latest ATTITUDE_QUATERNION
+    world/vehicle/body          static Arrows3D: body axes (FRD: x red, y green, z blue)
+    world/path                  Points3D, one point per LOCAL_POSITION_NED (the flown trail)
+    world/setpoint              Points3D, POSITION_TARGET_LOCAL_NED position
+    position/ned                Scalars x3 (north, east, down)
+    setpoint/ned                Scalars x3
+    attitude/{roll,pitch,yaw}   Scalars, rad (ATTITUDE)
+    rates/{p,q,r}               Scalars, rad/s FRD (ATTITUDE)
+    control/thrust_n            Scalars, N (ACTUATOR_CONTROL_TARGET controls[3])
+    control/torque_n_m          Scalars x3, N m FRD (controls[0..2])
+    battery/voltage_v           Scalars, V (BATTERY_STATUS sum of valid cells, SYS_STATUS voltage_battery)
+    battery/remaining           Scalars, fraction 0..1
+    errors/cross_track_m        Scalars (log_error)
+    errors/time_indexed_m       Scalars (log_error)
+    status/mode                 TextLog "<MODE> armed|disarmed", only on a change (HEARTBEAT)
+    status/text                 TextLog, STATUSTEXT with its severity as level
+    status/mission              TextLog "mission item N reached" (MISSION_ITEM_REACHED)
+    status/helix                TextLog "helix start" / "helix end" (mark_helix_start / mark_helix_end)
+
+Read it back with groundstation.summary.read_log / summarize.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import math
+import threading
+import time
+import warnings
+from pathlib import Path
+
+import numpy as np
+import rerun as rr
+import rerun.blueprint as rrb
+
+from flightstack.reference.helix import Helix
+from groundstation import summary
+from groundstation.summary import (
+    E_HELIX,
+    E_META,
+    E_MISSION,
+    E_MODE,
+    E_PATH,
+    E_REFERENCE,
+    E_TEXT,
+    E_THRUST,
+    E_TORQUE,
+    HELIX_END_TEXT,
+    HELIX_START_TEXT,
+    LOG_FORMAT,
+    REACHED_TEXT,
+)
+
+__all__ = ["FLUSH_ROWS", "FLUSH_WALL_S", "FlightRecorder", "default_blueprint", "px4_mode_name"]
+
+#: Buffered rows (all entities together) that trigger a send.
+FLUSH_ROWS = 4096
+#: Wall seconds after which buffered rows are sent even if fewer than FLUSH_ROWS.
+FLUSH_WALL_S = 0.5
+#: Points of the logged reference strip.
+REFERENCE_POINTS = 2000
+#: time_usec values above this (us) are Unix time, not time since boot, and are not used as sim time.
+_UNIX_US = 10**15
+
+PX4_MODES = {
+    (1, 0): "MANUAL", (2, 0): "ALTCTL", (3, 0): "POSCTL", (3, 1): "POSCTL.ORBIT", (4, 1): "AUTO.READY",
+    (4, 2): "AUTO.TAKEOFF", (4, 3): "AUTO.LOITER", (4, 4): "AUTO.MISSION", (4, 5): "AUTO.RTL", (4, 6): "AUTO.LAND",
+    (4, 8): "AUTO.FOLLOW_TARGET", (4, 9): "AUTO.PRECLAND", (5, 0): "ACRO", (6, 0): "OFFBOARD", (7, 0): "STABILIZED",
+    (8, 0): "RATTITUDE",
+}
+_ARMED = 128  # MAV_MODE_FLAG_SAFETY_ARMED
+_AUTOPILOT_INVALID = 8  # MAV_AUTOPILOT_INVALID: a GCS or companion heartbeat, not the autopilot's
+_LEVELS = {0: rr.TextLogLevel.CRITICAL, 1: rr.TextLogLevel.CRITICAL, 2: rr.TextLogLevel.CRITICAL,
+           3: rr.TextLogLevel.ERROR, 4: rr.TextLogLevel.WARN, 5: rr.TextLogLevel.INFO, 6: rr.TextLogLevel.INFO,
+           7: rr.TextLogLevel.DEBUG}
+_INFO = rr.TextLogLevel.INFO
+
+
+def px4_mode_name(custom_mode: int) -> str:
+    """PX4 mode name of HEARTBEAT.custom_mode (main = bits 16-23, sub = bits 24-31), e.g. 'AUTO.MISSION'."""
+    main, sub = (custom_mode >> 16) & 0xFF, (custom_mode >> 24) & 0xFF
+    name = PX4_MODES.get((main, sub))
+    if name is None and main != 4:
+        name = PX4_MODES.get((main, 0))
+    return name or f"MODE({main}/{sub})"
+
+
+def default_blueprint() -> rrb.Blueprint:
+    """3D view of /world with the trail beside time series (errors, attitude, rates, control, battery) and logs."""
+    trail = rrb.VisibleTimeRange("sim_time", start=rrb.TimeRangeBoundary.infinite(),
+                                 end=rrb.TimeRangeBoundary.cursor_relative())
+    return rrb.Blueprint(
+        rrb.Horizontal(
+            rrb.Spatial3DView(origin="/world", name="flight (NED)", time_ranges=trail),
+            rrb.Vertical(
+                rrb.TimeSeriesView(origin="/errors", name="tracking error (m)"),
+                rrb.Tabs(
+                    rrb.TimeSeriesView(origin="/attitude", name="attitude (rad)"),
+                    rrb.TimeSeriesView(origin="/rates", name="body rates (rad/s)"),
+                    rrb.TimeSeriesView(origin="/position", contents=["/position/**", "/setpoint/**"],
+                                       name="position / setpoint (m)"),
+                ),
+                rrb.Tabs(
+                    rrb.TimeSeriesView(origin="/control", name="inner loop: thrust (N), torques (N m)"),
+                    rrb.TimeSeriesView(origin="/battery", name="battery"),
+                ),
+                rrb.TextLogView(origin="/status", name="status"),
+                row_shares=[2, 2, 2, 1],
+            ),
+            column_shares=[3, 2],
+        ),
+        collapse_panels=True,
+    )
+
+
+def _scalar_columns(values: np.ndarray):
+    return rr.Scalars.columns(scalars=values)
+
+
+class FlightRecorder:
+    """Vehicle telemetry into a Rerun .rrd (and optionally a live viewer); see the module docstring.
+
+    Thread-safe (one lock). After `close()` further messages are ignored.
+    """
+
+    def __init__(self, path: str | Path, helix: Helix, controller: str = "", via: str = "",
+                 rerun_url: str | None = None, app_id: str = "flightstack", *,
+                 helix_items: tuple[int, int] | None = None, flush_rows: int = FLUSH_ROWS,
+                 flush_wall_s: float = FLUSH_WALL_S) -> None:
+        """Open the recording at `path` (parent directories created; an existing file is replaced).
+
+        helix: the reference flown (logged as world/reference and in the metadata); controller, via: free text
+        for the metadata (via "mission" / "offboard" selects the mode of the helix window, see summary);
+        rerun_url: also stream to a viewer, e.g. "rerun+http://127.0.0.1:9876/proxy" (with nobody listening,
+        opening blocks ~5 s, data is buffered in memory and close() warns); helix_items: (first, last) mission seq
+        of the helix waypoints (summary.mission_helix_items), for the helix window. ValueError if the file cannot
+        be opened.
+        """
+        self.path = Path(path)
+        self.helix = helix
+        self.controller = controller
+        self.via = via
+        self.rerun_url = rerun_url
+        self.live_error: str | None = None
+        self.helix_items = None if helix_items is None else (int(helix_items[0]), int(helix_items[1]))
+        self._flush_rows = max(1, int(flush_rows))
+        self._flush_wall_s = float(flush_wall_s)
+        self._lock = threading.RLock()
+        self._closed = False
+        try:
+            self.path.parent.mkdir(parents=True, exist_ok=True)
+        except OSError as exc:
+            raise ValueError(f"cannot create the directory of {self.path}: {exc.strerror}") from None
+        self.rec = rr.RecordingStream(app_id)
+        try:
+            sinks = [rr.FileSink(str(self.path))]
+            if rerun_url:
+                sinks.append(rr.GrpcSink(rerun_url))
+        except (RuntimeError, ValueError) as exc:
+            raise ValueError(f"cannot open the Rerun sinks for {self.path}: {exc}") from None
+        try:
+            self.rec.set_sinks(*sinks, default_blueprint=default_blueprint())
+        except RuntimeError as exc:  # e.g. the path is a directory
+            raise ValueError(f"cannot open the Rerun log {self.path}: {exc}") from None
+
+        # latest state
+        self._t_ns = 0
+        self._quat_xyzw = (0.0, 0.0, 0.0, 1.0)
+        self._mode: tuple[str, bool] | None = None
+        # buffers: rows (t_ns, wall_s, values...)
+        self._pos: list[tuple] = []
+        self._att: list[tuple] = []
+        self._sp: list[tuple] = []
+        self._act: list[tuple] = []
+        self._bat: list[tuple] = []
+        self._err: list[tuple] = []
+        self._err_ti: list[tuple] = []
+        self._texts: dict[str, list[tuple]] = {E_MODE: [], E_TEXT: [], E_MISSION: [], E_HELIX: []}
+        self._pending = 0
+        self._last_flush = time.monotonic()
+        # live data (same precision as the file: positions float32, times integer ns)
+        self._track: list[tuple[int, float, float, float]] = []
+        self.mode_changes: list[tuple[float, str, bool]] = []
+        self.reached: list[tuple[float, int]] = []
+        self.helix_markers: list[tuple[float, str]] = []
+        self.messages = 0  # messages of a recorded type taken so far
+
+        self._handlers = {
+            "LOCAL_POSITION_NED": self._on_local_position,
+            "ATTITUDE_QUATERNION": self._on_attitude_quaternion,
+            "ATTITUDE": self._on_attitude,
+            "POSITION_TARGET_LOCAL_NED": self._on_position_target,
+            "ACTUATOR_CONTROL_TARGET": self._on_actuator_control,
+            "BATTERY_STATUS": self._on_battery_status,
+            "SYS_STATUS": self._on_sys_status,
+            "HEARTBEAT": self._on_heartbeat,
+            "STATUSTEXT": self._on_statustext,
+            "MISSION_ITEM_REACHED": self._on_mission_item_reached,
+        }
+        self._log_static()
+
+    # -----------------------------------------------------------------------------------------------------------
+    # static content
+    # -----------------------------------------------------------------------------------------------------------
+
+    @property
+    def meta(self) -> dict:
+        """The metadata document logged on `meta` (JSON)."""
+        return {
+            "format": LOG_FORMAT,
+            "controller": self.controller,
+            "via": self.via,
+            "helix": dataclasses.asdict(self.helix),
+            "helix_items": None if self.helix_items is None else list(self.helix_items),
+            "frame": "local NED m (world ViewCoordinates FRD); helix in ENU centred on home, converted to NED",
+            "recording_id": self.rec.get_recording_id(),
+            "rerun_sdk": rr.__version__,
+        }
+
+    def _log_static(self) -> None:
+        rec = self.rec
+        meta = self.meta
+        rec.send_recording_name(f"helix {self.controller or '?'} via {self.via or '?'}")
+        rec.send_property("flightstack", rr.AnyValues(
+            controller=self.controller, via=self.via,
+            **{f"helix_{k}": float(v) for k, v in meta["helix"].items()}))
+        rec.log(E_META, rr.TextDocument(json.dumps(meta, indent=2), media_type=rr.MediaType.TEXT), static=True)
+        rec.log("world", rr.ViewCoordinates.FRD, static=True)
+        ref = summary.helix_reference_ned(self.helix, REFERENCE_POINTS)
+        rec.log(E_REFERENCE, rr.LineStrips3D([ref], colors=[[120, 120, 120]], radii=[0.01]), static=True)
+        rec.log("world/vehicle/body", rr.Arrows3D(vectors=np.eye(3) * 0.3, colors=[[255, 0, 0], [0, 200, 0],
+                                                                                   [0, 0, 255]]), static=True)
+        rec.log(E_PATH, rr.Points3D.from_fields(radii=[0.015], colors=[[255, 140, 0]]), static=True)
+        rec.log("world/setpoint", rr.Points3D.from_fields(radii=[0.03], colors=[[0, 160, 255]]), static=True)
+        for path, names in (("position/ned", ["north", "east", "down"]), ("setpoint/ned", ["north", "east", "down"]),
+                            (E_TORQUE, ["x (roll)", "y (pitch)", "z (yaw)"]), (E_THRUST, ["thrust"])):
+            rec.log(path, rr.SeriesLines(names=names), static=True)
+
+    # -----------------------------------------------------------------------------------------------------------
+    # messages
+    # -----------------------------------------------------------------------------------------------------------
+
+    def on_message(self, msg, wall_time_s: float | None = None) -> None:
+        """Log one pymavlink message from the vehicle (unknown types are ignored)."""
+        handler = self._handlers.get(msg.get_type())
+        if handler is None:
+            return
+        w = time.time() if wall_time_s is None else wall_time_s
+        with self._lock:
+            if self._closed:
+                return
+            self.messages += 1
+            if handler(msg, w):
+                self._pending += 1
+                if self._pending >= self._flush_rows or time.monotonic() - self._last_flush >= self._flush_wall_s:
+                    self._send()
+
+    def _stamp_ms(self, msg) -> int:
+        t = msg.time_boot_ms * 1_000_000
+        self._t_ns = t
+        return t
+
+    def _stamp_us(self, msg) -> int:
+        us = msg.time_usec
+        if 0 < us < _UNIX_US:
+            self._t_ns = us * 1000
+        return self._t_ns
+
+    def _on_local_position(self, msg, w):
+        t = self._stamp_ms(msg)
+        x, y, z = msg.x, msg.y, msg.z
+        self._pos.append((t, w, x, y, z, *self._quat_xyzw))
+        self._track.append((t, x, y, z))
+        return True
+
+    def _on_attitude_quaternion(self, msg, w):
+        self._stamp_ms(msg)
+        self._quat_xyzw = (msg.q2, msg.q3, msg.q4, msg.q1)  # MAVLink w, x, y, z -> Rerun x, y, z, w
+        return False
+
+    def _on_attitude(self, msg, w):
+        self._att.append((self._stamp_ms(msg), w, msg.roll, msg.pitch, msg.yaw, msg.rollspeed, msg.pitchspeed,
+                          msg.yawspeed))
+        return True
+
+    def _on_position_target(self, msg, w):
+        self._sp.append((self._stamp_ms(msg), w, msg.x, msg.y, msg.z))
+        return True
+
+    def _on_actuator_control(self, msg, w):
+        if msg.group_mlx != 0:
+            return False
+        c = msg.controls
+        self._act.append((self._stamp_us(msg), w, c[3], c[0], c[1], c[2]))
+        return True
+
+    def _on_battery_status(self, msg, w):
+        cells = [v for v in msg.voltages if v != 65535]
+        volts = sum(cells) / 1000.0 if cells else math.nan
+        remaining = msg.battery_remaining / 100.0 if msg.battery_remaining >= 0 else math.nan
+        self._bat.append((self._t_ns, w, volts, remaining))
+        return True
+
+    def _on_sys_status(self, msg, w):
+        volts = msg.voltage_battery / 1000.0 if msg.voltage_battery != 65535 else math.nan
+        remaining = msg.battery_remaining / 100.0 if msg.battery_remaining >= 0 else math.nan
+        self._bat.append((self._t_ns, w, volts, remaining))
+        return True
+
+    def _on_heartbeat(self, msg, w):
+        if msg.autopilot == _AUTOPILOT_INVALID:
+            return False
+        state = (px4_mode_name(msg.custom_mode), bool(msg.base_mode & _ARMED))
+        if state == self._mode:
+            return False
+        self._mode = state
+        self.mode_changes.append((self._t_ns / 1e9, state[0], state[1]))
+        text = summary.MODE_TEXT.format(mode=state[0], state="armed" if state[1] else "disarmed")
+        self._texts[E_MODE].append((self._t_ns, w, text, _INFO))
+        return True
+
+    def _on_statustext(self, msg, w):
+        text = msg.text
+        if isinstance(text, bytes | bytearray):
+            text = text.decode("utf-8", errors="replace")
+        text = text.split("\x00", 1)[0]
+        self._texts[E_TEXT].append((self._t_ns, w, text, _LEVELS.get(msg.severity, _INFO)))
+        return True
+
+    def _on_mission_item_reached(self, msg, w):
+        self.reached.append((self._t_ns / 1e9, int(msg.seq)))
+        self._texts[E_MISSION].append((self._t_ns, w, REACHED_TEXT.format(seq=int(msg.seq)), _INFO))
+        return True
+
+    def log_error(self, sim_time_s: float, cross_track_m: float, time_indexed_m: float | None = None,
+                  wall_time_s: float | None = None) -> None:
+        """Log tracking errors (m) computed by the caller at sim_time_s on errors/cross_track_m (/time_indexed_m)."""
+        t = int(round(sim_time_s * 1e9))
+        w = time.time() if wall_time_s is None else wall_time_s
+        with self._lock:
+            if self._closed:
+                return
+            self._err.append((t, w, cross_track_m))
+            if time_indexed_m is not None:
+                self._err_ti.append((t, w, time_indexed_m))
+            self._pending += 1
+            if self._pending >= self._flush_rows:
+                self._send()
+
+    def log_text(self, text: str, level: str = "ERROR", wall_time_s: float | None = None) -> None:
+        """A ground-station message (e.g. why the flight failed) on status/text at the latest sim time."""
+        w = time.time() if wall_time_s is None else wall_time_s
+        with self._lock:
+            if self._closed:
+                return
+            self._texts[E_TEXT].append((self._t_ns, w, text, getattr(rr.TextLogLevel, level, _INFO)))
+            self._pending += 1
+
+    def mark_helix_start(self, sim_time_s: float | None = None, wall_time_s: float | None = None) -> None:
+        """Mark the start of the helix (default: the latest sim time seen); the summary's first window rule."""
+        self._marker("start", HELIX_START_TEXT, sim_time_s, wall_time_s)
+
+    def mark_helix_end(self, sim_time_s: float | None = None, wall_time_s: float | None = None) -> None:
+        """Mark the end of the helix (default: the latest sim time seen)."""
+        self._marker("end", HELIX_END_TEXT, sim_time_s, wall_time_s)
+
+    def _marker(self, kind: str, text: str, sim_time_s, wall_time_s) -> None:
+        w = time.time() if wall_time_s is None else wall_time_s
+        with self._lock:
+            if self._closed:
+                return
+            t = self._t_ns if sim_time_s is None else int(round(sim_time_s * 1e9))
+            self.helix_markers.append((t / 1e9, kind))
+            self._texts[E_HELIX].append((t, w, text, _INFO))
+            self._pending += 1
+
+    # -----------------------------------------------------------------------------------------------------------
+    # live data
+    # -----------------------------------------------------------------------------------------------------------
+
+    @property
+    def sim_time_s(self) -> float:
+        """The latest sim time seen (s)."""
+        return self._t_ns / 1e9
+
+    def track(self) -> tuple[np.ndarray, np.ndarray]:
+        """(times_s (N,), positions_ned_m (N x 3)) of every LOCAL_POSITION_NED so far, as the file stores them."""
+        with self._lock:
+            rows = list(self._track)
+        if not rows:
+            return np.zeros(0), np.zeros((0, 3))
+        t = np.array([r[0] for r in rows], dtype=np.int64) / 1e9
+        p = np.array([r[1:] for r in rows], dtype=np.float32).astype(np.float64)
+        return t, p
+
+    def helix_window(self) -> tuple[tuple[float | None, float | None] | None, str]:
+        """(window, rule) from the events so far, by summary.helix_window_from_events."""
+        with self._lock:
+            return summary.helix_window_from_events(list(self.mode_changes), list(self.reached),
+                                                    list(self.helix_markers), self.helix_items, self.via)
+
+    def metrics(self, helix_window=...) -> dict:
+        """summary.metrics_from_track of the live track (window: the logged rule unless given; None = all)."""
+        rule = "given"
+        if helix_window is ...:
+            helix_window, rule = self.helix_window()
+        t, p = self.track()
+        out = summary.metrics_from_track(t, p, self.helix, helix_window)
+        out["window_rule"] = rule
+        return out
+
+    # -----------------------------------------------------------------------------------------------------------
+    # sending
+    # -----------------------------------------------------------------------------------------------------------
+
+    def poll(self) -> None:
+        """Send buffered rows if FLUSH_WALL_S has passed since the last send (call it when idle)."""
+        with self._lock:
+            if not self._closed and self._pending and time.monotonic() - self._last_flush >= self._flush_wall_s:
+                self._send()
+
+    def flush(self) -> None:
+        """Send all buffered rows to the recording stream now (does not wait for the file)."""
+        with self._lock:
+            if not self._closed:
+                self._send()
+
+    def _columns(self, path: str, t: np.ndarray, w: np.ndarray, columns) -> None:
+        self.rec.send_columns(path, [rr.TimeColumn("sim_time", duration=t.astype("timedelta64[ns]")),
+                                     rr.TimeColumn("wall_time", timestamp=w)], columns)
+
+    @staticmethod
+    def _take(rows: list[tuple]) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        a = np.array(rows, dtype=np.float64)
+        return a[:, 0].astype(np.int64), a[:, 1], a[:, 2:]
+
+    def _send(self) -> None:
+        self._pending = 0
+        self._last_flush = time.monotonic()
+        col = self._columns
+        if self._pos:
+            rows, self._pos = self._pos, []
+            t, w, v = self._take(rows)
+            xyz = v[:, 0:3]
+            col("world/vehicle", t, w, rr.Transform3D.columns(translation=xyz, quaternion=v[:, 3:7]))
+            col(E_PATH, t, w, rr.Points3D.columns(positions=xyz))
+            col("position/ned", t, w, _scalar_columns(xyz))
+        if self._att:
+            rows, self._att = self._att, []
+            t, w, v = self._take(rows)
+            for k, name in enumerate(("attitude/roll", "attitude/pitch", "attitude/yaw", "rates/p", "rates/q",
+                                      "rates/r")):
+                col(name, t, w, _scalar_columns(v[:, k]))
+        if self._sp:
+            rows, self._sp = self._sp, []
+            t, w, v = self._take(rows)
+            col("world/setpoint", t, w, rr.Points3D.columns(positions=v))
+            col("setpoint/ned", t, w, _scalar_columns(v))
+        if self._act:
+            rows, self._act = self._act, []
+            t, w, v = self._take(rows)
+            col(E_THRUST, t, w, _scalar_columns(v[:, 0]))
+            col(E_TORQUE, t, w, _scalar_columns(v[:, 1:4]))
+        if self._bat:
+            rows, self._bat = self._bat, []
+            t, w, v = self._take(rows)
+            col("battery/voltage_v", t, w, _scalar_columns(v[:, 0]))
+            col("battery/remaining", t, w, _scalar_columns(v[:, 1]))
+        if self._err:
+            rows, self._err = self._err, []
+            t, w, v = self._take(rows)
+            col("errors/cross_track_m", t, w, _scalar_columns(v[:, 0]))
+        if self._err_ti:
+            rows, self._err_ti = self._err_ti, []
+            t, w, v = self._take(rows)
+            col("errors/time_indexed_m", t, w, _scalar_columns(v[:, 0]))
+        for path, rows in self._texts.items():
+            if rows:
+                self._texts[path] = []
+                t = np.array([r[0] for r in rows], dtype=np.int64)
+                w = np.array([r[1] for r in rows], dtype=np.float64)
+                col(path, t, w, rr.TextLog.columns(text=[r[2] for r in rows], level=[str(r[3]) for r in rows]))
+
+    def close(self) -> None:
+        """Send the buffers, flush the stream and close the file (footer written: `rerun rrd verify` passes).
+
+        Idempotent. A live sink that fails (no viewer at rerun_url) gives a RuntimeWarning and `live_error`, not an
+        exception: the file is complete anyway."""
+        with self._lock:
+            if self._closed:
+                return
+            try:
+                self._send()
+                self.rec.flush()
+            except RuntimeError as exc:
+                if not self.rerun_url:
+                    raise
+                # the file sink is complete; only the live viewer missed data (it never connected or went away)
+                self.live_error = str(exc)
+                warnings.warn(f"Rerun live sink {self.rerun_url}: {exc}", RuntimeWarning, stacklevel=2)
+            finally:
+                self._closed = True
+                self.rec.disconnect()
+
+    @property
+    def closed(self) -> bool:
+        return self._closed
+
+    def __enter__(self) -> FlightRecorder:
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
