@@ -301,8 +301,6 @@ class Flight:
         """The flight's figures, computed by the same function `groundstation summary` applies to the log."""
         self.recorder.flush()
         m = self.recorder.metrics()
-        if self.config.via == "mission":  # a mission is not flown on the helix's clock: no time-indexed error
-            m = {k: v for k, v in m.items() if "time_indexed" not in k}
         out = {"ok": True, "log": str(self.log_path), "controller": self.controller, "via": self.config.via, **m}
         if self.config.via == "offboard" and self.time_errors:
             out["max_time_indexed_error_live_m"] = float(np.max(self.time_errors))

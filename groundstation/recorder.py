@@ -421,6 +421,8 @@ class FlightRecorder:
             helix_window, rule = self.helix_window()
         t, p = self.track()
         out = summary.metrics_from_track(t, p, self.helix, helix_window)
+        if self.via == "mission":  # as summarize(): a mission is not flown on the helix's clock
+            out = {k: v for k, v in out.items() if "time_indexed" not in k}
         out["window_rule"] = rule
         return out
 

@@ -196,13 +196,16 @@ def test_summary_from_the_file_equals_the_live_metrics_and_the_known_offset(flow
     assert rule == s["window_rule"] == "mission items"
     assert window == (HELIX_START_S, HELIX_END_S)
     live = metrics_from_track(*rec.track(), HELIX, window)
+    # a mission does not fly on the helix's clock, so its summary has no time-indexed error
+    live = {k: v for k, v in live.items() if "time_indexed" not in k}
     assert {k: s[k] for k in live} == live
+    assert not any("time_indexed" in k for k in s)
     assert {k: v for k, v in rec.metrics().items()} == {k: s[k] for k in rec.metrics()}
     assert s["samples"] == HELIX.duration_s * RATE_HZ + 1
     assert s["duration_s"] == pytest.approx(HELIX.duration_s)
     assert s["max_cross_track_m"] == pytest.approx(OFFSET_M, abs=2e-6)
     assert s["rms_cross_track_m"] == pytest.approx(OFFSET_M, abs=2e-6)
-    assert s["max_time_indexed_m"] == pytest.approx(OFFSET_M, abs=2e-6)
+    assert metrics_from_track(*rec.track(), HELIX, window)["max_time_indexed_m"] == pytest.approx(OFFSET_M, abs=2e-6)
     assert s["controller"] == "pd" and s["complete"]
 
 

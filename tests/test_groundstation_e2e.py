@@ -1,0 +1,124 @@
+"""End to end over loopback: `flightstack run` and `groundstation fly` as real processes, the .rrd read back."""
+
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+
+from groundstation.summary import read_log, summarize
+
+sys.path.insert(0, str(Path(__file__).parent))
+from support.vehicle import ROOT, VehicleProcess, free_udp_port  # noqa: E402
+
+HELIX_ARGS = ["--duration", "15"]
+RERUN = Path(sys.executable).parent / "rerun"
+
+
+def fly(port: int, log_dir: Path, *extra: str, timeout_s: float = 120.0) -> subprocess.CompletedProcess:
+    env = dict(os.environ, MAVLINK20="1")
+    return subprocess.run([sys.executable, "-m", "groundstation", "fly", "--connect", f"udpin:127.0.0.1:{port}",
+                           "--log-dir", str(log_dir), "--json", *extra], cwd=ROOT, env=env, capture_output=True,
+                          text=True, timeout=timeout_s)
+
+
+def verify(path: str) -> bool:
+    return subprocess.run([str(RERUN), "rrd", "verify", path], capture_output=True, timeout=60).returncode == 0
+
+
+@pytest.mark.timeout(180)
+@pytest.mark.parametrize("via", ["mission", "offboard"])
+def test_fly_the_helix_and_the_log_holds_the_flight(tmp_path, via):
+    """The emulator and `groundstation fly --via {mission,offboard}` exit 0; the .rrd verifies and, read back
+    with rerun's reader, holds positions on sim_time, the reference, the inner-loop outputs and the mode changes;
+    `groundstation summary` recomputes exactly the figures printed live; the helix is held within 5 cm."""
+    port = free_udp_port()
+    with VehicleProcess("--mavlink", f"udpout:127.0.0.1:{port}", "--speedup", "10", "--duration", "400"):
+        done = fly(port, tmp_path, "--via", via, *HELIX_ARGS)
+    assert done.returncode == 0, done.stderr
+    live = json.loads(done.stdout)
+    assert live["ok"] and live["via"] == via and live["controller"] == "pd"
+    assert live["max_cross_track_m"] <= 0.05
+    path = live["log"]
+    assert Path(path).name.endswith(f"-pd-{via}.rrd") and verify(path)
+    log = read_log(path)
+    times = log["times_s"]
+    assert len(times) > 100 and times[-1] - times[0] > 15.0  # sim time, not wall time (the run took ~3 s)
+    assert log["reference_ned_m"].shape[0] > 100
+    assert len(log["control"]["thrust_n"]) > 100 and log["control"]["torque_n_m"].shape[1] == 3
+    modes = [mode for _, mode, _armed in log["mode_changes"]]
+    expected = ["AUTO.MISSION"] if via == "mission" else ["AUTO.TAKEOFF", "OFFBOARD", "AUTO.LAND"]
+    assert all(mode in modes for mode in expected)
+    assert log["mode_changes"][-1][2] is False or not log["mode_changes"][-1][2]  # ends disarmed
+    again = summarize(path)
+    for key in ("max_cross_track_m", "rms_cross_track_m", "samples", "duration_s"):
+        assert again[key] == live[key]
+    text = subprocess.run([sys.executable, "-m", "groundstation", "summary", path, "--json"], cwd=ROOT,
+                          capture_output=True, text=True, timeout=60)
+    assert json.loads(text.stdout)["max_cross_track_m"] == live["max_cross_track_m"]
+
+
+@pytest.mark.timeout(60)
+def test_no_vehicle_is_a_clear_error_and_a_readable_log(tmp_path):
+    port = free_udp_port()
+    done = fly(port, tmp_path, "--timeout", "1")
+    assert done.returncode != 0
+    out = json.loads(done.stdout)
+    assert not out["ok"] and "HEARTBEAT" in out["error"] and "Traceback" not in done.stderr
+    assert verify(out["log"])
+    texts = read_log(out["log"])["texts"]
+    assert any("flight failed" in text for entries in texts.values() for _, text, _level in entries)
+
+
+@pytest.mark.timeout(120)
+def test_a_rejected_mission_is_a_clear_error_and_a_readable_log(tmp_path):
+    """A helix 20 km up is refused by the vehicle (INVALID_PARAM7): nonzero exit naming the refusal."""
+    port = free_udp_port()
+    with VehicleProcess("--mavlink", f"udpout:127.0.0.1:{port}", "--speedup", "10", "--duration", "400"):
+        done = fly(port, tmp_path, "--altitude", "20000", "--duration", "10")
+    assert done.returncode != 0
+    out = json.loads(done.stdout)
+    assert "rejected the mission" in out["error"] and "INVALID_PARAM7" in out["error"]
+    assert verify(out["log"])
+
+
+@pytest.mark.timeout(120)
+def test_a_link_cut_mid_flight_is_a_clear_error_and_a_readable_log(tmp_path):
+    """The vehicle process dies during the flight: `fly` says the link was lost, exits nonzero, log readable."""
+    from pymavlink import mavutil
+
+    port, observer_port = free_udp_port(), free_udp_port()
+    vehicle = VehicleProcess("--mavlink", f"udpout:127.0.0.1:{port}", "--mavlink", f"udpin:127.0.0.1:{observer_port}",
+                             "--speedup", "5", "--duration", "400")
+    observer = mavutil.mavlink_connection(f"udpout:127.0.0.1:{observer_port}", source_system=254,
+                                          source_component=190)
+    env = dict(os.environ, MAVLINK20="1")
+    gs = subprocess.Popen([sys.executable, "-m", "groundstation", "fly", "--connect", f"udpin:127.0.0.1:{port}",
+                           "--log-dir", str(tmp_path), "--json", "--duration", "30"], cwd=ROOT, env=env,
+                          stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    try:
+        # wait (on the vehicle's own HEARTBEATs) until it is armed and flying the mission, then cut the link
+        deadline = time.monotonic() + 60
+        flying = False
+        while time.monotonic() < deadline and not flying:
+            observer.mav.heartbeat_send(6, 8, 0, 0, 0)
+            hb = observer.recv_match(type="HEARTBEAT", blocking=True, timeout=0.5)
+            flying = hb is not None and bool(hb.base_mode & 128) and (hb.custom_mode >> 24) & 0xFF == 4
+        assert flying
+        vehicle.proc.kill()
+        stdout, stderr = gs.communicate(timeout=60)
+    finally:
+        observer.close()
+        vehicle.stop()
+        if gs.poll() is None:
+            gs.kill()
+            gs.wait(timeout=10)
+    assert gs.returncode != 0
+    out = json.loads(stdout)
+    assert "link lost" in out["error"] and "Traceback" not in stderr
+    assert verify(out["log"])
