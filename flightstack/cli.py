@@ -73,6 +73,8 @@ def build_parser() -> argparse.ArgumentParser:
     cmp.add_argument("--drag", type=finite_float, default=QuadrotorParams().drag_n_s_per_m,
                      help="translational drag coefficient, N s/m")
     cmp.add_argument("--rate", type=finite_float, default=1000.0, help="physics and control rate, Hz")
+    cmp.add_argument("--rerun", default=None, metavar="FILE.rrd",
+                     help="also write every run to one .rrd, one recording per run, to compare in the viewer")
     cmp.set_defaults(func=cmd_compare)
 
     run = sub.add_parser("run", help="run the emulated PX4-like vehicle over MAVLink/UDP",
@@ -155,14 +157,24 @@ def cmd_compare(args: argparse.Namespace) -> int:
         params = QuadrotorParams(drag_n_s_per_m=args.drag)
         config = CompareConfig(controllers=controllers, helix=helix,
                                wind=WindField.step(args.wind, args.wind_at), params=params, rate_hz=args.rate)
-        rows = run_compare(config)
+        kept: list | None = [] if args.rerun else None
+        rows = run_compare(config, kept)
     except ValueError as exc:
         raise CliError(str(exc)) from None
+    if args.rerun:
+        from flightstack.compare_rerun import write_all
+
+        try:
+            write_all(args.rerun, kept)
+        except OSError as exc:
+            raise CliError(f"cannot write {args.rerun}: {exc}") from None
     if args.json:
         print(json.dumps({"rows": rows, "total_wall_seconds": time.perf_counter() - start}))
     else:
         print(format_table(rows, config))
         print(f"\n{len(rows)} runs in {time.perf_counter() - start:.2f} s wall")
+        if args.rerun:
+            print(f"runs written to {args.rerun} (one recording each): .venv/bin/rerun {args.rerun}")
     return 0
 
 

@@ -36,8 +36,8 @@ class CompareConfig:
     rate_hz: float = 1000.0
 
 
-def run_compare(config: CompareConfig) -> list[dict]:
-    """One row per run (controller x gains x {no wind, wind}), JSON-ready."""
+def run_compare(config: CompareConfig, keep_results: list | None = None) -> list[dict]:
+    """One row per run (controller x gains x {no wind, wind}), JSON-ready; the SimResults go to keep_results."""
     known = controller_modules()
     for name in config.controllers:
         if name not in known:
@@ -51,6 +51,8 @@ def run_compare(config: CompareConfig) -> list[dict]:
                 result = simulate(name, gains, helix=config.helix, wind=wind, params=config.params,
                                   rate_hz=config.rate_hz)
                 metrics = run_metrics(result, config.wind.step_time_s if windy else None)
+                if keep_results is not None:
+                    keep_results.append((result, windy))
                 row = {"controller": name, "gains": gains, "wind": windy}
                 row.update(metrics.as_dict())
                 row["wall_seconds"] = time.perf_counter() - start  # includes compiling the loop once
