@@ -122,3 +122,41 @@ def test_a_link_cut_mid_flight_is_a_clear_error_and_a_readable_log(tmp_path):
     out = json.loads(stdout)
     assert "link lost" in out["error"] and "Traceback" not in stderr
     assert verify(out["log"])
+
+
+@pytest.mark.timeout(120)
+@pytest.mark.parametrize("sig", ["SIGTERM", "SIGINT"])
+def test_a_signal_mid_flight_finishes_the_log_properly(tmp_path, sig):
+    """SIGTERM / SIGINT during the flight: `fly` stops, says so, exits nonzero, and `rerun rrd verify` passes."""
+    import signal
+
+    from pymavlink import mavutil
+
+    port, observer_port = free_udp_port(), free_udp_port()
+    env = dict(os.environ, MAVLINK20="1")
+    with VehicleProcess("--mavlink", f"udpout:127.0.0.1:{port}", "--mavlink", f"udpin:127.0.0.1:{observer_port}",
+                        "--speedup", "5", "--duration", "400"):
+        observer = mavutil.mavlink_connection(f"udpout:127.0.0.1:{observer_port}", source_system=254,
+                                              source_component=190)
+        gs = subprocess.Popen([sys.executable, "-m", "groundstation", "fly", "--connect", f"udpin:127.0.0.1:{port}",
+                               "--log-dir", str(tmp_path), "--json", "--duration", "30"], cwd=ROOT, env=env,
+                              stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+        try:
+            deadline = time.monotonic() + 60
+            flying = False
+            while time.monotonic() < deadline and not flying:
+                observer.mav.heartbeat_send(6, 8, 0, 0, 0)
+                hb = observer.recv_match(type="HEARTBEAT", blocking=True, timeout=0.5)
+                flying = hb is not None and bool(hb.base_mode & 128)
+            assert flying
+            gs.send_signal(getattr(signal, sig))
+            stdout, stderr = gs.communicate(timeout=60)
+        finally:
+            observer.close()
+            if gs.poll() is None:
+                gs.kill()
+                gs.wait(timeout=10)
+    assert gs.returncode != 0
+    out = json.loads(stdout)
+    assert "interrupted" in out["error"] and "Traceback" not in stderr
+    assert verify(out["log"])
