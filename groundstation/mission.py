@@ -72,7 +72,8 @@ def helix_mission(helix: Helix, home: tuple[float, float, float], points: int = 
 
 
 def to_qgc_wpl(items: list[Item], home: tuple[float, float, float]) -> str:
-    """The mission as a QGC WPL 110 text file (row 0 is home, as MAVProxy's `wp load` expects)."""
+    """The mission as a QGC WPL 110 text file. Row 0 is home, as the format wants; MAVProxy's `wp load` uploads
+    it too (as a waypoint at home, item 0), which a PX4-like vehicle reaches at once before the takeoff."""
     lines = ["QGC WPL 110", f"0\t1\t0\t16\t0\t0\t0\t0\t{home[0]:.7f}\t{home[1]:.7f}\t{home[2]:.3f}\t1"]
     for seq, it in enumerate(items, start=1):
         frame = FRAME_GLOBAL_RELATIVE_ALT if it.frame == FRAME_GLOBAL_RELATIVE_ALT_INT else it.frame

@@ -40,10 +40,9 @@ from tests.support.mission_gcs import (
     MissionGcs,
     ext,
     from_groundstation,
-    without_here_coordinates,
 )
 
-pytestmark = pytest.mark.timeout(60)
+pytestmark = pytest.mark.timeout(90)
 
 SPEEDUP = 20.0
 HELIX = Helix()
@@ -57,15 +56,13 @@ ONSET_TOLERANCE_S = 0.5
 UNUSED_STREAMS = ("ATTITUDE", "ATTITUDE_QUATERNION", "GLOBAL_POSITION_INT", "ATTITUDE_TARGET",
                   "POSITION_TARGET_LOCAL_NED", "ACTUATOR_CONTROL_TARGET")
 LOCAL_POSITION_HZ = 50.0
+#: Wall bound of one flight (it takes ~3.2 s at 20x on an idle machine).
+FLIGHT_WALL_CAP_S = 60.0
 
 
 def mission_items():
-    """The default helix mission as sent over the wire.
-
-    BUG workaround: the vehicle refuses the takeoff / land items at lat/lon 0, 0 ("here") that helix_mission()
-    writes (see test_mission_loopback.py::test_takeoff_and_land_here_are_accepted); the same flight is uploaded
-    with explicit coordinates (takeoff at home, where the vehicle stands; land at the last helix waypoint)."""
-    return without_here_coordinates(from_groundstation(helix_mission(HELIX, HOME)))
+    """The default helix mission as sent over the wire (takeoff and land "here": lat/lon 0, 0)."""
+    return from_groundstation(helix_mission(HELIX, HOME))
 
 
 def helix_start_offset_s(controller: str) -> float:
@@ -113,9 +110,13 @@ def fly(controller: str, wind_at: float | None):
             ack = client.ack(mavlink.MAV_CMD_MISSION_START)
             assert ack.result == mavlink.MAV_RESULT_ACCEPTED, ack
             wall0 = ack.wall_s
-            positions, reached, state, start_s = [], {}, None, None
-            nominal = 30.0 + HELIX.duration_s  # takeoff, approach, helix, land: sim s
-            for msg in client.messages(3.0 * nominal / SPEEDUP + 20.0):
+            positions, reached, state, start_s, texts, last_hb = [], {}, None, None, [], None
+            nominal = 30.0 + HELIX.duration_s  # takeoff, approach, helix, land: sim s (it takes ~64)
+            # bounded in sim time (2 x nominal) and, should the vehicle be starved of CPU, in wall time
+            complete = False
+            for msg in client.messages(FLIGHT_WALL_CAP_S):
+                if start_s is not None and msg.sim_ms is not None and msg.sim_ms / 1000 > start_s + 2 * nominal:
+                    break
                 kind = msg.get_type()
                 if start_s is None and msg.sim_ms is not None:
                     start_s = msg.sim_ms / 1000  # the first time stamp after the ACK: the mission start
@@ -124,12 +125,20 @@ def fly(controller: str, wind_at: float | None):
                 elif kind == "MISSION_ITEM_REACHED":
                     assert msg.seq not in reached, f"item {msg.seq} reported reached twice"
                     reached[msg.seq] = msg.sim_ms / 1000
+                elif kind == "STATUSTEXT":
+                    texts.append(msg.text)
+                elif kind == "HEARTBEAT":
+                    last_hb = msg
                 elif kind == "MISSION_CURRENT":
                     state = ext(msg).mission_state
                     if state == STATE_COMPLETE:
+                        complete = True
                         break
-            else:
-                raise AssertionError(f"mission not COMPLETE (state {state}); reached {len(reached)} items")
+            if not complete:
+                last = positions[-1] if positions else None
+                raise AssertionError(f"mission not COMPLETE (state {state}); reached {len(reached)} items; last "
+                                     f"position {last}; last HEARTBEAT {last_hb}; status texts {texts[-8:]}; "
+                                     f"{client.received} messages received")
             wall = msg.wall_s - wall0
         finally:
             client.close()

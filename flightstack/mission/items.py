@@ -68,6 +68,8 @@ COMMANDS = {
 POSITIONAL = {NAV_WAYPOINT, NAV_LOITER_TIME, NAV_LAND, NAV_TAKEOFF, FENCE_POLYGON_INCLUSION, FENCE_POLYGON_EXCLUSION,
               FENCE_CIRCLE_INCLUSION, FENCE_CIRCLE_EXCLUSION, RALLY_POINT}
 GLOBAL_FRAMES = {FRAME_GLOBAL_INT, FRAME_GLOBAL_RELATIVE_ALT_INT}
+#: In MISSION_ITEM_INT, frames 0 and 3 mean the same as 5 and 6 (MAVLink: the _INT frames are superseded).
+INT_SYNONYMS = {FRAME_GLOBAL: FRAME_GLOBAL_INT, FRAME_GLOBAL_RELATIVE_ALT: FRAME_GLOBAL_RELATIVE_ALT_INT}
 #: Limits on how many items each mission type stores (NO_SPACE beyond).
 CAPACITY = {TYPE_MISSION: 2000, TYPE_FENCE: 256, TYPE_RALLY: 32}
 #: Altitudes (m) an item may ask for, relative to home or AMSL.
@@ -96,8 +98,10 @@ class MissionItem:
 
     @classmethod
     def from_int_message(cls, msg) -> MissionItem:
-        """From a MISSION_ITEM_INT."""
-        return cls(msg.seq, msg.frame, msg.command, msg.current, msg.autocontinue, msg.param1, msg.param2, msg.param3,
+        """From a MISSION_ITEM_INT (frames GLOBAL and GLOBAL_RELATIVE_ALT are the spec's synonyms of the _INT
+        frames there, with degE7 coordinates; MAVProxy and QGroundControl send them)."""
+        frame = INT_SYNONYMS.get(msg.frame, msg.frame)
+        return cls(msg.seq, frame, msg.command, msg.current, msg.autocontinue, msg.param1, msg.param2, msg.param3,
                    msg.param4, int(msg.x), int(msg.y), msg.z, getattr(msg, "mission_type", TYPE_MISSION))
 
     @classmethod

@@ -220,20 +220,3 @@ def keys(items: list[WireItem]) -> list[tuple]:
     """Items in WireItem.key() form."""
     return [it.key() for it in items]
 
-
-def without_here_coordinates(items: list[WireItem]) -> list[WireItem]:
-    """The same flight with every NAV_TAKEOFF / NAV_LAND at lat/lon 0, 0 ("here", PX4) given explicit
-    coordinates instead: the takeoff at HOME (where the vehicle stands), a land at the previous positional
-    item's (where the vehicle is when the land starts). Works around the vehicle refusing "here" items
-    (items.validate_range; see the xfail tests)."""
-    out: list[WireItem] = []
-    last_xy = PROJECTION.to_global_int(0.0, 0.0, 0.0)[:2]
-    for it in items:
-        if it.command in (NAV_TAKEOFF, NAV_LAND) and it.x == 0 and it.y == 0:
-            x, y = last_xy
-            it = WireItem(it.frame, it.command, it.param1, it.param2, it.param3, it.param4, x, y, it.z,
-                          it.autocontinue)
-        if it.frame == FRAME_GLOBAL_RELATIVE_ALT_INT:
-            last_xy = (it.x, it.y)
-        out.append(it)
-    return out
