@@ -160,3 +160,20 @@ def test_a_signal_mid_flight_finishes_the_log_properly(tmp_path, sig):
     out = json.loads(stdout)
     assert "interrupted" in out["error"] and "Traceback" not in stderr
     assert verify(out["log"])
+
+
+@pytest.mark.timeout(180)
+def test_a_lossy_link_slows_the_flight_but_does_not_fail_it(tmp_path):
+    """10% of the datagrams lost each way (seeded relay): the mission upload, read-back, commands and parameter
+    read all retry as the spec says, and `groundstation fly` still flies the helix and exits 0."""
+    from support.lossy_relay import LossyRelay
+
+    gs_port = free_udp_port()
+    with LossyRelay(gs_port, loss=0.10, seed=7) as relay:
+        with VehicleProcess("--mavlink", f"udpout:127.0.0.1:{relay.vehicle_side_port}", "--speedup", "5",
+                            "--duration", "600"):
+            done = fly(gs_port, tmp_path, "--duration", "10", "--points", "60", timeout_s=170)
+    assert done.returncode == 0, done.stdout + done.stderr
+    out = json.loads(done.stdout)
+    assert out["ok"] and out["max_cross_track_m"] <= 0.05
+    assert relay.dropped[0] > 50 and relay.dropped[1] > 5  # the loss really happened both ways
