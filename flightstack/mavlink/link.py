@@ -222,12 +222,12 @@ class UdpLink:
             self.stats.sent += 1
 
     def flush(self) -> None:
-        """Send every queued datagram."""
-        self._flush_broadcast(self.destinations())
+        """Send every queued datagram: the replies first (an ACK before the STATUSTEXT its command caused)."""
         for addr, pending in self._pending.items():
             if pending:
                 self._sendto(bytes(pending), addr)
                 pending.clear()
+        self._flush_broadcast(self.destinations())
         if len(self._pending) > 4 * MAX_PEERS:
             self._pending = {a: p for a, p in self._pending.items() if p}
 
