@@ -24,6 +24,8 @@ from sitl import WindField
 
 #: MAVLink I/O every this many physics ticks (10 ms at 1 kHz: 100 Hz, the fastest default stream).
 IO_TICKS = 10
+#: Telemetry frames are sent at least this often (wall s); in between they share datagrams (fast speedups).
+TELEMETRY_FLUSH_WALL_S = 0.002
 #: When the loop falls behind the wall clock by more than this (wall s), it stops trying to catch up.
 MAX_LAG_S = 0.25
 #: PX4 SITL's default home (Zurich, as in PX4's sitl_gazebo worlds).
@@ -108,6 +110,7 @@ class App:
         speedup = self.config.speedup
         wall0 = time.monotonic()
         sim0 = vehicle.now_s
+        last_flush = wall0
         while not self._stop:
             if self.config.duration_s is not None and vehicle.now_s >= self.config.duration_s:
                 return ExitReason.DURATION
@@ -121,7 +124,11 @@ class App:
                 time.sleep(min(0.002, max(0.0, (vehicle.now_s + IO_TICKS * dt - target) / speedup)))
                 continue
             vehicle.step(IO_TICKS)
-            self.server.io()
+            now_wall = time.monotonic()
+            flush = now_wall - last_flush >= TELEMETRY_FLUSH_WALL_S
+            if flush:
+                last_flush = now_wall
+            self.server.io(flush)
         return ExitReason.SIGNAL
 
 

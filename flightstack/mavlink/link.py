@@ -198,6 +198,10 @@ class UdpLink:
         self._broadcast += buf
         self.stats.sent += len(dests)
 
+    def flush_telemetry(self) -> None:
+        """Send the frames queued for every destination now."""
+        self._flush_broadcast(self.destinations())
+
     def _flush_broadcast(self, dests) -> None:
         if self._broadcast:
             data = bytes(self._broadcast)
@@ -221,13 +225,15 @@ class UdpLink:
             pending += buf
             self.stats.sent += 1
 
-    def flush(self) -> None:
-        """Send every queued datagram: the replies first (an ACK before the STATUSTEXT its command caused)."""
+    def flush(self, telemetry: bool = True) -> None:
+        """Send every queued datagram: the replies first (an ACK before the STATUSTEXT its command caused), then,
+        unless telemetry is False, the frames for every destination (they also go out whenever a datagram fills)."""
         for addr, pending in self._pending.items():
             if pending:
                 self._sendto(bytes(pending), addr)
                 pending.clear()
-        self._flush_broadcast(self.destinations())
+        if telemetry:
+            self._flush_broadcast(self.destinations())
         if len(self._pending) > 4 * MAX_PEERS:
             self._pending = {a: p for a, p in self._pending.items() if p}
 

@@ -101,13 +101,16 @@ class MavlinkServer:
         }
 
     # ----- loop -----
-    def io(self) -> None:
-        """Drain the links, handle what arrived, send due telemetry and queued STATUSTEXTs."""
+    def io(self, flush_telemetry: bool = True) -> None:
+        """Drain the links, handle what arrived, send due telemetry and queued STATUSTEXTs. Replies always go out
+        at once; with flush_telemetry False the telemetry frames wait to share a datagram with the next ones."""
         now_s = self.vehicle.now_s
         self._snap = None
         readable, _, _ = select.select(self._socks, [], [], 0)
         for ls in self.links:
             if ls.link.sock in readable:
+                # what was queued before this request goes out before its reply: no reordering across a request
+                ls.link.flush_telemetry()
                 for msg, addr in ls.link.poll(now_s):
                     self.dispatch(ls, msg, addr)
             elif ls.link.peers:
@@ -139,7 +142,7 @@ class MavlinkServer:
             for _ in range(min(PARAMS_PER_TICK, len(ls.param_queue))):
                 index, addr = ls.param_queue.popleft()
                 self._send_param(ls, index, addr)
-            ls.link.flush()
+            ls.link.flush(flush_telemetry)
 
     def snapshot(self) -> Snapshot:
         """The vehicle in MAVLink frames at this I/O tick."""
