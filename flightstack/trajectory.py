@@ -100,53 +100,16 @@ def stop_segment(position_m, velocity_m_s, t0_s: float, accel_m_s2: float, yaw_r
     return QuinticSegment(position_m, v, np.zeros(3), end, np.zeros(3), np.zeros(3), t0_s, duration, yaw_rad)
 
 
-class MinJerkSegment:
-    """Rest-to-rest straight move from start_m to end_m starting at t0_s, under speed and accel limits."""
+class MinJerkSegment(QuinticSegment):
+    """Rest-to-rest straight move from start_m to end_m starting at t0_s, under speed and accel limits: the
+    quintic with zero end velocities and accelerations (the min-jerk profile), its duration from the limits."""
 
     def __init__(self, start_m, end_m, t0_s: float, speed_m_s: float, accel_m_s2: float,
                  yaw_rad: float = 0.0) -> None:
-        self.start = np.asarray(start_m, dtype=float).copy()
-        self.end = np.asarray(end_m, dtype=float).copy()
-        self.t0 = float(t0_s)
-        self.yaw = float(yaw_rad)
-        delta = self.end - self.start
-        self.length = float(np.linalg.norm(delta))
-        self.direction = delta / self.length if self.length > 0 else np.zeros(3)
+        start = np.asarray(start_m, dtype=float)
+        length = float(np.linalg.norm(np.asarray(end_m, dtype=float) - start))
         speed = max(float(speed_m_s), 1e-3)
         accel = max(float(accel_m_s2), 1e-3)
-        if self.length > 0:
-            self.duration = max(_PEAK_SPEED * self.length / speed, math.sqrt(_PEAK_ACC * self.length / accel))
-        else:
-            self.duration = 0.0
-
-    @property
-    def end_time_s(self) -> float:
-        """When the move ends, sim s."""
-        return self.t0 + self.duration
-
-    def done(self, t_s: float) -> bool:
-        """True once the move has ended."""
-        return t_s >= self.end_time_s
-
-    def evaluate(self, t_s: float, out: np.ndarray) -> np.ndarray:
-        """Fill out (R_*) with the reference at t_s."""
-        out[:] = 0.0
-        out[R_YAW] = self.yaw
-        if self.duration <= 0.0 or t_s >= self.end_time_s:
-            out[R_POS:R_POS + 3] = self.end
-            return out
-        T = self.duration
-        u = max(0.0, (t_s - self.t0) / T)
-        u2, u3 = u * u, u * u * u
-        s = 10 * u3 - 15 * u3 * u + 6 * u3 * u2
-        s1 = (30 * u2 - 60 * u3 + 30 * u3 * u) / T
-        s2 = (60 * u - 180 * u2 + 120 * u3) / T ** 2
-        s3 = (60 - 360 * u + 360 * u2) / T ** 3
-        s4 = (-360 + 720 * u) / T ** 4
-        d = self.direction * self.length
-        out[R_POS:R_POS + 3] = self.start + d * s
-        out[R_VEL:R_VEL + 3] = d * s1
-        out[R_ACC:R_ACC + 3] = d * s2
-        out[R_JERK:R_JERK + 3] = d * s3
-        out[R_SNAP:R_SNAP + 3] = d * s4
-        return out
+        duration = max(_PEAK_SPEED * length / speed, math.sqrt(_PEAK_ACC * length / accel)) if length > 0 else 0.0
+        zero = np.zeros(3)
+        super().__init__(start, zero, zero, end_m, zero, zero, t0_s, duration, yaw_rad)
