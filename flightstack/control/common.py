@@ -52,6 +52,16 @@ def switch(s: float, boundary: float) -> float:
 
 
 @njit(cache=True)
+def thrust_axis(obs: np.ndarray) -> tuple[float, float, float]:
+    """The body z axis R e3 (world z-up) of the observed ZXY attitude: column 3 of eq. 1.2."""
+    phi, theta, psi = obs[O_EULER], obs[O_EULER + 1], obs[O_EULER + 2]
+    cph, sph = math.cos(phi), math.sin(phi)
+    cth, sth = math.cos(theta), math.sin(theta)
+    cps, sps = math.cos(psi), math.sin(psi)
+    return cps * sth + cth * sph * sps, sps * sth - cps * cth * sph, cph * cth
+
+
+@njit(cache=True)
 def observer_update(obs: np.ndarray, model: np.ndarray, mem: np.ndarray, bandwidth: float, dt: float) -> None:
     """Advance the translational disturbance observer by dt s (poles at -bandwidth rad/s; 0 disables it).
 
@@ -69,13 +79,7 @@ def observer_update(obs: np.ndarray, model: np.ndarray, mem: np.ndarray, bandwid
         return
     m = model[P_MASS]
     g = model[P_GRAVITY]
-    phi, theta, psi = obs[O_EULER], obs[O_EULER + 1], obs[O_EULER + 2]
-    cph, sph = math.cos(phi), math.sin(phi)
-    cth, sth = math.cos(theta), math.sin(theta)
-    cps, sps = math.cos(psi), math.sin(psi)
-    b0 = cps * sth + cth * sph * sps
-    b1 = sps * sth - cps * cth * sph
-    b2 = cph * cth
+    b0, b1, b2 = thrust_axis(obs)
     f = mem[M_U1] / m
     l1 = 2.0 * bandwidth
     l2 = bandwidth * bandwidth
@@ -169,13 +173,7 @@ def thrust_along_body_z(acc: np.ndarray, obs: np.ndarray, model: np.ndarray, exa
     g = model[P_GRAVITY]
     if not exact:
         return m * (g + acc[2])
-    phi, theta, psi = obs[O_EULER], obs[O_EULER + 1], obs[O_EULER + 2]
-    cph, sph = math.cos(phi), math.sin(phi)
-    cth, sth = math.cos(theta), math.sin(theta)
-    cps, sps = math.cos(psi), math.sin(psi)
-    b0 = cps * sth + cth * sph * sps
-    b1 = sps * sth - cps * cth * sph
-    b2 = cph * cth
+    b0, b1, b2 = thrust_axis(obs)
     return m * (b0 * acc[0] + b1 * acc[1] + b2 * (acc[2] + g))
 
 
