@@ -87,39 +87,57 @@ def test_a_rejected_mission_is_a_clear_error_and_a_readable_log(tmp_path):
     assert verify(out["log"])
 
 
+class FlightInProgress:
+    """A vehicle (with an observer link) and a `groundstation fly` process; `wait_armed` waits on HEARTBEATs."""
+
+    def __init__(self, log_dir: Path) -> None:
+        from pymavlink import mavutil
+
+        port, observer_port = free_udp_port(), free_udp_port()
+        self.vehicle = VehicleProcess("--mavlink", f"udpout:127.0.0.1:{port}", "--mavlink",
+                                      f"udpin:127.0.0.1:{observer_port}", "--speedup", "5", "--duration", "400")
+        self.observer = mavutil.mavlink_connection(f"udpout:127.0.0.1:{observer_port}", source_system=254,
+                                                   source_component=190)
+        self.gs = subprocess.Popen([sys.executable, "-m", "groundstation", "fly", "--connect",
+                                    f"udpin:127.0.0.1:{port}", "--log-dir", str(log_dir), "--json", "--duration",
+                                    "30"], cwd=ROOT, env=dict(os.environ, MAVLINK20="1"), stdout=subprocess.PIPE,
+                                   stderr=subprocess.PIPE, text=True)
+
+    def wait_armed(self, main_mode: int | None = None, timeout_s: float = 60.0) -> bool:
+        """True once the vehicle's HEARTBEAT says armed (and, if given, in that PX4 AUTO sub mode)."""
+        deadline = time.monotonic() + timeout_s
+        while time.monotonic() < deadline:
+            self.observer.mav.heartbeat_send(6, 8, 0, 0, 0)
+            hb = self.observer.recv_match(type="HEARTBEAT", blocking=True, timeout=0.5)
+            if hb is not None and hb.base_mode & 128 and (main_mode is None or (hb.custom_mode >> 24) & 0xFF ==
+                                                           main_mode):
+                return True
+        return False
+
+    def finish(self, timeout_s: float = 60.0) -> tuple[int, dict, str]:
+        """(exit code, JSON summary, stderr) of `fly`."""
+        stdout, stderr = self.gs.communicate(timeout=timeout_s)
+        return self.gs.returncode, json.loads(stdout), stderr
+
+    def close(self) -> None:
+        self.observer.close()
+        self.vehicle.stop()
+        if self.gs.poll() is None:
+            self.gs.kill()
+            self.gs.wait(timeout=10)
+
+
 @pytest.mark.timeout(120)
 def test_a_link_cut_mid_flight_is_a_clear_error_and_a_readable_log(tmp_path):
     """The vehicle process dies during the flight: `fly` says the link was lost, exits nonzero, log readable."""
-    from pymavlink import mavutil
-
-    port, observer_port = free_udp_port(), free_udp_port()
-    vehicle = VehicleProcess("--mavlink", f"udpout:127.0.0.1:{port}", "--mavlink", f"udpin:127.0.0.1:{observer_port}",
-                             "--speedup", "5", "--duration", "400")
-    observer = mavutil.mavlink_connection(f"udpout:127.0.0.1:{observer_port}", source_system=254,
-                                          source_component=190)
-    env = dict(os.environ, MAVLINK20="1")
-    gs = subprocess.Popen([sys.executable, "-m", "groundstation", "fly", "--connect", f"udpin:127.0.0.1:{port}",
-                           "--log-dir", str(tmp_path), "--json", "--duration", "30"], cwd=ROOT, env=env,
-                          stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    flight = FlightInProgress(tmp_path)
     try:
-        # wait (on the vehicle's own HEARTBEATs) until it is armed and flying the mission, then cut the link
-        deadline = time.monotonic() + 60
-        flying = False
-        while time.monotonic() < deadline and not flying:
-            observer.mav.heartbeat_send(6, 8, 0, 0, 0)
-            hb = observer.recv_match(type="HEARTBEAT", blocking=True, timeout=0.5)
-            flying = hb is not None and bool(hb.base_mode & 128) and (hb.custom_mode >> 24) & 0xFF == 4
-        assert flying
-        vehicle.proc.kill()
-        stdout, stderr = gs.communicate(timeout=60)
+        assert flight.wait_armed(main_mode=4)  # flying the mission
+        flight.vehicle.proc.kill()
+        code, out, stderr = flight.finish()
     finally:
-        observer.close()
-        vehicle.stop()
-        if gs.poll() is None:
-            gs.kill()
-            gs.wait(timeout=10)
-    assert gs.returncode != 0
-    out = json.loads(stdout)
+        flight.close()
+    assert code != 0
     assert "link lost" in out["error"] and "Traceback" not in stderr
     assert verify(out["log"])
 
@@ -130,34 +148,14 @@ def test_a_signal_mid_flight_finishes_the_log_properly(tmp_path, sig):
     """SIGTERM / SIGINT during the flight: `fly` stops, says so, exits nonzero, and `rerun rrd verify` passes."""
     import signal
 
-    from pymavlink import mavutil
-
-    port, observer_port = free_udp_port(), free_udp_port()
-    env = dict(os.environ, MAVLINK20="1")
-    with VehicleProcess("--mavlink", f"udpout:127.0.0.1:{port}", "--mavlink", f"udpin:127.0.0.1:{observer_port}",
-                        "--speedup", "5", "--duration", "400"):
-        observer = mavutil.mavlink_connection(f"udpout:127.0.0.1:{observer_port}", source_system=254,
-                                              source_component=190)
-        gs = subprocess.Popen([sys.executable, "-m", "groundstation", "fly", "--connect", f"udpin:127.0.0.1:{port}",
-                               "--log-dir", str(tmp_path), "--json", "--duration", "30"], cwd=ROOT, env=env,
-                              stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-        try:
-            deadline = time.monotonic() + 60
-            flying = False
-            while time.monotonic() < deadline and not flying:
-                observer.mav.heartbeat_send(6, 8, 0, 0, 0)
-                hb = observer.recv_match(type="HEARTBEAT", blocking=True, timeout=0.5)
-                flying = hb is not None and bool(hb.base_mode & 128)
-            assert flying
-            gs.send_signal(getattr(signal, sig))
-            stdout, stderr = gs.communicate(timeout=60)
-        finally:
-            observer.close()
-            if gs.poll() is None:
-                gs.kill()
-                gs.wait(timeout=10)
-    assert gs.returncode != 0
-    out = json.loads(stdout)
+    flight = FlightInProgress(tmp_path)
+    try:
+        assert flight.wait_armed()
+        flight.gs.send_signal(getattr(signal, sig))
+        code, out, stderr = flight.finish()
+    finally:
+        flight.close()
+    assert code != 0
     assert "interrupted" in out["error"] and "Traceback" not in stderr
     assert verify(out["log"])
 
