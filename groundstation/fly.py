@@ -221,8 +221,16 @@ class Flight:
         reached: dict[int, float] = {}
 
         def note_reached():
+            # MISSION_ITEM_REACHED is not repeated: on a lossy link one can be lost, so an item also counts as
+            # reached (at that time) once MISSION_CURRENT has moved past it or the mission is COMPLETE
             for msg in list(self._reached_queue):
-                reached[msg.seq] = self.link.sim_time_s
+                if msg.get_type() == "MISSION_ITEM_REACHED":
+                    reached.setdefault(msg.seq, self.link.sim_time_s)
+                else:
+                    done = msg.seq if getattr(msg, "mission_state", 0) != 5 else len(items)
+                    for seq in (start_seq, last_seq):
+                        if done > seq:
+                            reached.setdefault(seq, self.link.sim_time_s)
             self._reached_queue.clear()
             if start_seq in reached and self._helix_t0 is None:
                 self._helix_t0 = reached[start_seq]
@@ -235,7 +243,7 @@ class Flight:
 
         def hook(msg):
             previous(msg)
-            if msg.get_type() == "MISSION_ITEM_REACHED":
+            if msg.get_type() in ("MISSION_ITEM_REACHED", "MISSION_CURRENT"):
                 self._reached_queue.append(msg)
 
         self.link.on_message = hook
