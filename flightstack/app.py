@@ -8,6 +8,7 @@ changes what a tick does. The only wall-clock reads are here, in the pacing and 
 from __future__ import annotations
 
 import enum
+import json
 import signal
 import sys
 import time
@@ -86,10 +87,21 @@ class App:
             link.peer_timeout_s = PEER_TIMEOUT_S * max(1.0, config.speedup)  # 10 s of the peer's (wall) time
         SystemTimeStream.boot_unix_us = int(time.time() * 1e6)
         self._stop = False
+        self._counters_requested = False
 
     def stop(self, *_args) -> None:
         """Ask the loop to end (signal handler)."""
         self._stop = True
+
+    def request_counters(self, *_args) -> None:
+        """Ask the loop to print its counters line at the next I/O tick (SIGUSR1 handler)."""
+        self._counters_requested = True
+
+    def print_counters(self) -> None:
+        """One stdout line `flightstack counters {json}`: what every link and handler dropped or refused."""
+        self._counters_requested = False
+        report = dict(self.server.counters(), sim_time_s=round(self.vehicle.now_s, 6))
+        print("flightstack counters " + json.dumps(report, sort_keys=True), flush=True)
 
     def close(self) -> None:
         """Close every socket."""
@@ -129,6 +141,8 @@ class App:
             if flush:
                 last_flush = now_wall
             self.server.io(flush)
+            if self._counters_requested:
+                self.print_counters()
         return ExitReason.SIGNAL
 
 
@@ -137,10 +151,13 @@ def run_main(config: RunConfig) -> int:
     app = App(config)
     signal.signal(signal.SIGTERM, app.stop)
     signal.signal(signal.SIGINT, app.stop)
+    if hasattr(signal, "SIGUSR1"):
+        signal.signal(signal.SIGUSR1, app.request_counters)
     print(app.describe(), flush=True)
     try:
         reason = app.run()
     finally:
         app.close()
+    app.print_counters()
     print(f"flightstack stopped ({reason.value}) at sim {app.vehicle.now_s:.3f} s", file=sys.stderr, flush=True)
     return 0

@@ -7,6 +7,7 @@ answered with the protocol's own refusal and changes nothing.
 
 from __future__ import annotations
 
+import dataclasses
 import heapq
 import math
 import select
@@ -143,6 +144,12 @@ class MavlinkServer:
                 index, addr = ls.param_queue.popleft()
                 self._send_param(ls, index, addr)
             ls.link.flush(flush_telemetry)
+
+    def counters(self) -> dict:
+        """Every drop/refusal counter: per link (by name), the server's and the mission protocol's."""
+        return {"links": {ls.link.name: dataclasses.asdict(ls.link.stats) for ls in self.links},
+                "server": dataclasses.asdict(self.stats),
+                "mission": dataclasses.asdict(self.missions.stats)}
 
     def snapshot(self) -> Snapshot:
         """The vehicle in MAVLink frames at this I/O tick."""

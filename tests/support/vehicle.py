@@ -2,8 +2,10 @@
 
 from __future__ import annotations
 
+import json
 import os
 import select
+import signal
 import socket
 import subprocess
 import sys
@@ -44,6 +46,21 @@ class VehicleProcess:
         _, err = self.proc.communicate(timeout=10)
         self.stop()
         raise RuntimeError(f"vehicle did not start: {err[-2000:]}")
+
+    def counters(self, timeout_s: float = 10.0) -> dict:
+        """The vehicle's drop/refusal counters now (SIGUSR1, then its `flightstack counters {json}` line)."""
+        self.proc.send_signal(signal.SIGUSR1)
+        deadline = time.monotonic() + timeout_s
+        while time.monotonic() < deadline:
+            readable, _, _ = select.select([self.proc.stdout], [], [], max(0.0, deadline - time.monotonic()))
+            if not readable:
+                break
+            line = self.proc.stdout.readline()
+            if not line:
+                break
+            if line.startswith("flightstack counters "):
+                return json.loads(line[len("flightstack counters "):])
+        raise TimeoutError("the vehicle printed no counters line")
 
     def alive(self) -> bool:
         """Still running."""
