@@ -54,6 +54,7 @@ class RunConfig:
     wind: WindField = field(default_factory=WindField.none)
     duration_s: float | None = None
     rate_hz: float = 1000.0
+    signing_key: bytes | None = None  # MAVLink 2 signing enforced on every link when set (never logged)
 
 
 def default_links(instance: int) -> list[tuple[str, str, int | None]]:
@@ -81,11 +82,13 @@ class App:
         except Exception:
             self.close()
             raise
+        boot_unix_s = time.time()
         self.server = MavlinkServer(self.vehicle, self.params, self.links, self.projection, config.system_id, 1,
-                                    time_scale=config.speedup)
+                                    time_scale=config.speedup, signing_key=config.signing_key,
+                                    boot_unix_s=boot_unix_s)
         for link in self.links:
             link.peer_timeout_s = PEER_TIMEOUT_S * max(1.0, config.speedup)  # 10 s of the peer's (wall) time
-        SystemTimeStream.boot_unix_us = int(time.time() * 1e6)
+        SystemTimeStream.boot_unix_us = int(boot_unix_s * 1e6)
         self._stop = False
         self._counters_requested = False
 
@@ -112,8 +115,9 @@ class App:
         """One line naming the links, for the log and for tests to wait on."""
         parts = [f"{lk.profile}:{lk.url.mode}:{lk.url.host}:{lk.url.port} (local {lk.local_port})"
                  for lk in self.links]
-        return "flightstack ready: sysid {} controller {} gains {} speedup {:g}; links {}".format(
-            self.config.system_id, self.config.controller, self.config.gains, self.config.speedup, ", ".join(parts))
+        return "flightstack ready: sysid {} controller {} gains {} speedup {:g} signing {}; links {}".format(
+            self.config.system_id, self.config.controller, self.config.gains, self.config.speedup,
+            "on" if self.server.signing.enabled else "off", ", ".join(parts))
 
     def run(self) -> ExitReason:
         """The paced loop until a signal or the duration (sim s)."""

@@ -92,6 +92,8 @@ def build_parser() -> argparse.ArgumentParser:
     run.add_argument("--wind", type=vector3, default=(0.0, 0.0, 0.0), help="wind VX,VY,VZ m/s (z-up world)")
     run.add_argument("--wind-at", type=finite_float, default=0.0, help="sim time the wind starts, s")
     run.add_argument("--duration", type=finite_float, default=None, help="stop after this many sim seconds")
+    run.add_argument("--signing-key-file", default=None, metavar="FILE",
+                     help="enforce MAVLink 2 signing with this key (64 hex digits or 32 raw bytes)")
     run.set_defaults(func=cmd_run)
     return parser
 
@@ -131,9 +133,18 @@ def cmd_run(args: argparse.Namespace) -> int:
             raise CliError(str(exc)) from None
         links.append((url, profile, None))
     wind = WindField.step(args.wind, args.wind_at) if any(args.wind) else WindField.none()
+    key = None
+    if args.signing_key_file is not None:
+        from flightstack.mavlink.signing import SigningKeyError, load_key_file
+        try:
+            key = load_key_file(args.signing_key_file)
+        except SigningKeyError as exc:
+            raise CliError(str(exc)) from None
+        if not any(key):
+            raise CliError(f"signing key file {args.signing_key_file!r} holds the all-zero key (signing off)")
     config = RunConfig(controller=args.controller, gains=args.gains, speedup=args.speedup, links=links,
                        instance=args.instance, system_id=args.sysid, home=home, wind=wind,
-                       duration_s=args.duration)
+                       duration_s=args.duration, signing_key=key)
     try:
         return run_main(config)
     except (OSError, ValueError) as exc:

@@ -27,7 +27,10 @@ def build_parser() -> argparse.ArgumentParser:
                         description="Wait for the vehicle, check its health, upload the helix mission and read it "
                                     "back (--via mission) or stream it as offboard setpoints (--via offboard), arm, "
                                     "fly, land, and print the cross-track error to the analytic helix.")
-    fl.add_argument("--connect", default="udpin:0.0.0.0:14550", help="pymavlink URL of the vehicle's link")
+    fl.add_argument("--connect", default="udpin:0.0.0.0:14550",
+                    help="the vehicle's link, pymavlink style: udpin:HOST:PORT or udpout:HOST:PORT")
+    fl.add_argument("--signing-key-file", default=None, metavar="FILE",
+                    help="sign with this MAVLink 2 key and accept only signed vehicle messages")
     fl.add_argument("--via", choices=("mission", "offboard"), default="mission")
     add_helix_arguments(fl)
     fl.add_argument("--points", type=int, default=None, help="helix waypoints of the mission")
@@ -69,8 +72,15 @@ def cmd_fly(args: argparse.Namespace) -> int:
         raise CliError("--timeout must be a positive number of seconds")
     if args.points is not None and not 2 <= args.points <= 1990:
         raise CliError("--points must be between 2 and 1990")
+    key = None
+    if args.signing_key_file is not None:
+        from flightstack.mavlink.signing import SigningKeyError, load_key_file
+        try:
+            key = load_key_file(args.signing_key_file)
+        except SigningKeyError as exc:
+            raise CliError(str(exc)) from None
     config = FlightConfig(connect=args.connect, via=args.via, helix=helix, log_dir=Path(args.log_dir),
-                          rerun_url=args.rerun, timeout_s=args.timeout, points=args.points)
+                          rerun_url=args.rerun, timeout_s=args.timeout, points=args.points, signing_key=key)
 
     def recorder(path, helix, controller, via, rerun_url):
         from groundstation.recorder import FlightRecorder

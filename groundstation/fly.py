@@ -38,6 +38,7 @@ class FlightConfig:
     rerun_url: str | None = None
     timeout_s: float = 30.0
     points: int | None = None
+    signing_key: bytes | None = field(default=None, repr=False)  # MAVLink 2 signing key (never logged)
 
 
 def mode_name(hb) -> str:
@@ -74,7 +75,7 @@ class Flight:
         self.helix = config.helix
         self.recorder = None
         self._recorder_factory = recorder_factory
-        self.link = VehicleLink(config.connect, on_message=self._on_message)
+        self.link = VehicleLink(config.connect, on_message=self._on_message, signing_key=config.signing_key)
         self.progress = Progress()
         self.track_t: list[float] = []
         self.track_ned: list[tuple[float, float, float]] = []

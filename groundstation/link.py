@@ -1,22 +1,23 @@
-"""The ground station's MAVLink link: pymavlink's connection with the project's dialect, and clients that
+"""The ground station's MAVLink link: the vehicle-side socket layer (flightstack.mavlink.link.UdpLink, so the
+same per-datagram parser, peer rules and signature checks) under pymavlink's generated classes, and clients that
 retry as the MAVLink spec says (commands: 0.5 s, 3 retries with rising confirmation; missions: 1.5 s for
 the first request, 0.25 s per item, 5 retries), so a lossy link slows them down but does not fail them.
 
+With a signing key, everything sent is signed and only authenticated frames from the vehicle are used (an
+unsigned HEARTBEAT is still seen, as PX4 accepts it, but never makes its sender the destination of commands).
 All waits are bounded in wall time; `LinkLost` and `FlightError` carry a message for the user.
 """
 
 from __future__ import annotations
 
 import math
-import os
+import select
 import time
 from collections.abc import Callable
 
-os.environ.setdefault("MAVLINK20", "1")
-
-from pymavlink import mavutil  # noqa: E402
-
-from flightstack.mavlink import dialect as dialect_module  # noqa: E402
+from flightstack.mavlink import dialect as dialect_module
+from flightstack.mavlink import signing
+from flightstack.mavlink.link import LinkUrlError, UdpLink
 
 COMMAND_TIMEOUT_S = 0.5
 COMMAND_RETRIES = 3
@@ -25,6 +26,10 @@ MISSION_ITEM_TIMEOUT_S = 0.25
 MISSION_RETRIES = 5
 #: No HEARTBEAT from the vehicle for this long (wall s) means the link is lost (QGroundControl: 3.5 s).
 LINK_LOSS_S = 3.5
+#: GCS HEARTBEAT interval, wall s (QGroundControl and MAVSDK: 1 Hz).
+GCS_HEARTBEAT_S = 1.0
+#: Messages handled per pump at most (bounds one call's work).
+MAX_MESSAGES_PER_PUMP = 2000
 
 
 class FlightError(Exception):
@@ -35,21 +40,36 @@ class LinkLost(FlightError):
     """The vehicle stopped sending HEARTBEATs."""
 
 
+class _ToVehicle:
+    """The file-like sink of the link's pymavlink sender: each frame goes to the vehicle's address at once."""
+
+    def __init__(self, owner: VehicleLink) -> None:
+        self.owner = owner
+
+    def write(self, buf: bytes) -> None:
+        """Send one frame to the vehicle (before its first authenticated message: to the link's destinations)."""
+        link = self.owner.udp
+        dests = [self.owner.vehicle_addr] if self.owner.vehicle_addr else link.destinations()
+        for addr in dests:
+            link.send_now(bytes(buf), addr)
+
+
 class VehicleLink:
     """One connection to one vehicle; every received message also goes to `on_message` (the recorder)."""
 
     def __init__(self, url: str, on_message: Callable | None = None, system_id: int = 255,
-                 component_id: int = 190) -> None:
+                 component_id: int = 190, signing_key: bytes | None = None) -> None:
         self.dialect = dialect_module.load()
         try:
-            self.conn = mavutil.mavlink_connection(url, source_system=system_id, source_component=component_id,
-                                                   autoreconnect=False, dialect="common")
-        except Exception as exc:  # pymavlink raises assorted errors for a bad URL
-            raise FlightError(f"cannot open {url}: {exc}") from None
-        # the project's dialect (PROTOCOL_VERSION and today's mission extension fields), same wire format
-        self.conn.mav = self.dialect.MAVLink(self.conn, srcSystem=system_id, srcComponent=component_id)
-        self.conn.mav.robust_parsing = True
-        self.mav = self.conn.mav
+            self.udp = UdpLink(url, self.dialect, system_id, component_id, profile="gcs")
+        except LinkUrlError as exc:
+            raise FlightError(str(exc)) from None
+        self.udp.peer_timeout_s = LINK_LOSS_S * 3
+        self.checker = signing.SignatureChecker(signing_key, signing.unix_to_timestamp(time.time()))
+        self.udp.set_signing(self.checker, 0)
+        self.mav = self.udp.mav
+        self.mav.file = _ToVehicle(self)
+        self.vehicle_addr: tuple[str, int] | None = None
         self.on_message = on_message
         self.target_system = 0
         self.target_component = 1
@@ -61,48 +81,56 @@ class VehicleLink:
     def close(self) -> None:
         """Close the socket."""
         try:
-            self.conn.close()
-        except Exception:
+            self.udp.close()
+        except OSError:
             pass
 
     # ----- receiving -----
     def pump(self, timeout_s: float = 0.05) -> list:
         """Receive what is there (waiting up to timeout_s for the first message); keep heartbeating."""
         now = time.monotonic()
-        if now - self._last_gcs_heartbeat > 1.0:
-            self.conn.mav.heartbeat_send(self.dialect.MAV_TYPE_GCS, self.dialect.MAV_AUTOPILOT_INVALID, 0, 0, 0)
+        if self.checker.enabled:
+            signing.lift_outgoing_timestamp(self.mav, signing.unix_to_timestamp(time.time()))
+        if now - self._last_gcs_heartbeat > GCS_HEARTBEAT_S:
+            self.mav.heartbeat_send(self.dialect.MAV_TYPE_GCS, self.dialect.MAV_AUTOPILOT_INVALID, 0, 0, 0)
             self._last_gcs_heartbeat = now
         out = []
-        msg = self.conn.recv_match(blocking=True, timeout=timeout_s)
-        while msg is not None:
-            self._note(msg)
-            out.append(msg)
-            if len(out) > 2000:
+        deadline = now + max(0.0, timeout_s)
+        while len(out) < MAX_MESSAGES_PER_PUMP:
+            for msg, addr in self.udp.poll(time.monotonic()):
+                if self._note(msg, addr):
+                    out.append(msg)
+            remaining = deadline - time.monotonic()
+            if out or remaining <= 0:
                 break
-            msg = self.conn.recv_match(blocking=False)
+            select.select([self.udp.sock], [], [], remaining)
         return out
 
-    def _note(self, msg) -> None:
-        kind = msg.get_type()
-        if kind == "BAD_DATA" or kind.startswith("UNKNOWN"):
-            return
+    def _note(self, msg, addr) -> bool:
+        """Take in one accepted message; False for what the ground station ignores (its own kind, others)."""
         src = msg.get_srcSystem()
+        kind = msg.get_type()
+        trusted = addr in self.udp.peers  # it came in a datagram that passed the signature check
+        if self.checker.enabled and not trusted:
+            return False  # signed link: nothing unauthenticated from the vehicle is used, not even a HEARTBEAT
         if kind == "HEARTBEAT":
             if msg.type == self.dialect.MAV_TYPE_GCS or msg.autopilot == self.dialect.MAV_AUTOPILOT_INVALID:
-                return
-            if self.target_system == 0:
+                return False
+            if self.target_system == 0 and trusted:
                 self.target_system = src
                 self.target_component = msg.get_srcComponent()
-            if src == self.target_system:
+            if src == self.target_system and trusted:
                 self.last_heartbeat_wall = time.monotonic()
-        if self.target_system and src != self.target_system:
-            return
+                self.vehicle_addr = addr
+        if not self.target_system or src != self.target_system:
+            return False
         stamp = getattr(msg, "time_boot_ms", None)
         if stamp is not None:
             self.sim_time_s = max(self.sim_time_s, stamp / 1000.0)
         self.last[kind] = msg
         if self.on_message is not None:
             self.on_message(msg)
+        return True
 
     def check_link(self) -> None:
         """Raise LinkLost when the vehicle has been silent for LINK_LOSS_S."""

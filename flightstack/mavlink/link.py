@@ -7,7 +7,9 @@
 
 Each datagram is parsed from a clean parser state by pymavlink's generated parser (robust mode), so a
 truncated frame cannot swallow the next datagram. Bad frames (CRC, length, prefix) and unknown message ids
-are dropped and counted, never returned; nothing from a datagram can raise out of `poll`.
+are dropped and counted, never returned; nothing from a datagram can raise out of `poll`. With signing on
+(`set_signing`), every frame then passes the link's SignatureChecker (signing.py) and what it rejects is counted
+by kind; only a sender of an authenticated frame becomes a peer.
 """
 
 from __future__ import annotations
@@ -16,6 +18,8 @@ import errno
 import socket
 from dataclasses import dataclass, field
 from types import ModuleType
+
+from flightstack.mavlink.signing import SignatureChecker, Verdict, configure_outgoing
 
 #: How many peers a udpin link answers at most, and how long (sim s) a silent peer is remembered.
 MAX_PEERS = 8
@@ -69,6 +73,15 @@ class LinkStats:
     sent: int = 0
     send_errors: int = 0
     by_reason: dict[str, int] = field(default_factory=dict)
+    # signing (signing.Verdict values): accepted ...
+    signed_ok: int = 0
+    unsigned_accepted: int = 0
+    # ... and rejected
+    rejected_unsigned: int = 0
+    rejected_mavlink1: int = 0
+    rejected_bad_signature: int = 0
+    rejected_replayed: int = 0
+    rejected_too_old: int = 0
 
 
 class UdpLink:
@@ -108,6 +121,15 @@ class UdpLink:
         self._pending: dict[tuple[str, int], bytearray] = {}
         self._dests: list[tuple[str, int]] | None = None  # destinations(), recomputed when the peers change
         self._broadcast = bytearray()  # frames for every destination, sent by flush
+        self.signing: SignatureChecker | None = None
+        self.link_id = 0
+
+    def set_signing(self, checker: SignatureChecker | None, link_id: int) -> None:
+        """Check incoming frames with `checker` (shared by the system's links) and sign outgoing ones with its key
+        under signature link id `link_id`; a checker without a key means unsigned."""
+        self.signing = checker if checker is not None and checker.enabled else None
+        self.link_id = link_id
+        configure_outgoing(self.mav, self.signing.key if self.signing else None, link_id)
 
     @property
     def local_port(self) -> int:
@@ -130,23 +152,34 @@ class UdpLink:
         p.expected_length = self.dialect.HEADER_LEN_V1 + 2
         p.have_prefix_error = False
 
-    def _parse(self, data: bytes) -> list:
+    def _parse(self, data: bytes) -> tuple[list, bool]:
+        """The accepted messages of one datagram, and whether any of them was authenticated (peer-worthy)."""
         self._reset_parser()
         good = []
+        authenticated = False
         try:
             msgs = self._parser.parse_buffer(data) or []
         except Exception:  # a datagram must never take the vehicle down; count and drop it
             self.stats.dropped_bad += 1
-            return good
+            return good, False
+        checker = self.signing
+        stats = self.stats
         for msg in msgs:
             kind = msg.get_type()
             if kind == "BAD_DATA":
-                self.stats.dropped_bad += 1
-            elif kind.startswith("UNKNOWN"):
-                self.stats.dropped_unknown += 1
-            else:
+                stats.dropped_bad += 1
+            elif kind.startswith("UNKNOWN"):  # never trusted, never acted on, signed or not
+                stats.dropped_unknown += 1
+            elif checker is None:
                 good.append(msg)
-        return good
+                authenticated = True
+            else:
+                verdict = checker.check(msg)
+                setattr(stats, verdict.value, getattr(stats, verdict.value) + 1)
+                if verdict.accepted:
+                    good.append(msg)
+                    authenticated = authenticated or verdict is Verdict.SIGNED
+        return good, authenticated
 
     def poll(self, now_s: float, limit: int = MAX_DATAGRAMS_PER_POLL) -> list[tuple[object, tuple[str, int]]]:
         """Read what is waiting (at most `limit` datagrams): the valid messages with their sender address."""
@@ -161,10 +194,12 @@ class UdpLink:
                     continue
                 break
             self.stats.datagrams += 1
-            msgs = self._parse(data)
+            msgs, authenticated = self._parse(data)
             if not msgs:
                 continue
-            if addr in self.peers or len(self.peers) < MAX_PEERS:
+            if not authenticated:
+                pass  # e.g. an unsigned HEARTBEAT on a signed link: handled, but no telemetry for its sender
+            elif addr in self.peers or len(self.peers) < MAX_PEERS:
                 if addr not in self.peers:
                     self._dests = None
                 self.peers[addr] = now_s
@@ -236,6 +271,11 @@ class UdpLink:
             self._flush_broadcast(self.destinations())
         if len(self._pending) > 4 * MAX_PEERS:
             self._pending = {a: p for a, p in self._pending.items() if p}
+
+    def send_now(self, data: bytes, addr: tuple[str, int]) -> None:
+        """Send one datagram to addr at once, bypassing the queues (a ground station's commands)."""
+        self.stats.sent += 1
+        self._sendto(data, addr)
 
     def _sendto(self, data: bytes, addr) -> None:
         try:

@@ -17,6 +17,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from flightstack import frames
+from flightstack.mavlink import signing
 from flightstack.mavlink.link import UdpLink
 from flightstack.mavlink.streams import STREAM_CLASSES, Snapshot, default_interval_us, streams_for, take_snapshot
 from flightstack.mission.protocol import MissionProtocol
@@ -40,6 +41,7 @@ class ServerStats:
     bad_fields: int = 0
     unhandled: int = 0
     handler_errors: int = 0
+    signing_refused: int = 0  # SETUP_SIGNING refused (armed, bad key)
 
 
 class LinkState:
@@ -62,7 +64,8 @@ class MavlinkServer:
 
     def __init__(self, vehicle: Vehicle, params: ParamStore, links: list[UdpLink],
                  projection: frames.LocalProjection, system_id: int = 1, component_id: int = 1,
-                 time_scale: float = 1.0) -> None:
+                 time_scale: float = 1.0, signing_key: bytes | None = None, boot_unix_s: float = 0.0,
+                 on_signing_key=None) -> None:
         self.vehicle = vehicle
         self.params = params
         self.links = [LinkState(link) for link in links]
@@ -79,6 +82,11 @@ class MavlinkServer:
         self.last_gcs_heartbeat_s: float | None = None
         self.missions = MissionProtocol(projection, time_scale, self._mission_changed)
         self._mission_current_sent: tuple | None = None
+        #: signing timestamp (10 us since 2015) of boot; the vehicle's outgoing timestamps are that + its sim time
+        self.signing_boot_timestamp = signing.unix_to_timestamp(boot_unix_s)
+        self.signing = signing.SignatureChecker(None, self.signing_boot_timestamp)
+        self._on_signing_key = on_signing_key
+        self.set_signing_key(signing_key)
         self._handlers = {
             "HEARTBEAT": self.on_heartbeat,
             "PARAM_REQUEST_LIST": self.on_param_request_list,
@@ -99,7 +107,22 @@ class MavlinkServer:
             "MISSION_ACK": lambda ls, m, a: self.missions.on_ack(ls, m, a),
             "MISSION_SET_CURRENT": self.on_mission_set_current,
             "SYSTEM_TIME": lambda *a: None,
+            "SETUP_SIGNING": self.on_setup_signing,
         }
+
+    def set_signing_key(self, key: bytes | None) -> None:
+        """Enforce signing with `key` on every link (None or all zeros: off); outgoing frames are signed with it."""
+        self.signing.set_key(key)
+        for link_id, ls in enumerate(self.links):
+            ls.link.set_signing(self.signing, link_id)
+        self._lift_signing_timestamps()
+
+    def _lift_signing_timestamps(self) -> None:
+        if self.signing.enabled:
+            stamp = max(self.signing.local_timestamp, self.signing_boot_timestamp
+                        + self.vehicle.quad.clock.time_us * signing.TIMESTAMP_UNITS_PER_S // 1_000_000)
+            for ls in self.links:
+                signing.lift_outgoing_timestamp(ls.link.mav, stamp)
 
     # ----- loop -----
     def io(self, flush_telemetry: bool = True) -> None:
@@ -107,6 +130,8 @@ class MavlinkServer:
         at once; with flush_telemetry False the telemetry frames wait to share a datagram with the next ones."""
         now_s = self.vehicle.now_s
         self._snap = None
+        if self.signing.enabled:
+            self._lift_signing_timestamps()
         readable, _, _ = select.select(self._socks, [], [], 0)
         for ls in self.links:
             if ls.link.sock in readable:
@@ -184,6 +209,26 @@ class MavlinkServer:
             handler(ls, msg, addr)
         except Exception:  # a handler bug must not stop the vehicle; count it
             self.stats.handler_errors += 1
+
+    # ----- signing -----
+    def on_setup_signing(self, ls, msg, addr) -> None:
+        """PX4: refused while armed; with a key set only a frame signed with it gets here (the link checks)."""
+        if msg.target_system != self.system_id:  # PX4 wants it addressed to this system, not broadcast
+            self.stats.signing_refused += 1
+            return
+        if self.vehicle.armed:
+            self.stats.signing_refused += 1
+            self.vehicle.say("signing: key change refused while armed", 4)
+            return
+        key = bytes(msg.secret_key)
+        if len(key) != signing.KEY_BYTES:
+            self.stats.signing_refused += 1
+            return
+        self.set_signing_key(key)
+        self.signing.advance(int(msg.initial_timestamp))
+        if self._on_signing_key is not None:
+            self._on_signing_key(self.signing.key)
+        self.vehicle.say("signing: key updated" if self.signing.enabled else "signing: disabled", 5)
 
     # ----- heartbeat, time -----
     def on_heartbeat(self, ls, msg, addr) -> None:

@@ -123,6 +123,11 @@ class MavClient:
         self._hb_wall = -math.inf
         self.heartbeat()
 
+    def enable_signing(self, key: bytes, link_id: int = 0) -> None:
+        """Sign everything sent from now on with `key` and accept only frames signed with it (pymavlink's own
+        signing; its receive-path weaknesses do not matter for a test client talking to our vehicle)."""
+        self.m.setup_signing(key, sign_outgoing=True, link_id=link_id)
+
     # ----- sending
     def heartbeat(self) -> None:
         """Send a GCS HEARTBEAT."""
