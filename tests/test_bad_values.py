@@ -1,0 +1,209 @@
+"""Bad values (issue 6): each is refused with the protocol's own error and changes nothing on the vehicle.
+
+One real `flightstack run` (flying, in Hold, with a mission and set parameters) receives, one after the other,
+NaN / infinite setpoints, out-of-range and wrong-type parameters, mission items with impossible coordinates,
+commands with bad parameters and messages addressed to another system. After each, the vehicle's state as a
+ground station sees it (armed, mode, parameters, the mission downloaded, the position setpoint) is compared with
+the state before, and the refusal the protocol defines (COMMAND_ACK result, MISSION_ACK type, PARAM_VALUE
+echo of the old value, silence) is checked.
+"""
+
+from __future__ import annotations
+
+import math
+
+import pytest
+
+from flightstack.mavlink import dialect as dialect_module
+from tests.support.mavclient import (
+    MODES,
+    PARAM_INT32,
+    PARAM_REAL32,
+    VEHICLE_COMPID,
+    VEHICLE_SYSID,
+    MavClient,
+    int32_to_wire,
+    running_vehicle,
+    wire_to_int32,
+)
+from tests.support.mission_gcs import (
+    INVALID_PARAM5_X,
+    INVALID_PARAM6_Y,
+    MissionGcs,
+    WireItem,
+    keys,
+    waypoint,
+)
+
+D = dialect_module.load()
+INF = math.inf
+NAN = math.nan
+WATCHED_PARAMS = ("MPC_XY_CRUISE", "MIS_TAKEOFF_ALT", "CTRL_TYPE", "COM_DISARM_LAND")
+MISSION = [waypoint(0, 0, 5), waypoint(20, 0, 5), waypoint(20, 20, 5)]
+
+
+def state(client: MavClient, gcs: MissionGcs) -> dict:
+    """What a ground station can see of the vehicle's state (position setpoint rounded to 1 cm)."""
+    hb = client.heartbeat_msg()
+    params = {}
+    for name in WATCHED_PARAMS:
+        pv = client.param_read(name)
+        params[name] = wire_to_int32(pv.param_value) if pv.param_type == PARAM_INT32 else round(pv.param_value, 5)
+    target = client.wait("POSITION_TARGET_LOCAL_NED", 5.0)
+    return {"armed": bool(hb.base_mode & D.MAV_MODE_FLAG_SAFETY_ARMED), "mode": hb.custom_mode,
+            "params": params, "mission": gcs.keys(),
+            "setpoint": tuple(round(v, 2) for v in (target.x, target.y, target.z))}
+
+
+@pytest.fixture(scope="module")
+def flying():
+    """A vehicle in the air, holding at 5 m, with MISSION uploaded and MPC_XY_CRUISE set."""
+    with running_vehicle(speedup=10) as (proc, port):
+        client = MavClient(port)
+        client.connect()
+        gcs = MissionGcs(client)
+        assert gcs.upload(MISSION).ack.type == 0
+        client.set_param_real("MPC_XY_CRUISE", 4.0)
+        client.set_param_real("MIS_TAKEOFF_ALT", 5.0)
+        assert client.command(D.MAV_CMD_COMPONENT_ARM_DISARM, 1).result == D.MAV_RESULT_ACCEPTED
+        assert client.command(D.MAV_CMD_NAV_TAKEOFF, NAN, 0, 0, NAN, NAN, NAN, NAN).result == 0
+        client.wait_mode("AUTO.LOITER", 30.0)
+        client.wait_sim(3.0)
+        yield proc, client, gcs
+        client.close()
+
+
+def _setpoint(client, mask, frame=D.MAV_FRAME_LOCAL_NED, pos=(0, 0, -5), vel=(0, 0, 0), acc=(0, 0, 0), yaw=0.0,
+              yaw_rate=0.0, target_system=VEHICLE_SYSID):
+    for _ in range(20):  # a stream, as offboard control sends it
+        client.mav.set_position_target_local_ned_send(0, target_system, VEHICLE_COMPID, frame, mask, *pos, *vel,
+                                                      *acc, yaw, yaw_rate)
+
+
+POS_ONLY = 0b110111111000
+VEL_ONLY = 0b110111000111
+ACC_ONLY = 0b110000111111
+
+
+def _offboard_refused(client):
+    """Switching to OFFBOARD is refused: no valid setpoint ever arrived."""
+    ack = client.command(D.MAV_CMD_DO_SET_MODE, D.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, 6, 0)
+    assert ack.result != D.MAV_RESULT_ACCEPTED, "OFFBOARD entered on bad setpoints"
+
+
+BAD_SETPOINTS = {
+    "nan position": dict(mask=POS_ONLY, pos=(NAN, 0, -5)),
+    "infinite position": dict(mask=POS_ONLY, pos=(0, INF, -5)),
+    "-inf velocity": dict(mask=VEL_ONLY, vel=(0, 0, -INF)),
+    "nan acceleration": dict(mask=ACC_ONLY, acc=(NAN, 0, 0)),
+    "huge position": dict(mask=POS_ONLY, pos=(1e30, 0, -5)),
+    "nan yaw": dict(mask=POS_ONLY & ~(1 << 10), yaw=NAN),
+    "unknown frame": dict(mask=POS_ONLY, frame=D.MAV_FRAME_GLOBAL),
+    "for another system": dict(mask=POS_ONLY, pos=(10, 10, -8), target_system=42),
+}
+
+
+@pytest.mark.parametrize("case", list(BAD_SETPOINTS))
+def test_bad_setpoints_are_dropped(flying, case):
+    """NaN, infinite, absurd, wrongly framed and misaddressed SET_POSITION_TARGET_LOCAL_NED: dropped; OFFBOARD
+    cannot be entered on them; nothing else changes."""
+    proc, client, gcs = flying
+    before = state(client, gcs)
+    _setpoint(client, **BAD_SETPOINTS[case])
+    _offboard_refused(client)
+    assert state(client, gcs) == before
+
+
+BAD_PARAMS = {
+    "above max": ("MPC_XY_CRUISE", 1e6, PARAM_REAL32),
+    "below min": ("MPC_XY_CRUISE", -3.0, PARAM_REAL32),
+    "nan": ("MIS_TAKEOFF_ALT", NAN, PARAM_REAL32),
+    "inf": ("MIS_TAKEOFF_ALT", INF, PARAM_REAL32),
+    "real32 for an int32": ("CTRL_TYPE", 1.0, PARAM_REAL32),
+    "int32 out of range": ("CTRL_TYPE", int32_to_wire(7), PARAM_INT32),
+    "int32 for a real32": ("MPC_XY_CRUISE", int32_to_wire(5), PARAM_INT32),
+    "unknown type": ("COM_DISARM_LAND", 1.0, 77),
+}
+
+
+@pytest.mark.parametrize("case", list(BAD_PARAMS))
+def test_bad_param_sets_echo_the_old_value(flying, case):
+    """PARAM_SET out of range / NaN / inf / of the wrong type: PARAM_VALUE echoes the old value, nothing changes."""
+    proc, client, gcs = flying
+    before = state(client, gcs)
+    name, wire, ptype = BAD_PARAMS[case]
+    echo = client.param_set(name, wire, ptype)
+    old = before["params"][name]
+    got = wire_to_int32(echo.param_value) if echo.param_type == PARAM_INT32 else round(echo.param_value, 5)
+    assert got == old
+    assert state(client, gcs) == before
+
+
+def _at(item: WireItem, **changes) -> WireItem:
+    fields = {name: getattr(item, name) for name in WireItem.__dataclass_fields__}
+    return WireItem(**(fields | changes))
+
+
+BAD_MISSIONS = {
+    "latitude beyond the pole": ([waypoint(0, 0, 5), _at(waypoint(10, 0, 5), x=950_000_000)], INVALID_PARAM5_X),
+    "longitude beyond 180": ([waypoint(0, 0, 5), _at(waypoint(10, 0, 5), y=1_900_000_000)], INVALID_PARAM6_Y),
+    "waypoint 1000 km away": ([waypoint(0, 0, 5), waypoint(1_000_000, 0, 5)], INVALID_PARAM5_X),
+    "nan altitude": ([waypoint(0, 0, 5), _at(waypoint(10, 0, 5), z=NAN)], 12),  # MAV_MISSION_INVALID_PARAM7
+    "unsupported command": ([waypoint(0, 0, 5), _at(waypoint(10, 0, 5), command=31000)], 3),  # UNSUPPORTED
+}
+
+
+@pytest.mark.parametrize("case", list(BAD_MISSIONS))
+def test_impossible_mission_items_are_refused_and_the_old_mission_stays(flying, case):
+    """An upload with an impossible item ends with that item's MAV_MISSION_RESULT; the old mission stays."""
+    proc, client, gcs = flying
+    before = state(client, gcs)
+    items, result = BAD_MISSIONS[case]
+    assert gcs.upload(items).ack.type == result
+    after = state(client, gcs)
+    assert after == before and after["mission"] == keys(MISSION)
+
+
+BAD_COMMANDS = {
+    "arm with param1 2": (D.MAV_CMD_COMPONENT_ARM_DISARM, (2,), D.MAV_RESULT_DENIED),
+    "arm with nan": (D.MAV_CMD_COMPONENT_ARM_DISARM, (NAN,), D.MAV_RESULT_DENIED),
+    "speed nan": (D.MAV_CMD_DO_CHANGE_SPEED, (1, NAN, -1), D.MAV_RESULT_DENIED),
+    "speed -inf": (D.MAV_CMD_DO_CHANGE_SPEED, (1, -INF, -1), D.MAV_RESULT_DENIED),
+    "mode unknown main": (D.MAV_CMD_DO_SET_MODE, (D.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, 99, 0), None),
+    "mode nan": (D.MAV_CMD_DO_SET_MODE, (D.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, NAN, 0), None),
+    "interval nan": (D.MAV_CMD_SET_MESSAGE_INTERVAL, (30, NAN), None),
+    "request unknown message": (D.MAV_CMD_REQUEST_MESSAGE, (987654,), None),
+    "unknown command": (45678, (), D.MAV_RESULT_UNSUPPORTED),
+}
+
+
+@pytest.mark.parametrize("case", list(BAD_COMMANDS))
+def test_commands_with_bad_parameters_are_refused(flying, case):
+    """COMMAND_LONG with meaningless parameters: a refusing COMMAND_ACK (DENIED / UNSUPPORTED / FAILED), no
+    change."""
+    proc, client, gcs = flying
+    before = state(client, gcs)
+    command, params, result = BAD_COMMANDS[case]
+    ack = client.command(command, *params)
+    if result is None:
+        assert ack.result not in (D.MAV_RESULT_ACCEPTED, D.MAV_RESULT_IN_PROGRESS), ack
+    else:
+        assert ack.result == result, ack
+    assert state(client, gcs) == before
+
+
+def test_messages_for_another_system_change_nothing(flying):
+    """Disarm, land, PARAM_SET and a mission upload addressed to system 42: no answer, nothing changes."""
+    proc, client, gcs = flying
+    before = state(client, gcs)
+    wrong_before = proc.counters()["server"]["wrong_target"]
+    client.drain()
+    client.mav.command_long_send(42, VEHICLE_COMPID, D.MAV_CMD_COMPONENT_ARM_DISARM, 0, 0, 21196, 0, 0, 0, 0, 0)
+    client.mav.command_long_send(42, VEHICLE_COMPID, D.MAV_CMD_NAV_LAND, 0, 0, 0, 0, 0, 0, 0, 0)
+    client.mav.param_set_send(42, VEHICLE_COMPID, b"MPC_XY_CRUISE", 9.0, PARAM_REAL32)
+    client.mav.mission_clear_all_send(42, VEHICLE_COMPID, 0)
+    answers = [m for m in client.messages(1.0) if m.get_type() in ("COMMAND_ACK", "PARAM_VALUE", "MISSION_ACK")]
+    assert answers == []
+    assert state(client, gcs) == before
+    assert proc.counters()["server"]["wrong_target"] >= wrong_before + 4
+    assert before["mode"] == MODES["AUTO.LOITER"] and before["armed"]
