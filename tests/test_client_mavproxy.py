@@ -11,6 +11,7 @@ Every test is written GIVEN / WHEN / THEN.
 from __future__ import annotations
 
 import contextlib
+import hashlib
 import math
 
 import pytest
@@ -165,3 +166,29 @@ def test_mavproxy_takeoff_command_altitude_is_amsl(tmp_path):
         expect_ack(mp, "NAV_TAKEOFF")
         hb = climb_to(obs, 3.0)
         assert hb.base_mode & ARMED_FLAG, "disarmed after the takeoff"
+
+
+def test_mavproxy_signing_setup_turns_signing_on_and_keeps_working(tmp_path):
+    """GIVEN a vehicle without a signing key, MAVProxy and an unsigned observer connected
+    WHEN MAVProxy runs `signing setup <passphrase>` (SETUP_SIGNING with sha256(passphrase), then signs itself)
+    THEN the vehicle signs its HEARTBEATs, an unsigned PARAM_REQUEST_READ gets no answer, and MAVProxy's next
+    `param set MIS_TAKEOFF_ALT 3.5` is taken (read back by the observer once it signs with the same key)."""
+    passphrase = "flightstack-test"
+    key = hashlib.sha256(passphrase.encode()).digest()
+    with vehicle_with_mavproxy(tmp_path) as (vehicle, mp, obs):
+        mp.expect(r"Received (\d+) parameters", 30, "parameter download")
+        command(mp, obs, f"signing setup {passphrase}")
+        obs.wait(lambda m: is_heartbeat(m) and bytes(m.get_msgbuf())[2] & 1, 10, "a signed HEARTBEAT")
+        assert vehicle.counters()["server"]["signing_refused"] == 0
+        with pytest.raises(AssertionError):
+            obs.read_param("MIS_TAKEOFF_ALT", timeout_s=1.5)  # unsigned: rejected by the vehicle
+        command(mp, obs, "param set MIS_TAKEOFF_ALT 3.5")
+        obs.enable_signing(key)
+        reads = [obs.read_param("MIS_TAKEOFF_ALT")]
+        for _ in range(10):  # MAVProxy's set may still be on its way: read again (bounded)
+            if reads[-1].param_value == pytest.approx(3.5):
+                break
+            reads.append(obs.read_param("MIS_TAKEOFF_ALT"))
+        assert reads[-1].param_value == pytest.approx(3.5), mp.tail()
+        links = vehicle.counters()["links"].values()
+        assert sum(link["signed_ok"] for link in links) > 0 and sum(link["rejected_unsigned"] for link in links) > 0

@@ -133,6 +133,12 @@ class Observer:
         self.vehicle_addr: tuple[str, int] | None = None
         self.latest: dict[str, object] = {}
 
+    def enable_signing(self, key: bytes) -> None:
+        """Sign what the observer sends with `key` and accept only frames signed with it (pymavlink's signing)."""
+        self.mav.signing.secret_key = key
+        self.mav.signing.sign_outgoing = True
+        self.mav.signing.timestamp = int((time.time() - 1420070400) * 100_000)  # 10 us since 2015-01-01
+
     def _receive(self) -> list:
         try:
             data, addr = self.sock.recvfrom(65535)
