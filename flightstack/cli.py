@@ -140,8 +140,6 @@ def cmd_run(args: argparse.Namespace) -> int:
             key = load_key_file(args.signing_key_file)
         except SigningKeyError as exc:
             raise CliError(str(exc)) from None
-        if not any(key):
-            raise CliError(f"signing key file {args.signing_key_file!r} holds the all-zero key (signing off)")
     config = RunConfig(controller=args.controller, gains=args.gains, speedup=args.speedup, links=links,
                        instance=args.instance, system_id=args.sysid, home=home, wind=wind,
                        duration_s=args.duration, signing_key=key)

@@ -83,13 +83,17 @@ def parse_key(data: bytes, source: str = "key") -> bytes:
 
 
 def load_key_file(path: str | os.PathLike) -> bytes:
-    """Read a key file (see parse_key); SigningKeyError with the reason when it cannot be used."""
+    """Read a key file (see parse_key) for --signing-key-file; SigningKeyError with the reason when it cannot be
+    used, the all-zero key (which means "signing off") included."""
     p = Path(path)
     try:
         data = p.read_bytes()
     except OSError as exc:
         raise SigningKeyError(f"cannot read signing key file {str(p)!r}: {exc.strerror or exc}") from None
-    return parse_key(data, f"signing key file {str(p)!r}")
+    key = parse_key(data, f"signing key file {str(p)!r}")
+    if not any(key):
+        raise SigningKeyError(f"signing key file {str(p)!r} holds the all-zero key, which means no signing")
+    return key
 
 
 def write_key_file(path: str | os.PathLike, key: bytes) -> None:

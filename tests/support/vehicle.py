@@ -29,38 +29,42 @@ class VehicleProcess:
         env = dict(os.environ, PYTHONUNBUFFERED="1", MAVLINK20="1")
         self.proc = subprocess.Popen([sys.executable, "-m", "flightstack", "run", *args], cwd=ROOT, env=env,
                                      stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-        deadline = time.monotonic() + timeout_s
-        self.ready = ""
-        while time.monotonic() < deadline:
-            readable, _, _ = select.select([self.proc.stdout], [], [], max(0.0, deadline - time.monotonic()))
-            if not readable:
-                break
-            line = self.proc.stdout.readline()
-            if not line:
-                break
-            if line.startswith("flightstack ready"):
-                self.ready = line.strip()
-                return
+        self._pending = b""  # stdout bytes read but not yet split into lines
+        try:
+            self.ready = self._line_starting("flightstack ready", timeout_s)
+            return
+        except TimeoutError:
+            pass
         if self.proc.poll() is None:
             self.proc.kill()
         _, err = self.proc.communicate(timeout=10)
         self.stop()
         raise RuntimeError(f"vehicle did not start: {err[-2000:]}")
 
+    def _line_starting(self, prefix: str, timeout_s: float) -> str:
+        """The next stdout line starting with prefix (others are skipped); TimeoutError when none comes in time.
+        Reads the pipe's file descriptor directly, so no line can hide in a Python buffer from select()."""
+        deadline = time.monotonic() + timeout_s
+        fd = self.proc.stdout.fileno()
+        for _ in range(100_000):
+            while b"\n" in self._pending:
+                line, self._pending = self._pending.split(b"\n", 1)
+                text = line.decode(errors="replace").strip()
+                if text.startswith(prefix):
+                    return text
+            readable, _, _ = select.select([fd], [], [], max(0.0, deadline - time.monotonic()))
+            if not readable:
+                break
+            chunk = os.read(fd, 65536)
+            if not chunk:
+                break
+            self._pending += chunk
+        raise TimeoutError(f"the vehicle printed no line starting {prefix!r}")
+
     def counters(self, timeout_s: float = 10.0) -> dict:
         """The vehicle's drop/refusal counters now (SIGUSR1, then its `flightstack counters {json}` line)."""
         self.proc.send_signal(signal.SIGUSR1)
-        deadline = time.monotonic() + timeout_s
-        while time.monotonic() < deadline:
-            readable, _, _ = select.select([self.proc.stdout], [], [], max(0.0, deadline - time.monotonic()))
-            if not readable:
-                break
-            line = self.proc.stdout.readline()
-            if not line:
-                break
-            if line.startswith("flightstack counters "):
-                return json.loads(line[len("flightstack counters "):])
-        raise TimeoutError("the vehicle printed no counters line")
+        return json.loads(self._line_starting("flightstack counters ", timeout_s)[len("flightstack counters "):])
 
     def alive(self) -> bool:
         """Still running."""
