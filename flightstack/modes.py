@@ -1,7 +1,7 @@
 """Flight modes as objects (PX4 navigator_mode style): `on_activation` once, `on_active` every tick.
 
 A mode fills the reference (layout R_*, world z-up, relative to the local origin at home) and may ask the
-vehicle for a transition (Takeoff -> Hold, Land -> disarm, offboard loss -> failsafe). Modes read the
+vehicle for a transition (Takeoff -> Hold, Land -> disarm); failsafes live in `flightstack.failsafe`. Modes read the
 vehicle only through the small `ModeContext` protocol, so they hold no sockets and no clock of their own.
 """
 
@@ -240,7 +240,7 @@ class ReturnMode(FlightMode):
 
 
 class OffboardMode(FlightMode):
-    """OFFBOARD: follow the latest SET_POSITION_TARGET_LOCAL_NED setpoint; on loss, COM_OBL_RC_ACT."""
+    """OFFBOARD: follow the latest SET_POSITION_TARGET_LOCAL_NED setpoint (loss: flightstack.failsafe.OffboardLoss)."""
 
     name = "OFFBOARD"
     main_mode = MAIN_OFFBOARD
@@ -272,11 +272,7 @@ class OffboardMode(FlightMode):
 
     def on_active(self, ctx: ModeContext, ref: np.ndarray) -> None:
         sp = self.setpoint
-        if sp is None or ctx.now_s - sp.received_s > ctx.param("COM_OF_LOSS_T"):
-            action = int(ctx.param("COM_OBL_RC_ACT"))
-            target = {3: "AUTO.RTL", 4: "AUTO.LAND", 5: "AUTO.LOITER"}.get(action, "POSCTL")
-            ctx.say("Offboard setpoints lost: failsafe " + target, 4)
-            ctx.switch_mode(target, "offboard loss")
+        if sp is None:  # cannot happen (can_activate); the loss failsafe (flightstack.failsafe) switches away
             hold_reference(ctx.position_m, ctx.yaw_rad, ref)
             return
         tau = min(max(ctx.now_s - sp.valid_from_s, 0.0), self.EXTRAPOLATE_MAX_S)

@@ -15,6 +15,7 @@ import numpy as np
 from flightstack.chunk import chunk_runner, compile_all, taylor_reference
 from flightstack.control import Controller, controller_module, controller_modules
 from flightstack.control.common import M_COMMON
+from flightstack.failsafe import FailsafeManager
 from flightstack.modes import FlightMode, OffboardMode, all_modes
 from flightstack.params import ParamStore
 from flightstack.reference.layout import R_SIZE
@@ -26,10 +27,13 @@ CONTROLLER_ORDER = ("pd", "smc", "bsc")  # CTRL_TYPE 0, 1, 2
 CONTROLLER_BLEND_S = 0.5
 #: Touching the ground and slower than this (m/s) counts as landed.
 LANDED_SPEED_M_S = 0.2
+#: At or below this height (m) the vehicle touches the ground.
+ON_GROUND_M = 1e-6
 
 # MAV_LANDED_STATE
 LANDED_UNDEFINED, LANDED_ON_GROUND, LANDED_IN_AIR, LANDED_TAKEOFF, LANDED_LANDING = range(5)
 # MAV_SEVERITY
+SEVERITY_EMERGENCY = 0
 SEVERITY_WARNING = 4
 SEVERITY_NOTICE = 5
 SEVERITY_INFO = 6
@@ -76,22 +80,23 @@ class ControllerBank:
 
 
 class Battery:
-    """A simple battery: current from the thrust, voltage sagging with charge and load."""
+    """A simple battery of capacity_mah (BAT1_CAPACITY): current from the thrust, voltage sagging with charge and
+    load."""
 
-    CAPACITY_MAH = 1500.0
     CELLS = 1
     IDLE_A = 0.2
     HOVER_A = 3.0
 
-    def __init__(self, hover_thrust_n: float) -> None:
+    def __init__(self, hover_thrust_n: float, capacity_mah: float) -> None:
         self.hover_thrust_n = hover_thrust_n
+        self.capacity_mah = capacity_mah
         self.used_mah = 0.0
         self.current_a = 0.0
 
     @property
     def remaining(self) -> float:
         """State of charge, 0..1."""
-        return max(0.0, 1.0 - self.used_mah / self.CAPACITY_MAH)
+        return max(0.0, 1.0 - self.used_mah / self.capacity_mah)
 
     @property
     def voltage_v(self) -> float:
@@ -127,8 +132,12 @@ class Vehicle:
         self.armed = False
         self.armed_at_s = 0.0
         self.took_off = False
-        self.failsafe = False
-        self.battery = Battery(self.plant.hover_thrust_n)
+        self.failsafe = False  # a failsafe action is in force (HEARTBEAT system_status CRITICAL)
+        self.terminated = False  # flight terminated: motors off, no arming until a reboot
+        self.fault: str | None = None  # what this step found not finite (read by the numerical guard)
+        self.mode_requests = 0  # mode changes the user commanded (a failsafe takeover)
+        self.last_gcs_heartbeat_s: float | None = None  # sim s of the last GCS HEARTBEAT (MavlinkServer)
+        self.battery = Battery(self.plant.hover_thrust_n, float(params.get("BAT1_CAPACITY")))
         self.statustexts: deque[StatusText] = deque(maxlen=64)
         self.ref = np.zeros(R_SIZE)
         self.obs = np.zeros(O_SIZE)
@@ -142,6 +151,7 @@ class Vehicle:
         observe(self.quad.x, self.obs)
         self.mode.on_activation(self)
         params.subscribe(self._on_params)
+        self.failsafes = FailsafeManager(self, params, LANDED_SPEED_M_S, ON_GROUND_M)
         compile_all(m.module for m in self.bank.controllers.values())
 
     # ----- ModeContext -----
@@ -168,7 +178,7 @@ class Vehicle:
     @property
     def on_ground(self) -> bool:
         """Touching the ground plane."""
-        return self.quad.x[X_POS + 2] <= 1e-6
+        return self.quad.x[X_POS + 2] <= ON_GROUND_M
 
     @property
     def landed(self) -> bool:
@@ -210,6 +220,8 @@ class Vehicle:
         """Arm; None on success, else the reason it was refused."""
         if self.armed:
             return None
+        if self.terminated:
+            return "arming denied: flight terminated, reboot"
         if not force and not self.landed:
             return "arming denied: not landed"
         if not force and self.battery.remaining < self.param("BAT_CRIT_THR"):
@@ -247,7 +259,16 @@ class Vehicle:
             self._activate(mode)
             if reason != "commanded":
                 self.say(f"{name}: {reason}", SEVERITY_NOTICE)
+        if reason == "commanded":
+            self.mode_requests += 1
         return None
+
+    def terminate(self, reason: str) -> None:
+        """Flight termination: motors off and disarmed at once, arming refused until a reboot."""
+        self.command[:] = 0.0
+        self.terminated = True
+        self.failsafe = True
+        self.disarm(reason[:40], force=True)
 
     def _activate(self, mode: FlightMode) -> None:
         if mode is not self.mode:
@@ -274,6 +295,8 @@ class Vehicle:
                 ctrl.set_gains(store.gains_for(name))
         if "CTRL_TYPE" in changed:
             self.bank.select(CONTROLLER_ORDER[int(store.get("CTRL_TYPE"))])
+        if "BAT1_CAPACITY" in changed:
+            self.battery.capacity_mah = float(store.get("BAT1_CAPACITY"))
         if "SIM_DRAG" in changed:
             self.plant = dataclasses.replace(self.plant, drag_n_s_per_m=float(store.get("SIM_DRAG")))
             self.quad.params = self.plant
@@ -327,18 +350,16 @@ class Vehicle:
             if delay > 0 and self.now_s - self.armed_at_s > delay and self.landed:
                 self.disarm("no takeoff")
         if not np.all(np.isfinite(self.quad.x)):
-            self.failsafe = True
-            self.quad.x[:] = initial_state(position_m=(float(np.nan_to_num(self.quad.x[0])),
-                                                       float(np.nan_to_num(self.quad.x[1])), 0.0))
-            self.armed = False
-            self.say("Physics left its envelope: vehicle reset on the ground", 2)
+            # the telemetry must stay finite: put the vehicle back on the ground where it was (the guard terminates)
+            x, y = (float(c) if math.isfinite(c) else 0.0 for c in self.quad.x[:2])
+            self.quad.x[:] = initial_state(position_m=(x, y, 0.0))
+            self.fault = self.fault or "physics not finite"
+        self.failsafes.update(self.now_s)
 
     def _nonfinite(self) -> None:
-        """The inner loop produced NaN / inf: stop the motors and say why, instead of raising."""
+        """The inner loop produced NaN / inf: motors off now; the numerical guard terminates at the end of the step."""
         self.command[:] = 0.0
-        self.failsafe = True
-        self.armed = False
-        self.say("Controller output not finite: motors stopped", 2)
+        self.fault = "inner loop output not finite"
 
     @property
     def tilt_rad(self) -> float:

@@ -76,7 +76,6 @@ class MavlinkServer:
         self._acks: dict[tuple[int, int, int], tuple[float, int, int, tuple]] = {}
         self.time_scale = max(1.0, float(time_scale))
         self._snap: Snapshot | None = None
-        self.last_gcs_heartbeat_s: float | None = None
         self.missions = MissionProtocol(projection, time_scale, self._mission_changed)
         self._mission_current_sent: tuple | None = None
         self._handlers = {
@@ -186,10 +185,15 @@ class MavlinkServer:
             self.stats.handler_errors += 1
 
     # ----- heartbeat, time -----
+    @property
+    def last_gcs_heartbeat_s(self) -> float | None:
+        """Sim time (s) of the last GCS HEARTBEAT, None before the first (the GCS link-loss failsafe reads it)."""
+        return self.vehicle.last_gcs_heartbeat_s
+
     def on_heartbeat(self, ls, msg, addr) -> None:
         d = self.dialect
         if msg.type == d.MAV_TYPE_GCS or msg.get_srcComponent() in (d.MAV_COMP_ID_MISSIONPLANNER, 190):
-            self.last_gcs_heartbeat_s = self.vehicle.now_s
+            self.vehicle.last_gcs_heartbeat_s = self.vehicle.now_s
 
     def on_timesync(self, ls, msg, addr) -> None:
         if msg.tc1 == 0:

@@ -203,10 +203,10 @@ class HeartbeatStream(Stream):
             base |= d.MAV_MODE_FLAG_AUTO_ENABLED | d.MAV_MODE_FLAG_GUIDED_ENABLED | d.MAV_MODE_FLAG_STABILIZE_ENABLED
         else:
             base |= d.MAV_MODE_FLAG_STABILIZE_ENABLED | d.MAV_MODE_FLAG_MANUAL_INPUT_ENABLED
-        if vehicle.failsafe:
-            status = d.MAV_STATE_CRITICAL
+        if vehicle.terminated:
+            status = d.MAV_STATE_FLIGHT_TERMINATION
         elif vehicle.armed:
-            status = d.MAV_STATE_ACTIVE
+            status = d.MAV_STATE_CRITICAL if vehicle.failsafe else d.MAV_STATE_ACTIVE
         else:
             status = d.MAV_STATE_STANDBY
         return mav.heartbeat_encode(d.MAV_TYPE_QUADROTOR, d.MAV_AUTOPILOT_PX4, base, vehicle.mode.custom_mode, status)
