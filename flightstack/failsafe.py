@@ -20,9 +20,10 @@ over). The `FailsafeManager` calls every check once per I/O tick (the end of `Ve
 - `vehicle.failsafe` (HEARTBEAT system_status CRITICAL while armed) is True while an action above a warning is
   in force; a termination shows as MAV_STATE_FLIGHT_TERMINATION until a reboot.
 
-The numerical guard is PX4's failure detector made strict: a non-finite inner-loop output or physics state,
-or a state outside the named envelope (ENVELOPE_*), terminates the flight (motors off, disarmed, arming
-refused until a reboot) with an EMERGENCY STATUSTEXT, instead of raising. Per tick everything here is plain
+The numerical guard: a non-finite inner-loop output or physics state, or a state outside the named envelope
+(ENVELOPE_*: body rate, speed, distance from home), terminates the flight (motors off, disarmed, arming refused
+until a reboot; PX4's failure detector with flight termination enabled) with an EMERGENCY STATUSTEXT, instead
+of raising; a tilt past 90 deg only warns, as PX4's failure detector does by default. Per tick everything here is plain
 float comparisons on one `tolist()` of the state.
 """
 
@@ -41,15 +42,18 @@ SEVERITY_CRITICAL = 2
 SEVERITY_WARNING = 4
 SEVERITY_INFO = 6
 
-#: The numerical guard's envelope: beyond any of these the state is treated as diverged.
-#: Tilt of the thrust axis from vertical (rad): past horizontal no multicopter controller flies.
-ENVELOPE_TILT_RAD = math.radians(90.0)
-#: Magnitude of the body rates (rad/s), ~1700 deg/s (PX4's MC_*RATE_MAX allow at most 1800 deg/s).
-ENVELOPE_BODY_RATE_RAD_S = 30.0
-#: Speed (m/s), 2.5x PX4's largest MPC_XY_VEL_MAX.
-ENVELOPE_SPEED_M_S = 50.0
+#: The numerical guard's envelope: beyond any of these the simulation is treated as diverged (terminate). They
+#: are far outside anything a recovering flight reaches: today's tuned loops, given an offboard position step of
+#: 10 m from the ground, flip over and spin at up to ~130 rad/s and ~33 m/s before they recover.
+#: Magnitude of the body rates (rad/s), ~11,000 deg/s.
+ENVELOPE_BODY_RATE_RAD_S = 200.0
+#: Speed (m/s).
+ENVELOPE_SPEED_M_S = 100.0
 #: Distance from home (m).
 ENVELOPE_DISTANCE_M = 20_000.0
+#: Tilt of the thrust axis from vertical (rad) beyond which the guard warns "attitude failure" (PX4's failure
+#: detector with its default CBRK_FLIGHTTERM: a warning, no termination).
+ATTITUDE_FAILURE_TILT_RAD = math.radians(90.0)
 #: COM_FAIL_ACT_T below this (s) means no delay (PX4: 0.1 s).
 MIN_ACTION_DELAY_S = 0.1
 
@@ -300,15 +304,20 @@ class BatteryLevel:
         return _BAT_VERDICTS[(level, action if action in range(4) else 0)]
 
 
+_ATTITUDE_FAILURE = Verdict(Action.WARN, f"Attitude failure: tilt over {math.degrees(ATTITUDE_FAILURE_TILT_RAD):g} deg",
+                            SEVERITY_CRITICAL)
+
+
 class NumericalGuard:
     """Flight termination when the step found a non-finite inner-loop output or physics state, or the state is
-    non-finite or outside the envelope (ENVELOPE_*) while armed. Never clears (reboot), as PX4's termination."""
+    non-finite or outside the envelope (ENVELOPE_*) while armed; never clears (reboot), as PX4's termination.
+    A tilt past ATTITUDE_FAILURE_TILT_RAD while armed is a warning (PX4's attitude failure detector)."""
 
     name = "numerical"
     params = ()
     recovered_text = ""
 
-    _COS_TILT = math.cos(ENVELOPE_TILT_RAD)
+    _COS_TILT = math.cos(ATTITUDE_FAILURE_TILT_RAD)
 
     def check(self, state: FailsafeState, params: dict[str, float], now_s: float) -> Verdict | None:
         if state.terminated:
@@ -319,14 +328,15 @@ class NumericalGuard:
             why = "state not finite"
         if why is None and state.armed:
             why = self._envelope(x)
+            if why is None:
+                return _ATTITUDE_FAILURE if 1.0 - 2.0 * (x[7] * x[7] + x[8] * x[8]) < self._COS_TILT else None
         if why is None:
             return None
         return Verdict(Action.TERMINATE, f"Numerical guard: {why}: flight terminated"[:50], SEVERITY_EMERGENCY,
                        Clear.NEVER, Takeover.NEVER)
 
-    def _envelope(self, x: list[float]) -> str | None:
-        if 1.0 - 2.0 * (x[7] * x[7] + x[8] * x[8]) < self._COS_TILT:
-            return "tilt over 90 deg"
+    @staticmethod
+    def _envelope(x: list[float]) -> str | None:
         if x[10] * x[10] + x[11] * x[11] + x[12] * x[12] > ENVELOPE_BODY_RATE_RAD_S ** 2:
             return f"body rate over {ENVELOPE_BODY_RATE_RAD_S:g} rad/s"
         if x[3] * x[3] + x[4] * x[4] + x[5] * x[5] > ENVELOPE_SPEED_M_S ** 2:

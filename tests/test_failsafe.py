@@ -181,7 +181,6 @@ def test_offboard_check_within_and_after_com_of_loss_t():
     (X_OMEGA, ENVELOPE_BODY_RATE_RAD_S * 1.01, "body rate"),
     (X_VEL, ENVELOPE_SPEED_M_S * 1.01, "speed"),
     (X_POS, ENVELOPE_DISTANCE_M * 1.01, "km from home"),
-    (X_QUAT + 1, 0.75, "tilt"),  # with w = 0.66: about 97 deg from upright
     (X_VEL + 2, math.nan, "not finite"),
     (X_POS, math.inf, "not finite"),
 ])
@@ -193,10 +192,23 @@ def test_numerical_guard_envelope_and_non_finite_state(index, value, why):
     check = NumericalGuard()
     assert check.check(state(armed=True, x=list(x)), {}, 0.0) is None
     x[index] = value
-    if index == X_QUAT + 1:
-        x[X_QUAT] = 0.66
     verdict = check.check(state(armed=True, x=x), {}, 0.0)
     assert verdict.action is Action.TERMINATE and why in verdict.text, verdict
+
+
+def test_attitude_failure_only_warns():
+    """GIVEN an armed vehicle about 97 deg from upright (w = 0.66, x = 0.75) THEN a CRITICAL 'Attitude failure'
+    warning, no termination (PX4's failure detector with its default circuit breaker); 89 deg passes."""
+    check = NumericalGuard()
+    for angle_deg, expected in ((97.0, Action.WARN), (89.0, None)):
+        half = math.radians(angle_deg) / 2
+        x = [0.0] * 13
+        x[X_QUAT], x[X_QUAT + 1] = math.cos(half), math.sin(half)
+        verdict = check.check(state(armed=True, x=x), {}, 0.0)
+        if expected is None:
+            assert verdict is None, (angle_deg, verdict)
+        else:
+            assert verdict.action is expected and verdict.text.startswith("Attitude failure"), (angle_deg, verdict)
 
 
 # ------------------------------------------------------------------------------------------------ GCS link loss
