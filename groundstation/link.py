@@ -26,7 +26,9 @@ MISSION_ITEM_TIMEOUT_S = 0.25
 MISSION_RETRIES = 5
 #: No HEARTBEAT from the vehicle for this long (wall s) means the link is lost (QGroundControl: 3.5 s).
 LINK_LOSS_S = 3.5
-#: GCS HEARTBEAT interval, wall s (QGroundControl and MAVSDK: 1 Hz).
+#: GCS HEARTBEAT interval (QGroundControl and MAVSDK: 1 Hz), kept in the vehicle's time as well as in wall time,
+#: so that at --speedup X the vehicle still sees 1 Hz of its own time (its link-loss failsafe, COM_DL_LOSS_T,
+#: counts sim seconds).
 GCS_HEARTBEAT_S = 1.0
 #: Messages handled per pump at most (bounds one call's work).
 MAX_MESSAGES_PER_PUMP = 2000
@@ -77,6 +79,7 @@ class VehicleLink:
         self.last = {}  # latest message of each type
         self.sim_time_s = 0.0
         self._last_gcs_heartbeat = 0.0
+        self._last_gcs_heartbeat_sim = -math.inf
 
     def close(self) -> None:
         """Close the socket."""
@@ -91,9 +94,11 @@ class VehicleLink:
         now = time.monotonic()
         if self.checker.enabled:
             signing.lift_outgoing_timestamp(self.mav, signing.unix_to_timestamp(time.time()))
-        if now - self._last_gcs_heartbeat > GCS_HEARTBEAT_S:
+        if (now - self._last_gcs_heartbeat > GCS_HEARTBEAT_S
+                or self.sim_time_s - self._last_gcs_heartbeat_sim >= GCS_HEARTBEAT_S):
             self.mav.heartbeat_send(self.dialect.MAV_TYPE_GCS, self.dialect.MAV_AUTOPILOT_INVALID, 0, 0, 0)
             self._last_gcs_heartbeat = now
+            self._last_gcs_heartbeat_sim = self.sim_time_s
         out = []
         deadline = now + max(0.0, timeout_s)
         while len(out) < MAX_MESSAGES_PER_PUMP:
