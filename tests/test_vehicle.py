@@ -170,3 +170,48 @@ def test_px4_mode_numbers_map_to_modes():
     assert mode_for_custom(3, 0) == "POSCTL"
     assert mode_for_custom(6, 0) == "OFFBOARD"
     assert mode_for_custom(1, 0) is None
+
+
+def test_thrust_envelope_keeps_the_thrust_up_and_the_tilt_bounded():
+    """GIVEN tuned limits (tilt 45 deg, lift >= 0.2 g, 7 m/s^2 horizontal) WHEN the outer loop asks for 30 m/s^2
+    sideways and 2 g downward THEN the vertical thrust acceleration is 0.2 g and the tilt exactly 45 deg; zero
+    limits (the seed) leave the command alone."""
+    from flightstack.control import pd
+    from flightstack.control.common import thrust_envelope
+    from sitl.params import GRAVITY_M_S2 as g
+
+    gains = pd.GAINS.pack(pd.GAINS.values("tuned"))
+    acc = np.array([30.0, 0.0, -2 * g])
+    thrust_envelope(acc, gains, g)
+    assert acc[2] + g == pytest.approx(0.2 * g)
+    assert np.degrees(np.arctan2(np.hypot(acc[0], acc[1]), acc[2] + g)) == pytest.approx(45.0)
+    seed = np.array([30.0, 0.0, -2 * g])
+    thrust_envelope(seed, pd.GAINS.pack(pd.GAINS.values("seed")), g)
+    assert seed.tolist() == [30.0, 0.0, -2 * g]
+
+
+@pytest.mark.parametrize("controller", ["pd", "smc", "bsc"])
+@pytest.mark.parametrize("target", [(3.0, 0.0, 2.0), (10.0, 0.0, 5.0), (0.0, 0.0, 20.0), (10.0, 10.0, 1.0)])
+def test_offboard_position_step_from_the_ground_does_not_flip(controller, target):
+    """Regression (found by the failsafe work): a bare offboard position step from the ground made the tuned
+    loops ask for more than 1 g downward and flip the vehicle (PD 170 deg, BSC 175 deg, ending tens of metres
+    away). GIVEN a vehicle on the ground WHEN OFFBOARD gets one position setpoint far away THEN it never tilts
+    past 80 deg and holds the target within 5 cm after 25 s."""
+    v = make_vehicle(controller)
+    goal = np.array(target)
+    assert v.arm() is None
+
+    def feed() -> None:
+        v.offboard.accept(OffboardSetpoint(goal, None, None, 0.0, None, received_s=v.now_s, valid_from_s=v.now_s))
+
+    feed()
+    assert v.set_mode("OFFBOARD") is None
+    max_tilt = 0.0
+    end = v.now_s + 25.0
+    while v.now_s < end:
+        feed()
+        v.step(10)
+        max_tilt = max(max_tilt, v.tilt_rad)
+    assert np.degrees(max_tilt) < 80.0
+    assert v.armed and v.mode.name == "OFFBOARD"
+    assert np.linalg.norm(v.position_m - goal) < 0.05

@@ -31,6 +31,7 @@ from flightstack.control.common import (
     attitude_reference,
     position_gains,
     position_loop,
+    thrust_envelope,
     wrap_pi,
 )
 from flightstack.reference.layout import R_ACC, R_POS, R_VEL
@@ -76,6 +77,7 @@ def law(obs: np.ndarray, ref: np.ndarray, gains: np.ndarray, model: np.ndarray, 
     z8 = obs[O_VEL + 2] - ref[R_VEL + 2] - c7 * z7
     acc[2] = (ref[R_ACC + 2] + c7 * z7d - c8 * z8 + z7
               + gains[G_KI + 2] * mem[M_INT + 2] - mem[M_DHAT + 2])
+    thrust_envelope(acc, gains, g)
     attitude_reference(acc, ref, g, exact, att)
     phi, theta = obs[O_EULER], obs[O_EULER + 1]
     u1 = m * (g + acc[2]) / (math.cos(phi) * math.cos(theta))

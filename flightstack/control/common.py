@@ -202,7 +202,9 @@ G_INT_LIMIT = 9  # clamp on each integral, m s
 G_DOB = 10  # disturbance-observer bandwidth, rad/s (0 = off)
 G_EXACT = 11  # 1 = exact attitude inversion and Euler kinematics, 0 = the seed's hover approximations
 G_ACC_MAX_XY = 12  # limit on the commanded horizontal acceleration, m/s^2 (0 = none, the seed)
-G_POSITION_BLOCK = 13
+G_TILT_MAX = 13  # limit on the tilt of the commanded thrust, rad (0 = none, the seed)
+G_LIFT_MIN = 14  # floor on the commanded vertical thrust acceleration, in g (0 = none, the seed)
+G_POSITION_BLOCK = 15
 
 
 def position_gains(seed_kp, seed_kd, tuned_kp, tuned_kd, tuned_ki, tuned_int_limit, tuned_dob):
@@ -222,23 +224,43 @@ def position_gains(seed_kp, seed_kd, tuned_kp, tuned_kd, tuned_ki, tuned_int_lim
     gains.append(Gain("exact", 0.0, 1.0, "-",
                       "1 = exact attitude inversion and Euler kinematics, 0 = hover approximations", 0.0, 1.0))
     gains.append(Gain("acc_max_xy", 0.0, 7.0, "m/s^2",
-                      "limit on the commanded horizontal acceleration, a tilt limit (0 = none)", 0.0, 50.0))
+                      "limit on the commanded horizontal acceleration (0 = none)", 0.0, 50.0))
+    gains.append(Gain("tilt_max", 0.0, math.radians(45.0), "rad",
+                      "limit on the tilt of the commanded thrust, as PX4's MPC_TILTMAX_AIR (0 = none)", 0.0, 1.5))
+    gains.append(Gain("lift_min", 0.0, 0.2, "g",
+                      "floor on the commanded vertical thrust acceleration, as PX4's MPC_THR_MIN: the thrust "
+                      "never points down (0 = none)", 0.0, 0.9))
     return gains
 
 
 @njit(cache=True)
 def position_loop(obs: np.ndarray, ref: np.ndarray, gains: np.ndarray, model: np.ndarray, mem: np.ndarray,
                   dt: float, acc: np.ndarray) -> None:
-    """Observer, integrator and the outer PD loop: commanded acceleration acc (m/s^2, world z-up)."""
+    """Observer, integrator and the outer PD loop: commanded acceleration acc (m/s^2, world z-up), before the
+    thrust envelope (which the law applies to its final acceleration)."""
     observer_update(obs, model, mem, gains[G_DOB], dt)
     integrate_position_error(obs, ref, mem, gains[G_KI:G_KI + 3], gains[G_INT_LIMIT], dt)
     outer_acceleration(obs, ref, gains[G_KP:G_KP + 3], gains[G_KD:G_KD + 3], gains[G_KI:G_KI + 3], mem, acc)
+
+
+@njit(cache=True)
+def thrust_envelope(acc: np.ndarray, gains: np.ndarray, g: float) -> None:
+    """Keep the commanded acceleration acc (m/s^2, world z-up) flyable, as PX4's position controller does:
+    the vertical thrust acceleration at least lift_min g (the thrust never points down), the horizontal part at
+    most acc_max_xy and at most tan(tilt_max) times the vertical thrust acceleration. Zero gains: no limit."""
+    lift_min = gains[G_LIFT_MIN] * g
+    if lift_min > 0.0 and acc[2] + g < lift_min:
+        acc[2] = lift_min - g
     limit = gains[G_ACC_MAX_XY]
-    if limit > 0.0:
+    if gains[G_TILT_MAX] > 0.0:
+        by_tilt = math.tan(gains[G_TILT_MAX]) * max(acc[2] + g, 0.0)
+        limit = by_tilt if limit <= 0.0 else min(limit, by_tilt)
+    if limit > 0.0 or gains[G_TILT_MAX] > 0.0:
         horizontal = math.sqrt(acc[0] * acc[0] + acc[1] * acc[1])
         if horizontal > limit:
-            acc[0] *= limit / horizontal
-            acc[1] *= limit / horizontal
+            scale = limit / horizontal
+            acc[0] *= scale
+            acc[1] *= scale
 
 
 def wrap_pi_array(a: np.ndarray) -> np.ndarray:

@@ -25,6 +25,7 @@ from flightstack.control.common import (
     position_gains,
     position_loop,
     thrust_along_body_z,
+    thrust_envelope,
     wrap_pi,
 )
 from sitl.dynamics import O_EULER, O_OMEGA
@@ -56,6 +57,7 @@ def law(obs: np.ndarray, ref: np.ndarray, gains: np.ndarray, model: np.ndarray, 
     acc = np.empty(3)
     att = np.empty(9)
     position_loop(obs, ref, gains, model, mem, dt, acc)
+    thrust_envelope(acc, gains, model[P_GRAVITY])
     attitude_reference(acc, ref, model[P_GRAVITY], exact, att)
     u1 = thrust_along_body_z(acc, obs, model, exact)
     phi, theta = obs[O_EULER], obs[O_EULER + 1]

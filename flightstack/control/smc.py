@@ -28,6 +28,7 @@ from flightstack.control.common import (
     position_loop,
     switch,
     thrust_along_body_z,
+    thrust_envelope,
     wrap_pi,
 )
 from sitl.dynamics import O_EULER, O_EULER_RATE, O_OMEGA
@@ -62,6 +63,7 @@ def law(obs: np.ndarray, ref: np.ndarray, gains: np.ndarray, model: np.ndarray, 
     att = np.empty(9)
     wdd = np.empty(3)
     position_loop(obs, ref, gains, model, mem, dt, acc)
+    thrust_envelope(acc, gains, model[P_GRAVITY])
     attitude_reference(acc, ref, model[P_GRAVITY], exact, att)
     u1 = thrust_along_body_z(acc, obs, model, exact)
     boundary = gains[G_BOUNDARY]
