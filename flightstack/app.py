@@ -3,6 +3,11 @@
 Each physics tick (1 kHz) the vehicle steps; every IO_TICKS ticks the MAVLink server drains its sockets and
 sends the telemetry that is due. Pacing against wall time (`--speedup`) sleeps between ticks and never
 changes what a tick does. The only wall-clock reads are here, in the pacing and the boot time stamp.
+
+With a state directory (`RunConfig.state_dir`, flightstack.state) the parameters and plans come from it and
+are saved back: the plans when accepted, the parameters at most once per I/O tick after a change. The options
+--controller, --gains and --sysid (CTRL_TYPE, the gain set, MAV_SYS_ID) override the stored values only when
+given on the command line (`RunConfig.given`); otherwise the stored value wins, then the default.
 """
 
 from __future__ import annotations
@@ -20,6 +25,7 @@ from flightstack.mavlink.link import PEER_TIMEOUT_S, LinkUrl, UdpLink
 from flightstack.mavlink.server import MavlinkServer
 from flightstack.mavlink.streams import SystemTimeStream
 from flightstack.params import ParamStore
+from flightstack.state import VehicleState
 from flightstack.vehicle import CONTROLLER_ORDER, Vehicle
 from sitl import WindField
 
@@ -54,6 +60,8 @@ class RunConfig:
     wind: WindField = field(default_factory=WindField.none)
     duration_s: float | None = None
     rate_hz: float = 1000.0
+    state_dir: str | None = None  # where parameters and plans persist; None: nothing is written
+    given: frozenset[str] = frozenset()  # options given on the command line: "controller", "gains", "sysid"
 
 
 def default_links(instance: int) -> list[tuple[str, str, int | None]]:
@@ -67,9 +75,23 @@ class App:
 
     def __init__(self, config: RunConfig) -> None:
         self.config = config
-        self.params = ParamStore(config.gains)
-        self.params.set("CTRL_TYPE", CONTROLLER_ORDER.index(config.controller))
-        self.params.set("MAV_SYS_ID", config.system_id)
+        options = {"controller": ("CTRL_TYPE", CONTROLLER_ORDER.index(config.controller)),
+                   "sysid": ("MAV_SYS_ID", config.system_id)}
+        self.state: VehicleState | None = None
+        if config.state_dir is None:
+            self.params = ParamStore(config.gains)
+            self.params.update(dict(options.values()))
+        else:
+            self.state = VehicleState(config.state_dir)
+            given = dict(value for option, value in options.items() if option in config.given)
+            try:
+                self.params = self.state.load_params(config.gains, "gains" in config.given, given)
+            except Exception:
+                self.state.close()
+                raise
+            config.gains = self.params.gain_set
+            config.controller = CONTROLLER_ORDER[int(self.params.get("CTRL_TYPE"))]
+            config.system_id = int(self.params.get("MAV_SYS_ID"))
         self.projection = frames.LocalProjection(*config.home)
         self.vehicle = Vehicle(self.params, wind=config.wind, rate_hz=config.rate_hz)
         dialect = dialect_module.load()
@@ -79,15 +101,22 @@ class App:
             for url, profile, bind_port in specs:
                 self.links.append(UdpLink(LinkUrl.parse(url), dialect, config.system_id, 1, profile, bind_port))
         except Exception:
-            self.close()
+            self.close(save=False)
             raise
         self.server = MavlinkServer(self.vehicle, self.params, self.links, self.projection, config.system_id, 1,
                                     time_scale=config.speedup)
+        if self.state is not None:
+            self.state.report = self._report_state
+            self.state.attach_missions(self.server.missions)
         for link in self.links:
             link.peer_timeout_s = PEER_TIMEOUT_S * max(1.0, config.speedup)  # 10 s of the peer's (wall) time
         SystemTimeStream.boot_unix_us = int(time.time() * 1e6)
         self._stop = False
         self._counters_requested = False
+
+    def _report_state(self, text: str) -> None:
+        print(f"flightstack: {text}", file=sys.stderr, flush=True)
+        self.vehicle.say(text[:50], 4)
 
     def stop(self, *_args) -> None:
         """Ask the loop to end (signal handler)."""
@@ -103,10 +132,14 @@ class App:
         report = dict(self.server.counters(), sim_time_s=round(self.vehicle.now_s, 6))
         print("flightstack counters " + json.dumps(report, sort_keys=True), flush=True)
 
-    def close(self) -> None:
-        """Close every socket."""
+    def close(self, save: bool = True) -> None:
+        """Close every socket and release the state directory (saving pending parameters if save)."""
         for link in self.links:
             link.close()
+        if self.state is not None:
+            if save:
+                self.state.flush()
+            self.state.close()
 
     def describe(self) -> str:
         """One line naming the links, for the log and for tests to wait on."""
@@ -141,6 +174,8 @@ class App:
             if flush:
                 last_flush = now_wall
             self.server.io(flush)
+            if self.state is not None:
+                self.state.flush()
             if self._counters_requested:
                 self.print_counters()
         return ExitReason.SIGNAL

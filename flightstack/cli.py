@@ -81,17 +81,24 @@ def build_parser() -> argparse.ArgumentParser:
                          description="Start the simulated quadrotor and speak MAVLink 2 like a PX4 SITL instance. "
                                      "Without --mavlink: a GCS link bound on 18570+N sending to 127.0.0.1:14550 "
                                      "and an API link bound on 14580+N sending to 127.0.0.1:14540+N.")
-    run.add_argument("--controller", default="pd", help="inner loop: pd, smc or bsc (parameter CTRL_TYPE)")
-    run.add_argument("--gains", default="tuned", help="gain set: seed or tuned")
+    run.add_argument("--controller", default=None,
+                     help="inner loop: pd, smc or bsc (parameter CTRL_TYPE; default pd, or the stored value)")
+    run.add_argument("--gains", default=None,
+                     help="gain set: seed or tuned (the gain parameters' defaults; default tuned, or the stored set)")
     run.add_argument("--speedup", type=finite_float, default=1.0, help="sim time per wall time (1 = real time)")
     run.add_argument("--mavlink", action="append", default=[], metavar="URL",
                      help="udpin:HOST:PORT or udpout:HOST:PORT[,onboard]; repeatable")
     run.add_argument("--instance", type=int, default=0, help="PX4 SITL instance number N (ports)")
-    run.add_argument("--sysid", type=int, default=1, help="MAVLink system id (1-250)")
+    run.add_argument("--sysid", type=int, default=None,
+                     help="MAVLink system id 1-250 (parameter MAV_SYS_ID; default 1, or the stored value)")
     run.add_argument("--home", type=vector3, default=None, help="home LAT,LON,ALT (deg, deg, m AMSL)")
     run.add_argument("--wind", type=vector3, default=(0.0, 0.0, 0.0), help="wind VX,VY,VZ m/s (z-up world)")
     run.add_argument("--wind-at", type=finite_float, default=0.0, help="sim time the wind starts, s")
     run.add_argument("--duration", type=finite_float, default=None, help="stop after this many sim seconds")
+    run.add_argument("--state-dir", default=None, metavar="DIR",
+                     help="keep the parameters and the accepted mission, fence and rally plans in DIR (created "
+                          "if missing) and start from them; a stored value wins over --controller, --gains and "
+                          "--sysid unless the option is given. Without it nothing is written")
     run.set_defaults(func=cmd_run)
     return parser
 
@@ -100,8 +107,13 @@ def cmd_run(args: argparse.Namespace) -> int:
     """Validate the options and run the vehicle."""
     from flightstack.app import DEFAULT_HOME, RunConfig, run_main
     from flightstack.mavlink.link import LinkUrl, LinkUrlError
+    from flightstack.state import StateError
     from flightstack.vehicle import CONTROLLER_ORDER
 
+    given = frozenset(name for name in ("controller", "gains", "sysid") if getattr(args, name) is not None)
+    args.controller = "pd" if args.controller is None else args.controller
+    args.gains = "tuned" if args.gains is None else args.gains
+    args.sysid = 1 if args.sysid is None else args.sysid
     if args.controller not in CONTROLLER_ORDER:
         raise CliError(f"unknown controller {args.controller!r} (choose from {', '.join(CONTROLLER_ORDER)})")
     if args.gains not in ("seed", "tuned"):
@@ -133,10 +145,12 @@ def cmd_run(args: argparse.Namespace) -> int:
     wind = WindField.step(args.wind, args.wind_at) if any(args.wind) else WindField.none()
     config = RunConfig(controller=args.controller, gains=args.gains, speedup=args.speedup, links=links,
                        instance=args.instance, system_id=args.sysid, home=home, wind=wind,
-                       duration_s=args.duration)
+                       duration_s=args.duration, state_dir=args.state_dir, given=given)
+    if args.state_dir is not None and not args.state_dir.strip():
+        raise CliError("--state-dir needs a directory")
     try:
         return run_main(config)
-    except (OSError, ValueError) as exc:
+    except (OSError, ValueError, StateError) as exc:
         raise CliError(str(exc)) from None
 
 

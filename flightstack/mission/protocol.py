@@ -6,11 +6,14 @@ float MISSION_ITEMs); an item that does not come is re-requested after ITEM_TIME
 then the upload fails; out-of-sequence and duplicate items are dropped and the expected one re-requested; a
 repeated final item is ACKed again; a new plan replaces the old one only when its last item arrived and every
 item was valid; an interrupted, cancelled, invalid or too large upload leaves the old plan. Timeouts are
-sim-time seconds scaled by `time_scale` (the speedup), i.e. they measure the peer's wall time.
+sim-time seconds scaled by `time_scale` (the speedup), i.e. they measure the peer's wall time. With `persist`
+set (flightstack.state), a plan is stored before it replaces the old one and is acknowledged; when it cannot
+be stored the old plan stays and the upload (or clear) fails with MAV_MISSION_ERROR.
 """
 
 from __future__ import annotations
 
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
 
 from flightstack.mission import items as mi
@@ -62,6 +65,8 @@ class MissionProtocol:
         self.stats = ProtocolStats()
         self.on_mission_changed = on_mission_changed
         self.current_seq = 0
+        #: Called with {mission_type: new items} before plans are replaced; "" or why they could not be stored.
+        self.persist: Callable[[Mapping[int, list[mi.MissionItem]]], str] | None = None
         self._last_done: tuple | None = None  # (sysid, compid, mission_type, count, time_s, result)
 
     # ----- helpers -----
@@ -83,6 +88,20 @@ class MissionProtocol:
             self.current_seq = next((it.seq for it in new_items if it.current), 0) if new_items else 0
         if self.on_mission_changed is not None:
             self.on_mission_changed(mission_type)
+
+    def _commit(self, changes: dict[int, list[mi.MissionItem]]) -> bool:
+        """Store (when persisting) and then apply new plans; False, nothing changed, if they cannot be stored."""
+        if self.persist is not None and self.persist(changes):
+            return False
+        for mission_type, new_items in changes.items():
+            self._replace(mission_type, new_items)
+        return True
+
+    def restore(self, plans: Mapping[int, list[mi.MissionItem]]) -> None:
+        """Put plans read back from storage in place (at start; not stored again)."""
+        for mission_type, new_items in plans.items():
+            if mission_type in self.plans:
+                self._replace(mission_type, list(new_items))
 
     @staticmethod
     def _partner(ls, msg, addr) -> tuple:
@@ -110,8 +129,7 @@ class MissionProtocol:
             self._ack(partner, mi.NO_SPACE, mission_type)
             return
         if msg.count == 0:
-            self._replace(mission_type, [])
-            self._ack(partner, mi.ACCEPTED, mission_type)
+            self._ack(partner, mi.ACCEPTED if self._commit({mission_type: []}) else mi.ERROR, mission_type)
             return
         self.upload = Upload(partner, mission_type, msg.count)
         self._request(self.upload, now_s)
@@ -150,7 +168,9 @@ class MissionProtocol:
             self._request(up, now_s)
             return
         self.upload = None
-        self._replace(up.mission_type, up.items)
+        if not self._commit({up.mission_type: up.items}):
+            self._fail(up, mi.ERROR, now_s)
+            return
         self.stats.accepted_uploads += 1
         self._last_done = (partner[2], partner[3], up.mission_type, up.count, now_s, mi.ACCEPTED)
         self._ack(partner, mi.ACCEPTED, up.mission_type)
@@ -220,15 +240,13 @@ class MissionProtocol:
         mission_type = getattr(msg, "mission_type", mi.TYPE_MISSION)
         partner = self._partner(ls, msg, addr)
         if mission_type == mi.TYPE_ALL:
-            for t in self.plans:
-                self._replace(t, [])
-            self._ack(partner, mi.ACCEPTED, mi.TYPE_MISSION)
+            ok = self._commit({t: [] for t in self.plans})
+            self._ack(partner, mi.ACCEPTED if ok else mi.ERROR, mi.TYPE_MISSION)
             return
         if mission_type not in self.plans:
             self._ack(partner, mi.UNSUPPORTED, mission_type)
             return
-        self._replace(mission_type, [])
-        self._ack(partner, mi.ACCEPTED, mission_type)
+        self._ack(partner, mi.ACCEPTED if self._commit({mission_type: []}) else mi.ERROR, mission_type)
 
     def set_current(self, seq: int) -> bool:
         """Make item seq the current one; False when there is no such item."""
