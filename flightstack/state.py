@@ -81,7 +81,10 @@ class StateDir:
     def __init__(self, path: str | os.PathLike) -> None:
         self.root = Path(path)
         try:
+            created = not self.root.exists()
             self.root.mkdir(parents=True, exist_ok=True)
+            if created:
+                _fsync_directory(self.root.parent)  # the new directory's own entry is durable too
         except FileExistsError:
             raise StateError(f"state directory {self.root}: exists and is not a directory") from None
         except OSError as exc:
@@ -191,11 +194,15 @@ class StateDir:
             with contextlib.suppress(OSError):
                 os.unlink(tmp)
             raise
-        dir_fd = os.open(self.root, os.O_RDONLY)
-        try:
-            os.fsync(dir_fd)  # the rename itself is durable
-        finally:
-            os.close(dir_fd)
+        _fsync_directory(self.root)  # the rename itself is durable
+
+
+def _fsync_directory(path: Path) -> None:
+    fd = os.open(path, os.O_RDONLY)
+    try:
+        os.fsync(fd)
+    finally:
+        os.close(fd)
 
 
 def _one_line(exc: BaseException) -> str:

@@ -162,6 +162,17 @@ def test_a_corrupt_document_is_a_one_line_error_naming_the_file(tmp_path, conten
     d.close()
 
 
+def test_an_unreadable_document_is_a_one_line_error_naming_the_file(tmp_path):
+    """GIVEN a directory where the document's file should be (it cannot be read as a file)
+    WHEN it is loaded
+    THEN StateError naming the file: cannot read it."""
+    (tmp_path / "doc.json").mkdir()
+    d = StateDir(tmp_path)
+    with pytest.raises(StateError, match=f"state file {tmp_path / 'doc.json'}: cannot read it"):
+        d.load_json("doc.json")
+    d.close()
+
+
 def test_save_bytes_is_owner_only_whatever_the_umask(tmp_path):
     """GIVEN a state directory and a umask of 0
     WHEN bytes are saved (the signing key's use) twice
@@ -399,6 +410,27 @@ def test_a_plan_that_cannot_be_stored_is_refused_and_the_old_one_stays(tmp_path,
     assert (tmp_path / PLANS_FILE).read_bytes() == stored
     assert reports == ["plans not saved: No space left on device"]
     state.close()
+
+
+def test_the_app_takes_controller_and_system_id_from_the_state_unless_given(tmp_path):
+    """GIVEN a state directory written by a run with --controller smc --sysid 7
+    WHEN the app starts again without options, then with --sysid 3 only
+    THEN without options it runs controller smc as system 7 (the stored CTRL_TYPE and MAV_SYS_ID); with --sysid
+    3 it is system 3 and keeps the stored controller."""
+    from flightstack.app import App, RunConfig
+
+    def app(**kw) -> App:
+        return App(RunConfig(links=[("udpin:127.0.0.1:0", "normal", None)], state_dir=str(tmp_path), **kw))
+
+    first = app(controller="smc", system_id=7, given=frozenset({"controller", "sysid"}))
+    first.close()
+    again = app()
+    assert (again.config.controller, again.config.system_id, again.server.system_id) == ("smc", 7, 7)
+    assert again.vehicle.bank.active == "smc"
+    again.close()
+    third = app(system_id=3, given=frozenset({"sysid"}))
+    assert (third.config.controller, third.server.system_id, third.params.get("MAV_SYS_ID")) == ("smc", 3, 3)
+    third.close()
 
 
 # ------------------------------------------------------------------------------------------------ command line

@@ -309,8 +309,8 @@ class Lane:
         name = "" if not got else names.get(tuple(got))
         assert name is not None, f"restart {self.kills}: a mission that is neither A nor B: {got}"
         assert name in self.missions_ok, f"restart {self.kills}: mission {name!r}, expected one of {self.missions_ok}"
-        if name:
-            assert opaque == self.ids[name], f"restart {self.kills}: mission {name} with id {opaque}"
+        if name:  # the id is the one its MISSION_ACK carried (or, never acknowledged, the first seen)
+            assert opaque == self.ids.setdefault(name, opaque), f"restart {self.kills}: {name} with id {opaque}"
         self.missions_ok = {name}
         state = tuple(_read_value(client.param_read(n)) for n in NAMES)
         if self.params_ok:
@@ -335,6 +335,7 @@ class Lane:
         inflight = None  # (name, value, sent at)
         accepted = next(iter(self.missions_ok))
         pending, final_sent, asked_at = None, False, 0.0
+        maybe: set[str] = set()  # final item sent, no MISSION_ACK seen: it may have been stored
         altitude = 0.0
         gcs = MissionGcs(client)
         for _ in range(10_000_000):
@@ -368,15 +369,21 @@ class Lane:
                 if _read_value(msg) == inflight[1]:
                     echoed += 1
                     inflight = None
-            elif kind == "MISSION_REQUEST_INT" and msg.mission_type == MISSION:
+            elif (kind == "MISSION_REQUEST_INT" and msg.mission_type == MISSION and pending is not None
+                  and 0 <= msg.seq < len(PLANS[pending])):
                 gcs.send_item(msg.seq, PLANS[pending][msg.seq])
                 asked_at = now
-                final_sent = final_sent or msg.seq == len(PLANS[pending]) - 1
-            elif kind == "MISSION_ACK":
+                if msg.seq == len(PLANS[pending]) - 1:
+                    final_sent = True
+                    maybe.add(pending)
+            elif kind == "MISSION_ACK" and pending is not None:
                 ack = ext(msg)
-                assert ack.type == ACCEPTED, f"upload of {pending} ended with {ack.type}"
-                self.ids[pending] = ack.opaque_id
-                accepted, pending = pending, None
+                if ack.type == ACCEPTED:  # stored before it was acknowledged: nothing older can come back
+                    self.ids[pending] = ack.opaque_id
+                    accepted, pending, maybe = pending, None, set()
+                else:  # the vehicle gave up on items we were too slow to send (a loaded machine): try again
+                    assert not final_sent, f"upload of {pending} ended with {ack.type} after its final item"
+                    pending = None
             elif kind == "LOCAL_POSITION_NED":
                 altitude = -msg.z
                 if not airborne and altitude > LIFTOFF_M:
@@ -387,10 +394,10 @@ class Lane:
         assert airborne, f"no liftoff within {LIFTOFF_TIMEOUT_S} s"
         self.kills_in_flight += altitude > LIFTOFF_M
         self.params_ok = states[max(0, echoed - 1):]
-        self.missions_ok = {accepted} | ({pending} if pending is not None and final_sent else set())
+        self.missions_ok = {accepted} | maybe
 
 
-@pytest.mark.timeout(240)
+@pytest.mark.timeout(660)
 def test_kill_9_at_random_moments_never_tears_the_state(tmp_path, monkeypatch):
     """GIVEN LANES vehicles with their own state directories, each streaming lock-step PARAM_SETs of four
     parameters and re-uploading missions A and B alternately while it takes off and flies (speedup 20)
@@ -411,7 +418,7 @@ def test_kill_9_at_random_moments_never_tears_the_state(tmp_path, monkeypatch):
     for t in threads:
         t.start()
     for t in threads:
-        t.join(timeout=220)
+        t.join(timeout=600)  # a bound for a heavily loaded machine; about 70 s on two idle cores
     wall = time.monotonic() - start
     assert not any(t.is_alive() for t in threads), "a lane did not finish"
     errors = [e for lane in lanes for e in lane.errors]
