@@ -130,6 +130,8 @@ class App:
         """One stdout line `flightstack counters {json}`: what every link and handler dropped or refused."""
         self._counters_requested = False
         report = dict(self.server.counters(), sim_time_s=round(self.vehicle.now_s, 6))
+        if self.state is not None:
+            report["state"] = dict(self.state.saves)  # saves done and failed
         print("flightstack counters " + json.dumps(report, sort_keys=True), flush=True)
 
     def close(self, save: bool = True) -> None:

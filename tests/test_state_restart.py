@@ -216,6 +216,7 @@ def test_interrupted_cancelled_and_invalid_uploads_leave_the_stored_mission(tmp_
         kill9(proc)
     assert (state / PLANS_FILE).read_bytes() == stored
     with vehicle(state) as (proc, client):
+        assert proc.counters()["state"] == {"params": 0, "plans": 0, "failed": 0}
         assert_disarmed_in_hold(client)
         assert download_keys(MissionGcs(client)) == (keys(a), a_id)
 
