@@ -367,3 +367,30 @@ def fly_gs(port: int, log_dir, *extra: str) -> subprocess.CompletedProcess:
     return subprocess.run([sys.executable, "-m", "groundstation", "fly", "--connect", f"udpin:127.0.0.1:{port}",
                            "--log-dir", str(log_dir), "--json", "--duration", "15", *extra], cwd=ROOT,
                           capture_output=True, text=True, timeout=150)
+
+
+def test_a_key_from_setup_signing_survives_a_restart_in_the_state_dir(tmp_path):
+    """With --state-dir, the key a SETUP_SIGNING sets is kept (0600, in no other state file) and enforced after a
+    restart: the unsigned client is ignored, the signed one answered."""
+    state = tmp_path / "state"
+    with running_vehicle("--state-dir", str(state), speedup=5) as (proc, port):
+        client = MavClient(port)
+        client.connect()
+        client.mav.setup_signing_send(VEHICLE_SYSID, VEHICLE_COMPID, list(KEY), now_ts())
+        client.wait(lambda m: m.get_type() == "HEARTBEAT" and bytes(m.get_msgbuf())[2] & 1, 5.0,
+                    "a signed vehicle HEARTBEAT")
+        client.close()
+    key_file = state / "signing.key"
+    assert key_file.stat().st_mode & 0o777 == 0o600
+    assert signing.load_key_file(key_file) == KEY
+    for other in state.iterdir():
+        if other != key_file:
+            assert KEY.hex().encode() not in other.read_bytes()
+    with running_vehicle("--state-dir", str(state), speedup=5) as (proc, port):
+        assert "signing on" in proc.ready
+        plain = MavClient(port)
+        plain.mav.param_request_read_send(VEHICLE_SYSID, VEHICLE_COMPID, b"MPC_XY_CRUISE", -1)
+        assert plain.recv(1.0) is None
+        plain.close()
+        client = signed_client(port)
+        assert client.param_read("MPC_XY_CRUISE").param_id == "MPC_XY_CRUISE"
