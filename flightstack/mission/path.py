@@ -10,7 +10,6 @@ acceleration, jerk and snap follow by the chain rule, so the inner loop gets its
 from __future__ import annotations
 
 import numpy as np
-from scipy.interpolate import make_interp_spline
 
 from flightstack.reference.helix import ramp_profile
 from flightstack.reference.layout import R_ACC, R_JERK, R_POS, R_SNAP, R_VEL, R_YAW
@@ -38,6 +37,8 @@ class SplinePath:
         self.knots = np.concatenate([[0.0], np.cumsum(chords)])
         self.length = float(self.knots[-1])
         if len(pts) >= 2:
+            from scipy.interpolate import make_interp_spline  # here: a vehicle without a mission starts faster
+
             d0 = (pts[1] - pts[0]) / chords[0]
             d1 = (pts[-1] - pts[-2]) / chords[-1]
             if len(pts) >= 6:

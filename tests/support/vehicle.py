@@ -27,6 +27,7 @@ class VehicleProcess:
 
     def __init__(self, *args: str, timeout_s: float = 60.0) -> None:
         env = dict(os.environ, PYTHONUNBUFFERED="1", MAVLINK20="1")
+        env.pop("PYTHONDONTWRITEBYTECODE", None)  # let the vehicle cache its bytecode: ~0.2 s less per start
         self.proc = subprocess.Popen([sys.executable, "-m", "flightstack", "run", *args], cwd=ROOT, env=env,
                                      stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
         self._pending = b""  # stdout bytes read but not yet split into lines
