@@ -236,6 +236,10 @@ class Flight:
                 self._helix_t0 = reached[start_seq]
             if last_seq in reached and self.window is None:
                 self.window = (reached[start_seq], reached[last_seq])
+                # the log gets the window as markers: a lost MISSION_ITEM_REACHED would otherwise leave the
+                # summary the whole AUTO.MISSION stretch, takeoff and landing included
+                self.recorder.mark_helix_start(self.window[0])
+                self.recorder.mark_helix_end(self.window[1])
             return self.window is not None and not self.armed  # flown, landed and disarmed
 
         self._reached_queue = []

@@ -1,6 +1,7 @@
 """The ground station's MAVLink link: pymavlink's connection with the project's dialect, and clients that
 retry as the MAVLink spec says (commands: 0.5 s, 3 retries with rising confirmation; missions: 1.5 s for
-the first request, 0.25 s per item, 5 retries), so a lossy link slows them down but does not fail them.
+the count and the final ACK, 5 retries; 0.25 s per item, retried as PX4 does until 5 s without an answer),
+so a lossy link slows them down but does not fail them.
 
 All waits are bounded in wall time; `LinkLost` and `FlightError` carry a message for the user.
 """
@@ -23,7 +24,11 @@ COMMAND_RETRIES = 3
 MISSION_FIRST_TIMEOUT_S = 1.5
 MISSION_ITEM_TIMEOUT_S = 0.25
 MISSION_RETRIES = 5
-#: No HEARTBEAT from the vehicle for this long (wall s) means the link is lost (QGroundControl: 3.5 s).
+#: A mission item is asked for again every MISSION_ITEM_TIMEOUT_S, this many times in a row at most (5 s, PX4's
+#: mission protocol timeout): the spec's 5 retries lose one 100-item download in ~200 over 10% loss each way.
+MISSION_ITEM_RETRIES = 19
+#: Nothing from the vehicle for this long (wall s) means the link is lost (QGroundControl: 3.5 s). Any message
+#: counts, not only HEARTBEATs: at 1 Hz, a link losing 10% loses three of them in a row every ~1000 s.
 LINK_LOSS_S = 3.5
 
 
@@ -54,6 +59,7 @@ class VehicleLink:
         self.target_system = 0
         self.target_component = 1
         self.last_heartbeat_wall = 0.0
+        self.last_heard_wall = 0.0  # any message from the vehicle (after its first HEARTBEAT)
         self.last = {}  # latest message of each type
         self.sim_time_s = 0.0
         self._last_gcs_heartbeat = 0.0
@@ -97,6 +103,8 @@ class VehicleLink:
                 self.last_heartbeat_wall = time.monotonic()
         if self.target_system and src != self.target_system:
             return
+        if self.target_system:
+            self.last_heard_wall = time.monotonic()
         stamp = getattr(msg, "time_boot_ms", None)
         if stamp is not None:
             self.sim_time_s = max(self.sim_time_s, stamp / 1000.0)
@@ -105,9 +113,9 @@ class VehicleLink:
             self.on_message(msg)
 
     def check_link(self) -> None:
-        """Raise LinkLost when the vehicle has been silent for LINK_LOSS_S."""
-        if self.last_heartbeat_wall and time.monotonic() - self.last_heartbeat_wall > LINK_LOSS_S:
-            raise LinkLost(f"link lost: no HEARTBEAT from the vehicle for {LINK_LOSS_S:g} s")
+        """Raise LinkLost when the vehicle has been silent (no message at all) for LINK_LOSS_S."""
+        if self.last_heard_wall and time.monotonic() - self.last_heard_wall > LINK_LOSS_S:
+            raise LinkLost(f"link lost: nothing from the vehicle for {LINK_LOSS_S:g} s")
 
     def wait_for(self, predicate: Callable, timeout_s: float, what: str):
         """Pump until predicate(msg) holds for a received message; FlightError after timeout_s (wall)."""
@@ -170,7 +178,7 @@ class VehicleLink:
         sent_count_at = time.monotonic()
         self.mav.mission_count_send(self.target_system, self.target_component, n, mission_type)
         retries = 0
-        timeout = MISSION_FIRST_TIMEOUT_S
+        last_sent = None  # (seq, as MISSION_ITEM_INT) of the item sent last
         while True:
             msgs = self.pump(0.02)
             for msg in msgs:
@@ -179,33 +187,38 @@ class VehicleLink:
                         mission_type:
                     if not 0 <= msg.seq < n:
                         continue
-                    it = items[msg.seq]
-                    current = 1 if msg.seq == 0 else 0
-                    if kind == "MISSION_REQUEST_INT":
-                        self.mav.mission_item_int_send(self.target_system, self.target_component, msg.seq, it.frame,
-                                                       it.command, current, 1, it.param1, it.param2, it.param3,
-                                                       it.param4, it.x, it.y, it.z, mission_type)
-                    else:
-                        x, y = (it.x / 1e7, it.y / 1e7) if it.frame in (5, 6) else (float(it.x), float(it.y))
-                        frame = {5: 0, 6: 3}.get(it.frame, it.frame)
-                        self.mav.mission_item_send(self.target_system, self.target_component, msg.seq, frame,
-                                                   it.command, current, 1, it.param1, it.param2, it.param3,
-                                                   it.param4, x, y, it.z, mission_type)
+                    last_sent = (msg.seq, kind == "MISSION_REQUEST_INT")
+                    self._send_item(items, *last_sent, mission_type)
                     sent_count_at = time.monotonic()
-                    timeout = MISSION_FIRST_TIMEOUT_S
                     retries = 0
                 elif kind == "MISSION_ACK" and getattr(msg, "mission_type", 0) == mission_type:
                     if msg.type != d.MAV_MISSION_ACCEPTED:
                         raise FlightError(f"the vehicle rejected the mission: {_mission_result(d, msg.type)}")
                     return getattr(msg, "opaque_id", 0)
             self.check_link()
-            if time.monotonic() - sent_count_at > timeout:
+            if time.monotonic() - sent_count_at > MISSION_FIRST_TIMEOUT_S:
                 retries += 1
                 if retries > MISSION_RETRIES:
                     raise FlightError("mission upload timed out (the vehicle stopped requesting items)")
-                # no request came: the count (or our last item) was lost; say the count again
-                self.mav.mission_count_send(self.target_system, self.target_component, n, mission_type)
+                if last_sent is None:  # no request came: the count was lost; say it again
+                    self.mav.mission_count_send(self.target_system, self.target_component, n, mission_type)
+                else:  # the vehicle re-requests lost items itself; this is the last one, whose ACK was lost
+                    self._send_item(items, *last_sent, mission_type)
                 sent_count_at = time.monotonic()
+
+    def _send_item(self, items, seq: int, as_int: bool, mission_type: int) -> None:
+        """Item seq as MISSION_ITEM_INT (or, for a vehicle asking with MISSION_REQUEST, a float MISSION_ITEM)."""
+        it = items[seq]
+        current = 1 if seq == 0 else 0
+        if as_int:
+            self.mav.mission_item_int_send(self.target_system, self.target_component, seq, it.frame, it.command,
+                                           current, 1, it.param1, it.param2, it.param3, it.param4, it.x, it.y, it.z,
+                                           mission_type)
+        else:
+            x, y = (it.x / 1e7, it.y / 1e7) if it.frame in (5, 6) else (float(it.x), float(it.y))
+            frame = {5: 0, 6: 3}.get(it.frame, it.frame)
+            self.mav.mission_item_send(self.target_system, self.target_component, seq, frame, it.command, current,
+                                       1, it.param1, it.param2, it.param3, it.param4, x, y, it.z, mission_type)
 
     def download_mission(self, mission_type: int = 0) -> list:
         """The vehicle's mission as MISSION_ITEM_INT messages."""
@@ -213,7 +226,8 @@ class VehicleLink:
         for _ in range(MISSION_RETRIES + 1):
             self.mav.mission_request_list_send(self.target_system, self.target_component, mission_type)
             try:
-                count = self.wait_for(lambda m: m.get_type() == "MISSION_COUNT", MISSION_FIRST_TIMEOUT_S,
+                count = self.wait_for(lambda m: m.get_type() == "MISSION_COUNT"
+                                      and getattr(m, "mission_type", 0) == mission_type, MISSION_FIRST_TIMEOUT_S,
                                       "MISSION_COUNT").count
                 break
             except FlightError:
@@ -222,15 +236,15 @@ class VehicleLink:
             raise FlightError("mission download timed out (no MISSION_COUNT)")
         out = []
         for seq in range(count):
-            for attempt in range(MISSION_RETRIES + 1):
+            for attempt in range(MISSION_ITEM_RETRIES + 1):
                 self.mav.mission_request_int_send(self.target_system, self.target_component, seq, mission_type)
                 try:
-                    out.append(self.wait_for(lambda m, s=seq: m.get_type() == "MISSION_ITEM_INT" and m.seq == s,
-                                             MISSION_ITEM_TIMEOUT_S * (4 if attempt == 0 else 1),
-                                             f"mission item {seq}"))
+                    out.append(self.wait_for(lambda m, s=seq: m.get_type() == "MISSION_ITEM_INT" and m.seq == s
+                                             and getattr(m, "mission_type", 0) == mission_type,
+                                             MISSION_ITEM_TIMEOUT_S, f"mission item {seq}"))
                     break
                 except FlightError:
-                    if attempt == MISSION_RETRIES:
+                    if attempt == MISSION_ITEM_RETRIES:
                         raise FlightError(f"mission download timed out at item {seq}") from None
         self.mav.mission_ack_send(self.target_system, self.target_component, self.dialect.MAV_MISSION_ACCEPTED,
                                   mission_type)

@@ -160,18 +160,21 @@ def test_a_signal_mid_flight_finishes_the_log_properly(tmp_path, sig):
     assert verify(out["log"])
 
 
-@pytest.mark.timeout(180)
-def test_a_lossy_link_slows_the_flight_but_does_not_fail_it(tmp_path):
-    """10% of the datagrams lost each way (seeded relay): the mission upload, read-back, commands and parameter
-    read all retry as the spec says, and `groundstation fly` still flies the helix and exits 0."""
-    from support.lossy_relay import LossyRelay
+@pytest.mark.timeout(240)
+def test_a_faulty_link_slows_the_whole_helix_flight_but_does_not_fail_it(tmp_path):
+    """10% of the datagrams lost and 5% duplicated each way plus 0-50 ms jitter (the seeded fault proxy): the
+    mission upload, read-back, commands and parameter read all retry, and `groundstation fly` still flies the
+    whole 50 s helix within 5 cm and exits 0."""
+    from support.fault_proxy import FaultProxy, Faults
 
+    faults = Faults(loss=0.10, duplicate=0.05, delay_min_s=0.0, delay_max_s=0.050)
     gs_port = free_udp_port()
-    with LossyRelay(gs_port, loss=0.10, seed=7) as relay:
-        with VehicleProcess("--mavlink", f"udpout:127.0.0.1:{relay.vehicle_side_port}", "--speedup", "5",
-                            "--duration", "600"):
-            done = fly(gs_port, tmp_path, "--duration", "10", "--points", "60", timeout_s=170)
+    with FaultProxy(gs_port, vehicle_side="client", to_vehicle=faults, to_gs=faults, seed=7) as proxy:
+        with VehicleProcess("--mavlink", f"udpout:127.0.0.1:{proxy.port}", "--speedup", "10", "--duration", "900"):
+            done = fly(gs_port, tmp_path, "--points", "60", timeout_s=220)
+        counters = proxy.counters()
     assert done.returncode == 0, done.stdout + done.stderr
     out = json.loads(done.stdout)
-    assert out["ok"] and out["max_cross_track_m"] <= 0.05
-    assert relay.dropped[0] > 50 and relay.dropped[1] > 5  # the loss really happened both ways
+    assert out["ok"] and out["max_cross_track_m"] <= 0.05 and out["duration_s"] >= 45.0
+    for direction in ("to_vehicle", "to_gs"):  # the faults really happened both ways
+        assert counters[direction]["dropped"] > 5 and counters[direction]["duplicated"] > 0, counters

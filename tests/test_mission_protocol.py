@@ -119,6 +119,30 @@ def test_interrupted_upload_retries_then_fails_and_keeps_the_old_mission(setup):
     assert len(proto.mission) == 3 and proto.ids[mi.TYPE_MISSION] == old_id
 
 
+def test_regression_an_item_lost_six_times_in_a_row_does_not_fail_the_upload(setup):
+    """Regression (bug: the vehicle gave an upload up after the spec's 5 re-requests, 1.5 s, so over a link
+    losing 10% each way about one 100-item upload in 200 failed; found by the 50-run fault-proxy test).
+    GIVEN a 10-item upload at item 5 WHEN 10 re-requests of item 5 go unanswered (2.5 s, more than the spec's
+    5 retries) and then item 5 comes THEN the vehicle still takes it, finishes the upload and ACCEPTs it; it gives
+    up only after ACTION_TIMEOUT_S (PX4's mission protocol timeout) of silence."""
+    from flightstack.mission.protocol import ACTION_TIMEOUT_S
+
+    proto, ls, client, _ = setup
+    proto.on_count(ls, client.msg("mission_count", 1, 1, 10, 0), ADDR, 0.0)
+    for seq in range(5):
+        proto.on_item(ls, client.msg("mission_item_int", *waypoint(seq, 1.0, 1.0, 5.0)), ADDR, 0.0, True)
+    now = 0.0
+    for _ in range(10):
+        now += ITEM_TIMEOUT_S + 1e-3
+        proto.tick(now)
+    assert ls.link.sent[-1].get_type() == "MISSION_REQUEST_INT" and ls.link.sent[-1].seq == 5
+    for seq in range(5, 10):
+        proto.on_item(ls, client.msg("mission_item_int", *waypoint(seq, 1.0, 1.0, 5.0)), ADDR, now, True)
+    assert ls.link.sent[-1].get_type() == "MISSION_ACK" and ls.link.sent[-1].type == mi.ACCEPTED
+    assert len(proto.mission) == 10
+    assert ACTION_TIMEOUT_S >= 5.0 and MAX_RETRIES * ITEM_TIMEOUT_S >= ACTION_TIMEOUT_S - ITEM_TIMEOUT_S
+
+
 def test_cancelled_upload_keeps_the_old_mission(setup):
     proto, ls, client, _ = setup
     upload(proto, ls, client, 3)

@@ -2,11 +2,12 @@
 fence and rally plans, as the spec, PX4 and MAVSDK define it.
 
 Rules kept here: uploads are requested with MISSION_REQUEST_INT (MISSION_REQUEST for a client that sends
-float MISSION_ITEMs); an item that does not come is re-requested after ITEM_TIMEOUT_S, up to MAX_RETRIES,
-then the upload fails; out-of-sequence and duplicate items are dropped and the expected one re-requested; a
-repeated final item is ACKed again; a new plan replaces the old one only when its last item arrived and every
-item was valid; an interrupted, cancelled, invalid or too large upload leaves the old plan. Timeouts are
-sim-time seconds scaled by `time_scale` (the speedup), i.e. they measure the peer's wall time.
+float MISSION_ITEMs); an item that does not come is re-requested every ITEM_TIMEOUT_S, up to MAX_RETRIES
+times (PX4: until ACTION_TIMEOUT_S passed without an answer), then the upload fails; out-of-sequence and
+duplicate items are dropped and the expected one re-requested; a repeated final item is ACKed again; a new
+plan replaces the old one only when its last item arrived and every item was valid; an interrupted,
+cancelled, invalid or too large upload leaves the old plan. Timeouts are sim-time seconds scaled by
+`time_scale` (the speedup), i.e. they measure the peer's wall time.
 """
 
 from __future__ import annotations
@@ -15,9 +16,13 @@ from dataclasses import dataclass, field
 
 from flightstack.mission import items as mi
 
-#: Re-request a missing item after this long (peer time, s), at most MAX_RETRIES times (MAVLink spec).
+#: Re-request a missing item after this long (peer time, s; the MAVLink spec's per-item timeout), at most
+#: MAX_RETRIES times in a row, as PX4 does until ACTION_TIMEOUT_S without an answer
+#: (MAVLINK_MISSION_PROTOCOL_TIMEOUT_DEFAULT). The spec's 5 retries (1.5 s) lose one item in ~20,000 over a
+#: link losing 10% each way, i.e. one 100-item upload in ~200.
 ITEM_TIMEOUT_S = 0.25
-MAX_RETRIES = 5
+ACTION_TIMEOUT_S = 5.0
+MAX_RETRIES = round(ACTION_TIMEOUT_S / ITEM_TIMEOUT_S) - 1
 #: A repeated final item within this long (peer time, s) after an accepted upload is ACKed again.
 REACK_WINDOW_S = 5.0
 
