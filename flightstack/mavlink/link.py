@@ -23,6 +23,9 @@ PEER_TIMEOUT_S = 10.0
 #: Datagrams read per poll at most (bounds the work one tick can be made to do).
 MAX_DATAGRAMS_PER_POLL = 512
 MAX_DATAGRAM_BYTES = 65535
+#: Only this much of a datagram is parsed (PX4 SITL's receive buffer, 1600 * 5 bytes; MAVLink senders pack at
+#: most an MTU): pymavlink takes ~10 ms for 64 kB of junk, so a flood of 65,507-byte datagrams stalled the loop.
+MAX_PARSED_BYTES = 8000
 #: Outgoing frames are packed several to a datagram up to this size (as PX4 does), then sent by flush().
 MAX_SEND_DATAGRAM = 1400
 
@@ -65,6 +68,8 @@ class LinkStats:
     messages: int = 0
     dropped_bad: int = 0  # CRC, length, prefix, undecodable
     dropped_unknown: int = 0  # message id not in the dialect
+    dropped_incomplete: int = 0  # a frame cut off by the end of its datagram (its bytes are dropped)
+    dropped_oversize: int = 0  # datagrams longer than MAX_PARSED_BYTES (the rest is not parsed)
     dropped_peer_limit: int = 0
     sent: int = 0
     send_errors: int = 0
@@ -138,6 +143,8 @@ class UdpLink:
         except Exception:  # a datagram must never take the vehicle down; count and drop it
             self.stats.dropped_bad += 1
             return good
+        if self._parser.buf_len() > 0:
+            self.stats.dropped_incomplete += 1
         for msg in msgs:
             kind = msg.get_type()
             if kind == "BAD_DATA":
@@ -161,6 +168,9 @@ class UdpLink:
                     continue
                 break
             self.stats.datagrams += 1
+            if len(data) > MAX_PARSED_BYTES:
+                self.stats.dropped_oversize += 1
+                data = data[:MAX_PARSED_BYTES]
             msgs = self._parse(data)
             if not msgs:
                 continue
