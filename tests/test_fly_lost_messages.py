@@ -1,0 +1,155 @@
+"""`groundstation fly` (mission) against a scripted vehicle link that loses chosen messages, so what a lossy
+link can do to the flight's figures is checked exactly (no sockets, no vehicle process)."""
+
+from __future__ import annotations
+
+from types import SimpleNamespace
+
+import pytest
+
+from flightstack import frames
+from flightstack.mavlink import dialect as dialect_module
+from flightstack.reference.helix import Helix
+from groundstation import fly as fly_module
+from groundstation.fly import Flight, FlightConfig
+from groundstation.recorder import FlightRecorder
+from groundstation.summary import mission_helix_items, summarize
+
+pytestmark = pytest.mark.timeout(60)
+
+D = dialect_module.load()
+HELIX = Helix(radius_m=2.0, period_s=8.0, climb_m_s=0.2, z0_m=1.0, duration_s=6.0, ramp_s=1.0)
+POINTS = 7
+HOME = (47.397742, 8.545594, 488.0)
+RATE_HZ = 50
+TAKEOFF_S, HELIX_START_S = 1.0, 4.0
+HELIX_END_S = HELIX_START_S + HELIX.duration_s
+LANDED_S = HELIX_END_S + 2.0
+MISSION_MODE = (4 << 16) | (4 << 24)
+MISSION_ACTIVE, MISSION_COMPLETE = 3, 5
+
+
+def position_ned(t: float) -> tuple[float, float, float]:
+    """The scripted vehicle: on the ground at home, straight up to z0, out to the helix start, the helix
+    exactly, then straight down."""
+    start = frames.enu_to_ned(HELIX.evaluate(0.0)[:3])
+    end = frames.enu_to_ned(HELIX.evaluate(HELIX.duration_s)[:3])
+    if t < TAKEOFF_S:
+        return 0.0, 0.0, 0.0
+    if t < HELIX_START_S - 1.0:
+        return 0.0, 0.0, -HELIX.z0_m * (t - TAKEOFF_S) / (HELIX_START_S - 1.0 - TAKEOFF_S)
+    if t < HELIX_START_S:
+        f = t - (HELIX_START_S - 1.0)
+        return f * start[0], f * start[1], -HELIX.z0_m
+    if t <= HELIX_END_S:
+        return tuple(frames.enu_to_ned(HELIX.evaluate(t - HELIX_START_S)[:3]).tolist())
+    f = min(1.0, (t - HELIX_END_S) / (LANDED_S - HELIX_END_S - 0.5))
+    return float(end[0]), float(end[1]), float(end[2] * (1.0 - f))
+
+
+def script(lost: set[tuple[str, int]]) -> list[list]:
+    """Batches of messages, one per 1/RATE_HZ of sim time; `lost` = {(type, seq)} never sent."""
+    mav = D.MAVLink(None, srcSystem=1, srcComponent=1)
+    first, last = mission_helix_items(POINTS)
+    reach_at = {first + k: HELIX_START_S + k * HELIX.duration_s / (POINTS - 1) for k in range(POINTS)}
+    reach_at.update({0: HELIX_START_S - 1.0, 1: HELIX_START_S - 1.0, last + 1: LANDED_S - 0.5})
+    batches, sent_reached = [], set()
+    for k in range(int((LANDED_S + 1.0) * RATE_HZ)):
+        t = k / RATE_HZ
+        ms = int(round(t * 1000))
+        armed = t < LANDED_S
+        batch = [mav.local_position_ned_encode(ms, *position_ned(t), 0.0, 0.0, 0.0)]
+        if k % RATE_HZ == 0 or not armed:
+            batch.append(mav.heartbeat_encode(D.MAV_TYPE_QUADROTOR, D.MAV_AUTOPILOT_PX4,
+                                              (128 if armed else 0) | 1, MISSION_MODE, 4))
+        for seq, at in reach_at.items():
+            if at <= t and seq not in sent_reached:
+                sent_reached.add(seq)
+                if ("MISSION_ITEM_REACHED", seq) not in lost:
+                    batch.append(mav.mission_item_reached_encode(seq))
+        if k % (RATE_HZ // 2) == 0:
+            current = 1 + max((s for s, at in reach_at.items() if at <= t), default=-1)
+            state = MISSION_COMPLETE if current > last + 1 else MISSION_ACTIVE
+            batch.append(mav.mission_current_encode(min(current, last + 1), last + 2, state, 0, 0, 0, 0))
+        parser = D.MAVLink(None)
+        batches.append([parser.parse_buffer(m.pack(mav))[0] for m in batch])
+    return batches
+
+
+class ScriptedLink:
+    """Stands in for groundstation.link.VehicleLink: accepts everything, then plays the script."""
+
+    def __init__(self, url: str, on_message=None, **_ignored) -> None:
+        self.dialect = D
+        self.on_message = on_message
+        self.target_system, self.target_component = 1, 1
+        self.sim_time_s = 0.0
+        self.last = {"HOME_POSITION": SimpleNamespace(latitude=int(HOME[0] * 1e7), longitude=int(HOME[1] * 1e7),
+                                                      altitude=int(HOME[2] * 1000))}
+        self.items = []
+        self.batches = iter(ScriptedLink.script)
+
+    def wait_heartbeat(self, timeout_s: float):
+        return None
+
+    def wait_for(self, predicate, timeout_s: float, what: str):
+        return None
+
+    def param(self, name: str) -> int:
+        return 0
+
+    def upload_mission(self, items) -> int:
+        self.items = items
+        return 1
+
+    def download_mission(self) -> list:
+        return self.items
+
+    def command(self, command: int, params, **_ignored) -> int:
+        return D.MAV_RESULT_ACCEPTED
+
+    def pump(self, timeout_s: float = 0.05) -> list:
+        batch = next(self.batches, [])
+        for msg in batch:
+            stamp = getattr(msg, "time_boot_ms", None)
+            if stamp is not None:
+                self.sim_time_s = max(self.sim_time_s, stamp / 1000.0)
+            self.last[msg.get_type()] = msg
+            self.on_message(msg)
+        return batch
+
+    def check_link(self) -> None:
+        return None
+
+    def close(self) -> None:
+        return None
+
+
+def fly_scripted(tmp_path, monkeypatch, lost: set[tuple[str, int]]) -> dict:
+    ScriptedLink.script = script(lost)
+    monkeypatch.setattr(fly_module, "VehicleLink", ScriptedLink)
+
+    def recorder(path, helix, controller, via, rerun_url):
+        return FlightRecorder(path, helix, controller=controller, via=via, rerun_url=None,
+                              helix_items=mission_helix_items(POINTS))
+
+    flight = Flight(FlightConfig(connect="scripted", via="mission", helix=HELIX, log_dir=tmp_path, points=POINTS),
+                    recorder)
+    try:
+        return flight.run()
+    finally:
+        flight.close()
+
+
+@pytest.mark.parametrize("lost", [set(), {("MISSION_ITEM_REACHED", 2)}, {("MISSION_ITEM_REACHED", POINTS + 1)}],
+                         ids=["nothing lost", "first helix item lost", "last helix item lost"])
+def test_regression_a_lost_item_reached_does_not_put_the_takeoff_into_the_helix_figures(tmp_path, monkeypatch, lost):
+    """Regression (bug: when the MISSION_ITEM_REACHED of the first or last helix waypoint was lost, the flight
+    went on, but the log's helix window fell back to the whole AUTO.MISSION stretch, so the takeoff from home,
+    2.2 m off the helix, became its max cross-track error; found by the fault-proxy flight test).
+    GIVEN a scripted flight exactly on the helix WHEN one of those messages is lost THEN the live and the logged
+    summary agree, cover the helix (within one waypoint) and show no error."""
+    live = fly_scripted(tmp_path, monkeypatch, lost)
+    logged = summarize(live["log"])
+    assert live["ok"] and logged["max_cross_track_m"] == live["max_cross_track_m"] < 1e-3
+    assert logged["duration_s"] >= HELIX.duration_s * (1 - 1 / (POINTS - 1)) - 0.1
