@@ -24,9 +24,10 @@ COMMAND_RETRIES = 3
 MISSION_FIRST_TIMEOUT_S = 1.5
 MISSION_ITEM_TIMEOUT_S = 0.25
 MISSION_RETRIES = 5
-#: A mission item is asked for again every MISSION_ITEM_TIMEOUT_S, this many times in a row at most (5 s, PX4's
-#: mission protocol timeout): the spec's 5 retries lose one 100-item download in ~200 over 10% loss each way.
-MISSION_ITEM_RETRIES = 19
+#: A mission item is asked for again every MISSION_ITEM_TIMEOUT_S until MISSION_PROTOCOL_TIMEOUT_S passed without
+#: it (PX4's mission protocol timeout): the spec's 5 retries lose one 100-item download in ~200 over 10% loss.
+MISSION_PROTOCOL_TIMEOUT_S = 5.0
+MISSION_ITEM_RETRIES = round(MISSION_PROTOCOL_TIMEOUT_S / MISSION_ITEM_TIMEOUT_S) - 1
 #: Nothing from the vehicle for this long (wall s) means the link is lost (QGroundControl: 3.5 s). Any message
 #: counts, not only HEARTBEATs: at 1 Hz, a link losing 10% loses three of them in a row every ~1000 s.
 LINK_LOSS_S = 3.5

@@ -118,6 +118,8 @@ def test_the_proxy_delivers_exactly_what_the_seed_decides_in_both_directions(see
         c = counters[direction]
         assert c["received"] == n and c["dropped"] == n - len(expect) and c["sent"] == sum(expect.values())
         assert c["duplicated"] == sum(v == 2 for v in expect.values()) and c["overflow"] == c["send_errors"] == 0
+    held = sum(d.held for d in decisions(LOSSY, seed, "to_gs", n) if not d.dropped)
+    assert counters["to_gs"]["reordered"] == held > 0
 
 
 def test_vehicle_as_target_maps_the_directions():
