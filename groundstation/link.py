@@ -1,5 +1,5 @@
 """The ground station's MAVLink link: pymavlink's connection with the project's dialect, and clients that
-retry as the MAVLink spec says (commands: 0.5 s, 3 retries with rising confirmation; missions: 1.5 s for
+retry as the MAVLink spec says (commands: 0.5 s, 5 retries with rising confirmation; missions: 1.5 s for
 the count and the final ACK, 5 retries; 0.25 s per item, retried as PX4 does until 5 s without an answer),
 so a lossy link slows them down but does not fail them.
 
@@ -20,7 +20,9 @@ from pymavlink import mavutil  # noqa: E402
 from flightstack.mavlink import dialect as dialect_module  # noqa: E402
 
 COMMAND_TIMEOUT_S = 0.5
-COMMAND_RETRIES = 3
+#: MAVSDK retries 3 times; over a link losing 10% each way that fails one command in ~750 (0.19 ** 4), and a
+#: flight sends several, so 5 (the vehicle answers a retransmission without running the command twice).
+COMMAND_RETRIES = 5
 MISSION_FIRST_TIMEOUT_S = 1.5
 MISSION_ITEM_TIMEOUT_S = 0.25
 MISSION_RETRIES = 5

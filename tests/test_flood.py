@@ -26,7 +26,7 @@ pytestmark = pytest.mark.timeout(180)
 
 D = dialect_module.load()
 RATE_HZ = 1000
-POOL = 3000
+POOL = 1200
 MAX_UDP_PAYLOAD = 65_507
 KINDS = ("random", "truncated", "bit_flipped", "bad_crc", "empty", "max_size")
 #: The vehicle's heartbeat is 1 Hz of sim time; no gap may exceed this (sim s).

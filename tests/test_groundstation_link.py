@@ -12,7 +12,7 @@ import pytest
 
 from flightstack.mavlink import dialect as dialect_module
 from groundstation import link as link_module
-from groundstation.link import MISSION_RETRIES, VehicleLink
+from groundstation.link import COMMAND_RETRIES, MISSION_RETRIES, VehicleLink
 from groundstation.mission import FRAME_GLOBAL_RELATIVE_ALT_INT, NAV_WAYPOINT, Item
 
 pytestmark = pytest.mark.timeout(60)
@@ -167,3 +167,27 @@ def test_regression_link_loss_means_silence_not_three_lost_heartbeats(monkeypatc
             link.check_link()
     finally:
         link.close()
+
+
+def test_regression_a_command_survives_four_lost_exchanges():
+    """Regression (risk found with the fault-proxy flight: with MAVSDK's 3 retries a command failed once in ~750
+    over 10% loss each way, aborting the flight). GIVEN a vehicle that ignores the first 4 COMMAND_LONGs of an
+    ARM WHEN the ground station arms THEN it retransmits with rising confirmation and gets the ACK."""
+    assert COMMAND_RETRIES >= 5
+    fake = FakeVehicle()
+    link = VehicleLink(f"udpout:127.0.0.1:{fake.port}")
+    confirmations = []
+    try:
+        job = in_thread(lambda: (link.wait_heartbeat(5.0), link.command(D.MAV_CMD_COMPONENT_ARM_DISARM, [1]))[1])
+        for msg in fake.messages(15.0):
+            if msg.get_type() == "COMMAND_LONG":
+                confirmations.append(msg.confirmation)
+                if len(confirmations) == 5:
+                    fake.send(fake.mav.command_ack_encode(msg.command, D.MAV_RESULT_ACCEPTED, 0, 0, 255, 190))
+                    break
+        job["thread"].join(10.0)
+    finally:
+        link.close()
+        fake.close()
+    assert "error" not in job, job.get("error")
+    assert job["result"] == D.MAV_RESULT_ACCEPTED and confirmations == [0, 1, 2, 3, 4]
