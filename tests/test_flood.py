@@ -6,7 +6,9 @@ datagrams (the largest UDP payload; random bytes, or wrong-CRC frames back to ba
 what would change the vehicle if it ever acted on one (DISARM, RTL, LAND, a PARAM_SET, MISSION_CLEAR_ALL, a
 new MISSION_COUNT, SET_MODE, MISSION_SET_CURRENT, an offboard setpoint), sent with the ground station's own
 system and component ids. The pool is seeded, and every datagram in it was checked with a fresh pymavlink
-parser to hold no valid frame at all, so "nothing from the junk is executed" is exact.
+parser to hold no valid frame at all, so "nothing from the junk is executed" is exact. HEARTBEAT carries no
+time: each one is stamped (MavClient) with the vehicle's time_boot_ms of the message just before it, which is
+how the gaps are measured in sim time.
 """
 
 from __future__ import annotations
