@@ -394,3 +394,30 @@ def test_a_key_from_setup_signing_survives_a_restart_in_the_state_dir(tmp_path):
         plain.close()
         client = signed_client(port)
         assert client.param_read("MPC_XY_CRUISE").param_id == "MPC_XY_CRUISE"
+
+
+def test_regression_setup_signing_with_a_64_bit_initial_timestamp_is_refused():
+    """Regression (found by the fuzz test): SETUP_SIGNING with initial_timestamp 2**64 - 1 lifted the signer's
+    timestamp past 64 bits and the next telemetry frame raised in pymavlink's signer, out of the I/O loop.
+    GIVEN an in-process vehicle WHEN that SETUP_SIGNING arrives THEN it is refused, signing stays off, and the
+    I/O tick still sends."""
+    from flightstack.app import App, RunConfig
+
+    app = App(RunConfig(links=[("udpin:127.0.0.1:0", "normal", None)]))
+    peer = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    try:
+        peer.bind(("127.0.0.1", 0))
+        gcs = sender(None)
+        peer.sendto(heartbeat_frame(gcs), ("127.0.0.1", app.links[0].local_port))
+        app.server.io()  # the GCS is now a telemetry peer: what the vehicle sends gets packed (and signed)
+        assert app.links[0].peers
+        msg = parse(gcs.setup_signing_encode(VEHICLE_SYSID, VEHICLE_COMPID, list(KEY), (1 << 64) - 1).pack(gcs))
+        ls = app.server.links[0]
+        app.server.dispatch(ls, msg, peer.getsockname())
+        assert app.server.stats.signing_refused == 1 and not app.server.signing.enabled
+        app.vehicle.step(10)
+        app.server.io()
+        assert app.server.stats.handler_errors == 0
+    finally:
+        app.close()
+        peer.close()

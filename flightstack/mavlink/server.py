@@ -220,8 +220,8 @@ class MavlinkServer:
             self.vehicle.say("signing: key change refused while armed", 4)
             return
         key = bytes(msg.secret_key)
-        if len(key) != signing.KEY_BYTES:
-            self.stats.signing_refused += 1
+        if len(key) != signing.KEY_BYTES or not 0 <= msg.initial_timestamp <= signing.MAX_TIMESTAMP:
+            self.stats.signing_refused += 1  # regression (fuzz): a 64-bit initial_timestamp overflowed the signer
             return
         self.set_signing_key(key)
         self.signing.advance(int(msg.initial_timestamp))

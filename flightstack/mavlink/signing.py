@@ -30,6 +30,8 @@ TIMESTAMP_UNITS_PER_S = 100_000
 #: A new stream may start at most this far (s) behind the local timestamp.
 NEW_STREAM_MAX_AGE_S = 60.0
 KEY_BYTES = 32
+#: Timestamps are 48-bit on the wire; one beyond this could not be sent (or would wrap to 0).
+MAX_TIMESTAMP = (1 << 48) - 1
 SIGNATURE_BLOCK_BYTES = 13
 #: Streams remembered at most (each needs an authenticated frame to exist, so only key holders fill it).
 MAX_STREAMS = 256
@@ -141,9 +143,9 @@ class SignatureChecker:
         self.streams.clear()
 
     def advance(self, timestamp: int) -> None:
-        """Move the local timestamp forward to `timestamp` (never back)."""
+        """Move the local timestamp forward to `timestamp` (never back, never past what 48 bits hold)."""
         if timestamp > self.local_timestamp:
-            self.local_timestamp = int(timestamp)
+            self.local_timestamp = min(int(timestamp), MAX_TIMESTAMP)
 
     def check(self, msg) -> Verdict:
         """Decide about one frame parsed by pymavlink (its `_msgbuf` is the whole frame as received)."""
@@ -183,4 +185,4 @@ def configure_outgoing(mav, key: bytes | None, link_id: int) -> None:
 def lift_outgoing_timestamp(mav, timestamp: int) -> None:
     """Keep a sender's next signing timestamp at least `timestamp` (it also rises by one per frame)."""
     if timestamp > mav.signing.timestamp:
-        mav.signing.timestamp = int(timestamp)
+        mav.signing.timestamp = min(int(timestamp), MAX_TIMESTAMP)
