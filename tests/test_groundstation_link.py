@@ -151,10 +151,11 @@ def test_regression_link_loss_means_silence_not_three_lost_heartbeats(monkeypatc
     monkeypatch.setattr(link_module.time, "monotonic", lambda: clock[0])
     link = VehicleLink("udpin:127.0.0.1:0")
     vehicle = D.MAVLink(None, srcSystem=1, srcComponent=1)
-    parser = D.MAVLink(None)
+    sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
 
     def hear(msg) -> None:
-        link._note(parser.parse_buffer(msg.pack(vehicle))[0])
+        sock.sendto(msg.pack(vehicle), ("127.0.0.1", link.udp.local_port))
+        assert link.pump(2.0), "the ground station did not take the vehicle's message"
 
     try:
         hear(vehicle.heartbeat_encode(D.MAV_TYPE_QUADROTOR, D.MAV_AUTOPILOT_PX4, 0, 0, 0))
@@ -167,6 +168,7 @@ def test_regression_link_loss_means_silence_not_three_lost_heartbeats(monkeypatc
             link.check_link()
     finally:
         link.close()
+        sock.close()
 
 
 def test_regression_a_command_survives_four_lost_exchanges():
