@@ -43,11 +43,15 @@ __all__ = [
     "CONSTANTS_RADIUS_OF_EARTH",
     "LocalProjection",
     "enu_to_ned",
+    "enu_to_ned_xyz",
     "euler_ned_from_quat",
+    "euler_ned_from_quat_wxyz",
     "flu_to_frd",
+    "flu_to_frd_xyz",
     "frd_to_flu",
     "ned_to_enu",
     "quat_enu_flu_to_ned_frd",
+    "quat_enu_flu_to_ned_frd_wxyz",
     "quat_from_euler_ned",
     "quat_ned_frd_to_enu_flu",
     "wrap_pi",
@@ -102,6 +106,16 @@ def flu_to_frd(v: np.ndarray) -> np.ndarray:
     return np.stack([a[..., 0], -a[..., 1], -a[..., 2]], axis=-1)
 
 
+def enu_to_ned_xyz(x: float, y: float, z: float) -> tuple[float, float, float]:
+    """enu_to_ned of one world vector in plain floats (east, north, up) -> (north, east, down)."""
+    return y, x, -z
+
+
+def flu_to_frd_xyz(x: float, y: float, z: float) -> tuple[float, float, float]:
+    """flu_to_frd of one body vector in plain floats: (x, -y, -z)."""
+    return x, -y, -z
+
+
 def frd_to_flu(v: np.ndarray) -> np.ndarray:
     """Body vector(s) (3,) or (N, 3) (rates rad/s, torques N m, forces N) from FRD to FLU: (x, -y, -z)."""
     a = _as_vectors(v)
@@ -147,20 +161,24 @@ def _canonical(q: np.ndarray) -> np.ndarray:
 
 
 def _convert_one(q: np.ndarray) -> np.ndarray:
-    """q_NED<-ENU * q * q_FLU<-FRD for one quaternion, in plain floats (the hot path of the telemetry)."""
-    w, x, y, z = (float(c) for c in q)
+    """q_NED<-ENU * q * q_FLU<-FRD for one quaternion, as an array."""
+    return np.array(quat_enu_flu_to_ned_frd_wxyz(*(float(c) for c in q)))
+
+
+def quat_enu_flu_to_ned_frd_wxyz(w: float, x: float, y: float, z: float) -> tuple[float, float, float, float]:
+    """quat_enu_flu_to_ned_frd of one quaternion in plain floats (w, x, y, z) (the hot path of the telemetry)."""
     n = math.sqrt(w * w + x * x + y * y + z * z)
     if not math.isfinite(n) or n < 1.0e-12:
         raise ValueError("quaternion must be finite and non-zero")
-    h = math.sqrt(0.5) / n
+    h = _SQRT_HALF / n
     # p = (0, h, h, 0) * q, then p * (0, 1, 0, 0) = (-p_x, p_w, p_z, -p_y)
     pw = -h * (x + y)
     px = h * (w + z)
     py = h * (w - z)
     pz = h * (y - x)
     if -px < 0.0:
-        return np.array((px, -pw, -pz, py))
-    return np.array((-px, pw, pz, -py))
+        return px, -pw, -pz, py
+    return -px, pw, pz, -py
 
 
 def quat_enu_flu_to_ned_frd(q: np.ndarray) -> np.ndarray:
@@ -189,8 +207,12 @@ def wrap_pi(angle_rad: float | np.ndarray) -> float | np.ndarray:
 
 
 def _euler_one(q: np.ndarray) -> tuple[float, float, float]:
-    """euler_ned_from_quat for one quaternion, in plain floats."""
-    w, x, y, z = (float(c) for c in q)
+    """euler_ned_from_quat for one quaternion array."""
+    return euler_ned_from_quat_wxyz(*(float(c) for c in q))
+
+
+def euler_ned_from_quat_wxyz(w: float, x: float, y: float, z: float) -> tuple[float, float, float]:
+    """euler_ned_from_quat of one FRD-to-NED quaternion in plain floats (w, x, y, z): (roll, pitch, yaw) rad."""
     n = math.sqrt(w * w + x * x + y * y + z * z)
     if not math.isfinite(n) or n < 1.0e-12:
         raise ValueError("quaternion must be finite and non-zero")
@@ -257,6 +279,8 @@ def quat_from_euler_ned(
 
 def yaw_enu_to_ned(yaw_enu_rad: float | np.ndarray) -> float | np.ndarray:
     """NED heading in rad (clockwise from north) of an ENU heading (counter-clockwise from east), in [-pi, pi)."""
+    if isinstance(yaw_enu_rad, float):
+        return wrap_pi(0.5 * math.pi - yaw_enu_rad)
     return wrap_pi(0.5 * math.pi - np.asarray(yaw_enu_rad, dtype=float))
 
 

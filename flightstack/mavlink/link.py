@@ -189,13 +189,16 @@ class UdpLink:
 
     def send(self, msg) -> None:
         """Send to every destination (frames are gathered into one datagram per flush, as PX4 does)."""
-        dests = self._dests if self._dests is not None else self.destinations()
+        dests = self._dests
+        if dests is None:
+            dests = self.destinations()
         if not dests:
             return
         buf = msg.pack(self.mav)
-        if len(self._broadcast) + len(buf) > MAX_SEND_DATAGRAM:
+        broadcast = self._broadcast
+        if len(broadcast) + len(buf) > MAX_SEND_DATAGRAM:
             self._flush_broadcast(dests)
-        self._broadcast += buf
+        broadcast += buf
         self.stats.sent += len(dests)
 
     def flush_telemetry(self) -> None:

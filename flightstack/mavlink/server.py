@@ -134,12 +134,8 @@ class MavlinkServer:
             if changed:
                 ls.link.send(ls.link.mav.mission_current_encode(*current))
             heap = ls.schedule
-            while heap and heap[0][0] <= now_us:
-                _, order, stream = heapq.heappop(heap)
-                if stream.due(now_us):
-                    self._send_stream(ls, stream)
-                if stream.interval_us > 0:
-                    heapq.heappush(heap, (stream.next_us, order, stream))
+            if heap and heap[0][0] <= now_us:
+                self._send_due(ls, heap, now_us)
             for _ in range(min(PARAMS_PER_TICK, len(ls.param_queue))):
                 index, addr = ls.param_queue.popleft()
                 self._send_param(ls, index, addr)
@@ -156,6 +152,22 @@ class MavlinkServer:
         if self._snap is None:
             self._snap = take_snapshot(self.vehicle, self.projection)
         return self._snap
+
+    def _send_due(self, ls: LinkState, heap: list, now_us: int) -> None:
+        """Send every stream of the link's schedule that is due at now_us (in schedule order) and reschedule it."""
+        snap = self.snapshot()
+        vehicle = self.vehicle
+        link = ls.link
+        mav = link.mav
+        send = link.send
+        while heap and heap[0][0] <= now_us:
+            _, order, stream = heap[0]
+            if stream.due(now_us):
+                send(stream.build(mav, vehicle, snap))
+            if stream.interval_us > 0:
+                heapq.heapreplace(heap, (stream.next_us, order, stream))
+            else:
+                heapq.heappop(heap)
 
     def _send_stream(self, ls: LinkState, stream, addr=None) -> None:
         msg = stream.build(ls.link.mav, self.vehicle, self.snapshot())

@@ -6,6 +6,7 @@ message from a `Snapshot` of the vehicle that is already in MAVLink's frames (NE
 
 from __future__ import annotations
 
+import inspect
 import math
 from functools import cached_property
 
@@ -15,9 +16,9 @@ from flightstack import frames
 from flightstack.control.common import tilt_from_acceleration
 from flightstack.reference.layout import R_ACC, R_POS, R_VEL, R_YAW, R_YAW_RATE
 from flightstack.vehicle import Vehicle
-from sitl.dynamics import O_OMEGA, X_QUAT
+from sitl.dynamics import O_OMEGA, X_POS, X_QUAT, X_VEL
 from sitl.params import GRAVITY_M_S2
-from sitl.rotation import euler_zxy_to_quat
+from sitl.rotation import euler_zxy_to_quat, quat_to_rotmat
 
 # MAV_SYS_STATUS_SENSOR bits
 SENSOR_GYRO = 1 << 0
@@ -41,12 +42,15 @@ SENSORS = (SENSOR_GYRO | SENSOR_ACCEL | SENSOR_MAG | SENSOR_ABS_PRESSURE | SENSO
            | SENSOR_PREARM_CHECK)
 
 #: Earth magnetic field used for HIGHRES_IMU, gauss, NED (roughly Zurich).
-MAG_NED_GAUSS = np.array([0.21, 0.01, 0.42])
+MAG_NED_GAUSS = (0.21, 0.01, 0.42)
 SEA_LEVEL_HPA = 1013.25
 
 
 class Snapshot:
-    """The vehicle at one instant in MAVLink's frames; each quantity is computed on first use (per I/O tick)."""
+    """The vehicle at one instant in MAVLink's frames, in plain floats; each quantity computed on first use.
+
+    One snapshot serves every link in one I/O tick. Vectors are tuples of Python floats (no numpy per field).
+    """
 
     def __init__(self, vehicle: Vehicle, projection: frames.LocalProjection) -> None:
         self.vehicle = vehicle
@@ -54,28 +58,31 @@ class Snapshot:
         self.time_us = vehicle.quad.clock.time_us
         self.time_boot_ms = self.time_us // 1000
         self.home = projection.home_int
-        self.thrust_n = float(vehicle.command[0])
+        command = vehicle.command.tolist()
+        self.thrust_n = command[0]
+        self._command = command
         self.thrust_max_n = vehicle.plant.thrust_max_n
+        self._x = vehicle.quad.x.tolist()
 
     @cached_property
-    def position_ned_m(self) -> list[float]:
+    def position_ned_m(self) -> tuple[float, float, float]:
         """Local position, NED, m."""
-        return frames.enu_to_ned(self.vehicle.position_m).tolist()
+        return frames.enu_to_ned_xyz(*self._x[X_POS:X_POS + 3])
 
     @cached_property
-    def velocity_ned_m_s(self) -> list[float]:
+    def velocity_ned_m_s(self) -> tuple[float, float, float]:
         """Velocity, NED, m/s."""
-        return frames.enu_to_ned(self.vehicle.velocity_m_s).tolist()
+        return frames.enu_to_ned_xyz(*self._x[X_VEL:X_VEL + 3])
 
     @cached_property
-    def quat_ned_frd(self) -> list[float]:
+    def quat_ned_frd(self) -> tuple[float, float, float, float]:
         """Attitude quaternion (w, x, y, z), FRD body to NED."""
-        return frames.quat_enu_flu_to_ned_frd(self.vehicle.quad.x[X_QUAT:X_QUAT + 4]).tolist()
+        return frames.quat_enu_flu_to_ned_frd_wxyz(*self._x[X_QUAT:X_QUAT + 4])
 
     @cached_property
     def euler_ned_rad(self) -> tuple[float, float, float]:
         """Roll, pitch, yaw (ZYX, NED), rad."""
-        return frames.euler_ned_from_quat(np.asarray(self.quat_ned_frd))
+        return frames.euler_ned_from_quat_wxyz(*self.quat_ned_frd)
 
     @property
     def roll_rad(self) -> float:
@@ -90,9 +97,17 @@ class Snapshot:
         return self.euler_ned_rad[2]
 
     @cached_property
-    def rates_frd_rad_s(self) -> list[float]:
+    def rates_frd_rad_s(self) -> tuple[float, float, float]:
         """Body rates, FRD, rad/s."""
-        return frames.flu_to_frd(self.vehicle.obs[O_OMEGA:O_OMEGA + 3]).tolist()
+        obs = self.vehicle.obs
+        return frames.flu_to_frd_xyz(float(obs[O_OMEGA]), float(obs[O_OMEGA + 1]), float(obs[O_OMEGA + 2]))
+
+    @cached_property
+    def ned_to_frd(self) -> list[list[float]]:
+        """Rows of the rotation taking NED vectors into the FRD body (the transpose of the attitude's)."""
+        rot = np.empty((3, 3))
+        quat_to_rotmat(*self.quat_ned_frd, rot)
+        return rot.T.tolist()
 
     @cached_property
     def global_int(self) -> tuple[int, int, int]:
@@ -113,48 +128,52 @@ class Snapshot:
         return self.global_int[2]
 
     @cached_property
-    def ref_position_ned_m(self) -> list[float]:
+    def _ref(self) -> list[float]:
+        return self.vehicle.ref.tolist()
+
+    @cached_property
+    def ref_position_ned_m(self) -> tuple[float, float, float]:
         """The reference position the inner loop tracks, NED, m."""
-        return frames.enu_to_ned(self.vehicle.ref[R_POS:R_POS + 3]).tolist()
+        return frames.enu_to_ned_xyz(*self._ref[R_POS:R_POS + 3])
 
     @cached_property
-    def ref_velocity_ned_m_s(self) -> list[float]:
-        return frames.enu_to_ned(self.vehicle.ref[R_VEL:R_VEL + 3]).tolist()
+    def ref_velocity_ned_m_s(self) -> tuple[float, float, float]:
+        return frames.enu_to_ned_xyz(*self._ref[R_VEL:R_VEL + 3])
 
     @cached_property
-    def ref_accel_ned_m_s2(self) -> list[float]:
-        return frames.enu_to_ned(self.vehicle.ref[R_ACC:R_ACC + 3]).tolist()
+    def ref_accel_ned_m_s2(self) -> tuple[float, float, float]:
+        return frames.enu_to_ned_xyz(*self._ref[R_ACC:R_ACC + 3])
 
     @cached_property
     def ref_yaw_ned_rad(self) -> float:
-        return float(frames.yaw_enu_to_ned(float(self.vehicle.ref[R_YAW])))
+        return float(frames.yaw_enu_to_ned(self._ref[R_YAW]))
 
     @property
     def ref_yaw_rate_ned_rad_s(self) -> float:
-        return -float(self.vehicle.ref[R_YAW_RATE])
+        return -self._ref[R_YAW_RATE]
 
     @cached_property
-    def target_quat_ned_frd(self) -> list[float]:
+    def target_quat_ned_frd(self) -> tuple[float, float, float, float]:
         """Attitude that points the thrust along the reference acceleration, (w, x, y, z) FRD to NED."""
-        ref = self.vehicle.ref
-        yaw = float(ref[R_YAW])
-        phi_c, theta_c = tilt_from_acceleration(float(ref[R_ACC]), float(ref[R_ACC + 1]), float(ref[R_ACC + 2]), yaw,
-                                                GRAVITY_M_S2, True)
-        return frames.quat_enu_flu_to_ned_frd(np.array(euler_zxy_to_quat(phi_c, theta_c, yaw))).tolist()
+        ref = self._ref
+        yaw = ref[R_YAW]
+        phi_c, theta_c = tilt_from_acceleration(ref[R_ACC], ref[R_ACC + 1], ref[R_ACC + 2], yaw, GRAVITY_M_S2, True)
+        return frames.quat_enu_flu_to_ned_frd_wxyz(*euler_zxy_to_quat(phi_c, theta_c, yaw))
 
     @cached_property
-    def torque_frd_n_m(self) -> list[float]:
+    def torque_frd_n_m(self) -> tuple[float, float, float]:
         """The inner loop's body torques, FRD, N m."""
-        return frames.flu_to_frd(self.vehicle.command[1:4]).tolist()
+        return frames.flu_to_frd_xyz(*self._command[1:4])
 
     @cached_property
-    def specific_force_frd_m_s2(self) -> np.ndarray:
+    def specific_force_frd_m_s2(self) -> tuple[float, float, float]:
         """What an accelerometer measures (thrust / m along the body axis; the ground's push at rest), FRD."""
         v = self.vehicle
-        f_body = np.array([0.0, 0.0, v.command[0] / v.plant.mass_kg])
-        if v.on_ground and v.command[0] < v.plant.hover_thrust_n:
-            f_body = np.array([0.0, 0.0, GRAVITY_M_S2])
-        return frames.flu_to_frd(f_body)
+        thrust = self.thrust_n
+        f_up = thrust / v.plant.mass_kg
+        if v.on_ground and thrust < v.plant.hover_thrust_n:
+            f_up = GRAVITY_M_S2
+        return frames.flu_to_frd_xyz(0.0, 0.0, f_up)
 
 
 def take_snapshot(vehicle: Vehicle, projection: frames.LocalProjection) -> Snapshot:
@@ -162,14 +181,32 @@ def take_snapshot(vehicle: Vehicle, projection: frames.LocalProjection) -> Snaps
     return Snapshot(vehicle, projection)
 
 
+def blank_message(mav, name: str):
+    """A new `name` message of the dialect's generated class: required fields zero, the rest the encoder's defaults."""
+    encode = getattr(mav, name.lower() + "_encode")
+    cls = getattr(mav_enum(mav), f"MAVLink_{name.lower()}_message")
+    args = {}
+    for pname, param in inspect.signature(encode).parameters.items():
+        if param.default is not inspect.Parameter.empty:
+            continue
+        kind = cls.fieldtypes[cls.fieldnames.index(pname)]
+        length = cls.array_lengths[cls.ordered_fieldnames.index(pname)]
+        args[pname] = b"" if kind == "char" else [0] * length if length else 0
+    return encode(**args)
+
+
 class Stream:
-    """One periodic message. Subclasses set `message` and implement `build`."""
+    """One periodic message. Subclasses set `message` and implement `fill` (set every field, as PX4's streams do).
+
+    Each stream owns one message object of its type and refills it on every `build`.
+    """
 
     message = ""
 
     def __init__(self, interval_us: int) -> None:
         self.interval_us = int(interval_us)
         self.next_us = 0
+        self._msg = None
 
     def set_interval(self, interval_us: int, now_us: int) -> None:
         """Change the interval (0 or less: off)."""
@@ -187,15 +224,24 @@ class Stream:
         return True
 
     def build(self, mav, vehicle: Vehicle, snap: Snapshot):
-        """The message to send (a pymavlink message object), or None."""
+        """This stream's message filled for snap (a pymavlink message; the same object every time: pack it before
+        the next build)."""
+        msg = self._msg
+        if msg is None:
+            msg = self._msg = blank_message(mav, self.message)
+        self.fill(msg, vehicle, snap)
+        return msg
+
+    def fill(self, m, vehicle: Vehicle, snap: Snapshot) -> None:
+        """Set every field of m (this stream's message) from the vehicle and the snapshot."""
         raise NotImplementedError
 
 
 class HeartbeatStream(Stream):
     message = "HEARTBEAT"
 
-    def build(self, mav, vehicle, snap):
-        d = mav_enum(mav)
+    def fill(self, m, vehicle, snap):
+        d = mav_enum(m)
         base = d.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED
         if vehicle.armed:
             base |= d.MAV_MODE_FLAG_SAFETY_ARMED
@@ -209,44 +255,52 @@ class HeartbeatStream(Stream):
             status = d.MAV_STATE_ACTIVE
         else:
             status = d.MAV_STATE_STANDBY
-        return mav.heartbeat_encode(d.MAV_TYPE_QUADROTOR, d.MAV_AUTOPILOT_PX4, base, vehicle.mode.custom_mode, status)
+        m.type = d.MAV_TYPE_QUADROTOR
+        m.autopilot = d.MAV_AUTOPILOT_PX4
+        m.base_mode = base
+        m.custom_mode = vehicle.mode.custom_mode
+        m.system_status = status
 
 
 class SysStatusStream(Stream):
     message = "SYS_STATUS"
 
-    def build(self, mav, vehicle, snap):
+    def fill(self, m, vehicle, snap):
         b = vehicle.battery
-        return mav.sys_status_encode(SENSORS, SENSORS, SENSORS, 100, int(b.voltage_v * 1000),
-                                     int(b.current_a * 100), int(round(b.remaining * 100)), 0, 0, 0, 0, 0, 0)
+        m.onboard_control_sensors_present = m.onboard_control_sensors_enabled = SENSORS
+        m.onboard_control_sensors_health = SENSORS
+        m.load = 100
+        m.voltage_battery = int(b.voltage_v * 1000)
+        m.current_battery = int(b.current_a * 100)
+        m.battery_remaining = int(round(b.remaining * 100))
+        m.drop_rate_comm = m.errors_comm = m.errors_count1 = m.errors_count2 = m.errors_count3 = m.errors_count4 = 0
 
 
 class AttitudeStream(Stream):
     message = "ATTITUDE"
 
-    def build(self, mav, vehicle, snap):
-        r = snap.rates_frd_rad_s
-        roll, pitch, yaw = snap.euler_ned_rad
-        return mav.attitude_encode(snap.time_boot_ms, roll, pitch, yaw, r[0], r[1], r[2])
+    def fill(self, m, vehicle, snap):
+        m.time_boot_ms = snap.time_boot_ms
+        m.roll, m.pitch, m.yaw = snap.euler_ned_rad
+        m.rollspeed, m.pitchspeed, m.yawspeed = snap.rates_frd_rad_s
 
 
 class AttitudeQuaternionStream(Stream):
     message = "ATTITUDE_QUATERNION"
 
-    def build(self, mav, vehicle, snap):
-        q = snap.quat_ned_frd
-        r = snap.rates_frd_rad_s
-        return mav.attitude_quaternion_encode(snap.time_boot_ms, float(q[0]), float(q[1]), float(q[2]),
-                                              float(q[3]), float(r[0]), float(r[1]), float(r[2]))
+    def fill(self, m, vehicle, snap):
+        m.time_boot_ms = snap.time_boot_ms
+        m.q1, m.q2, m.q3, m.q4 = snap.quat_ned_frd
+        m.rollspeed, m.pitchspeed, m.yawspeed = snap.rates_frd_rad_s
 
 
 class LocalPositionNedStream(Stream):
     message = "LOCAL_POSITION_NED"
 
-    def build(self, mav, vehicle, snap):
-        p, v = snap.position_ned_m, snap.velocity_ned_m_s
-        return mav.local_position_ned_encode(snap.time_boot_ms, float(p[0]), float(p[1]), float(p[2]),
-                                             float(v[0]), float(v[1]), float(v[2]))
+    def fill(self, m, vehicle, snap):
+        m.time_boot_ms = snap.time_boot_ms
+        m.x, m.y, m.z = snap.position_ned_m
+        m.vx, m.vy, m.vz = snap.velocity_ned_m_s
 
 
 def _heading_cdeg(yaw_rad: float) -> int:
@@ -256,92 +310,114 @@ def _heading_cdeg(yaw_rad: float) -> int:
 class GlobalPositionIntStream(Stream):
     message = "GLOBAL_POSITION_INT"
 
-    def build(self, mav, vehicle, snap):
+    def fill(self, m, vehicle, snap):
         v = snap.velocity_ned_m_s
-        rel_mm = int(round(-snap.position_ned_m[2] * 1000))
-        return mav.global_position_int_encode(snap.time_boot_ms, snap.lat_e7, snap.lon_e7, snap.alt_amsl_mm, rel_mm,
-                                              int(round(v[0] * 100)), int(round(v[1] * 100)),
-                                              int(round(v[2] * 100)), _heading_cdeg(snap.yaw_rad))
+        m.time_boot_ms = snap.time_boot_ms
+        m.lat, m.lon, m.alt = snap.global_int
+        m.relative_alt = int(round(-snap.position_ned_m[2] * 1000))
+        m.vx = int(round(v[0] * 100))
+        m.vy = int(round(v[1] * 100))
+        m.vz = int(round(v[2] * 100))
+        m.hdg = _heading_cdeg(snap.yaw_rad)
 
 
 class GpsRawIntStream(Stream):
     message = "GPS_RAW_INT"
 
-    def build(self, mav, vehicle, snap):
+    def fill(self, m, vehicle, snap):
         v = snap.velocity_ned_m_s
         ground = math.hypot(v[0], v[1])
-        cog = _heading_cdeg(math.atan2(v[1], v[0])) if ground > 0.1 else 65535
-        return mav.gps_raw_int_encode(snap.time_us, 3, snap.lat_e7, snap.lon_e7, snap.alt_amsl_mm, 70, 90,
-                                      int(round(ground * 100)), cog, 12)
+        m.time_usec = snap.time_us
+        m.fix_type = 3
+        m.lat, m.lon, m.alt = snap.global_int
+        m.eph, m.epv = 70, 90
+        m.vel = int(round(ground * 100))
+        m.cog = _heading_cdeg(math.atan2(v[1], v[0])) if ground > 0.1 else 65535
+        m.satellites_visible = 12
 
 
 class HomePositionStream(Stream):
     message = "HOME_POSITION"
 
-    def build(self, mav, vehicle, snap):
-        lat, lon, alt = snap.home
-        return mav.home_position_encode(lat, lon, alt, 0.0, 0.0, 0.0, [1.0, 0.0, 0.0, 0.0], 0.0, 0.0, 0.0,
-                                        snap.time_us)
+    def fill(self, m, vehicle, snap):
+        m.latitude, m.longitude, m.altitude = snap.home
+        m.x = m.y = m.z = 0.0
+        m.q = [1.0, 0.0, 0.0, 0.0]
+        m.approach_x = m.approach_y = m.approach_z = 0.0
+        m.time_usec = snap.time_us
 
 
 class GpsGlobalOriginStream(Stream):
     message = "GPS_GLOBAL_ORIGIN"
 
-    def build(self, mav, vehicle, snap):
-        lat, lon, alt = snap.home
-        return mav.gps_global_origin_encode(lat, lon, alt, snap.time_us)
+    def fill(self, m, vehicle, snap):
+        m.latitude, m.longitude, m.altitude = snap.home
+        m.time_usec = snap.time_us
 
 
 class ExtendedSysStateStream(Stream):
     message = "EXTENDED_SYS_STATE"
 
-    def build(self, mav, vehicle, snap):
-        return mav.extended_sys_state_encode(0, vehicle.landed_state)
+    def fill(self, m, vehicle, snap):
+        m.vtol_state = 0
+        m.landed_state = vehicle.landed_state
 
 
 class AltitudeStream(Stream):
     message = "ALTITUDE"
 
-    def build(self, mav, vehicle, snap):
+    def fill(self, m, vehicle, snap):
         amsl = snap.alt_amsl_mm / 1000.0
-        up = float(-snap.position_ned_m[2])
-        return mav.altitude_encode(snap.time_us, amsl, amsl, up, up, float("nan"), up)
+        up = -snap.position_ned_m[2]
+        m.time_usec = snap.time_us
+        m.altitude_monotonic = m.altitude_amsl = amsl
+        m.altitude_local = m.altitude_relative = up
+        m.altitude_terrain = float("nan")
+        m.bottom_clearance = up
 
 
 class VfrHudStream(Stream):
     message = "VFR_HUD"
 
-    def build(self, mav, vehicle, snap):
+    def fill(self, m, vehicle, snap):
         v = snap.velocity_ned_m_s
-        ground = float(math.hypot(v[0], v[1]))
-        throttle = int(round(100.0 * max(0.0, min(1.0, snap.thrust_n / snap.thrust_max_n))))
-        heading = int(round(math.degrees(snap.yaw_rad) % 360.0)) % 360
-        return mav.vfr_hud_encode(ground, ground, heading, throttle, snap.alt_amsl_mm / 1000.0, float(-v[2]))
+        ground = math.hypot(v[0], v[1])
+        m.airspeed = m.groundspeed = ground
+        m.heading = int(round(math.degrees(snap.yaw_rad) % 360.0)) % 360
+        m.throttle = int(round(100.0 * max(0.0, min(1.0, snap.thrust_n / snap.thrust_max_n))))
+        m.alt = snap.alt_amsl_mm / 1000.0
+        m.climb = -v[2]
 
 
 class BatteryStatusStream(Stream):
     message = "BATTERY_STATUS"
 
-    def build(self, mav, vehicle, snap):
+    def fill(self, m, vehicle, snap):
         b = vehicle.battery
-        cells = [int(b.voltage_v * 1000 / b.CELLS)] * b.CELLS + [65535] * (10 - b.CELLS)
-        return mav.battery_status_encode(0, 1, 3, 2500, cells, int(b.current_a * 100), int(b.used_mah), -1,
-                                         int(round(b.remaining * 100)))
+        m.id, m.battery_function, m.type, m.temperature = 0, 1, 3, 2500
+        m.voltages = [int(b.voltage_v * 1000 / b.CELLS)] * b.CELLS + [65535] * (10 - b.CELLS)
+        m.current_battery = int(b.current_a * 100)
+        m.current_consumed = int(b.used_mah)
+        m.energy_consumed = -1
+        m.battery_remaining = int(round(b.remaining * 100))
 
 
 class HighresImuStream(Stream):
     message = "HIGHRES_IMU"
 
-    def build(self, mav, vehicle, snap):
-        acc = snap.specific_force_frd_m_s2  # what an accelerometer reads: at rest -g along FRD z
-        w = snap.rates_frd_rad_s
-        rot = quat_to_matrix(np.asarray(snap.quat_ned_frd))
-        mag = rot.T @ MAG_NED_GAUSS
+    def fill(self, m, vehicle, snap):
+        mn, me, md = MAG_NED_GAUSS
+        mag = [0.0 + row[0] * mn + row[1] * me + row[2] * md for row in snap.ned_to_frd]  # 0.0 +: never -0
         alt = snap.alt_amsl_mm / 1000.0
-        pressure = SEA_LEVEL_HPA * (1.0 - 2.25577e-5 * alt) ** 5.25588
-        return mav.highres_imu_encode(snap.time_us, float(acc[0]), float(acc[1]), float(acc[2]), float(w[0]),
-                                      float(w[1]), float(w[2]), float(mag[0]), float(mag[1]), float(mag[2]),
-                                      pressure, 0.0, alt, 25.0, 0x1FFF)
+        m.time_usec = snap.time_us
+        m.xacc, m.yacc, m.zacc = snap.specific_force_frd_m_s2  # what an accelerometer reads: at rest -g along FRD z
+        m.xgyro, m.ygyro, m.zgyro = snap.rates_frd_rad_s
+        m.xmag, m.ymag, m.zmag = mag
+        m.abs_pressure = SEA_LEVEL_HPA * (1.0 - 2.25577e-5 * alt) ** 5.25588
+        m.diff_pressure = 0.0
+        m.pressure_alt = alt
+        m.temperature = 25.0
+        m.fields_updated = 0x1FFF
 
 
 class SystemTimeStream(Stream):
@@ -349,29 +425,35 @@ class SystemTimeStream(Stream):
     #: Unix time at boot (us), set by the app from one wall-clock read at start-up.
     boot_unix_us = 0
 
-    def build(self, mav, vehicle, snap):
-        return mav.system_time_encode(self.boot_unix_us + snap.time_us, snap.time_boot_ms)
+    def fill(self, m, vehicle, snap):
+        m.time_unix_usec = self.boot_unix_us + snap.time_us
+        m.time_boot_ms = snap.time_boot_ms
 
 
 class AttitudeTargetStream(Stream):
     message = "ATTITUDE_TARGET"
 
-    def build(self, mav, vehicle, snap):
-        q = snap.target_quat_ned_frd
-        thrust = max(0.0, min(1.0, snap.thrust_n / snap.thrust_max_n))
-        return mav.attitude_target_encode(snap.time_boot_ms, 0, [float(c) for c in q], 0.0, 0.0,
-                                          snap.ref_yaw_rate_ned_rad_s, thrust)
+    def fill(self, m, vehicle, snap):
+        m.time_boot_ms = snap.time_boot_ms
+        m.type_mask = 0
+        m.q = snap.target_quat_ned_frd
+        m.body_roll_rate = m.body_pitch_rate = 0.0
+        m.body_yaw_rate = snap.ref_yaw_rate_ned_rad_s
+        m.thrust = max(0.0, min(1.0, snap.thrust_n / snap.thrust_max_n))
 
 
 class PositionTargetLocalNedStream(Stream):
     message = "POSITION_TARGET_LOCAL_NED"
 
-    def build(self, mav, vehicle, snap):
-        p, v, a = snap.ref_position_ned_m, snap.ref_velocity_ned_m_s, snap.ref_accel_ned_m_s2
-        return mav.position_target_local_ned_encode(snap.time_boot_ms, 1, 0, float(p[0]), float(p[1]), float(p[2]),
-                                                    float(v[0]), float(v[1]), float(v[2]), float(a[0]),
-                                                    float(a[1]), float(a[2]), snap.ref_yaw_ned_rad,
-                                                    snap.ref_yaw_rate_ned_rad_s)
+    def fill(self, m, vehicle, snap):
+        m.time_boot_ms = snap.time_boot_ms
+        m.coordinate_frame = 1
+        m.type_mask = 0
+        m.x, m.y, m.z = snap.ref_position_ned_m
+        m.vx, m.vy, m.vz = snap.ref_velocity_ned_m_s
+        m.afx, m.afy, m.afz = snap.ref_accel_ned_m_s2
+        m.yaw = snap.ref_yaw_ned_rad
+        m.yaw_rate = snap.ref_yaw_rate_ned_rad_s
 
 
 class ActuatorControlTargetStream(Stream):
@@ -379,10 +461,15 @@ class ActuatorControlTargetStream(Stream):
 
     message = "ACTUATOR_CONTROL_TARGET"
 
-    def build(self, mav, vehicle, snap):
+    def fill(self, m, vehicle, snap):
         t = snap.torque_frd_n_m
-        return mav.actuator_control_target_encode(snap.time_us, 0, [float(t[0]), float(t[1]), float(t[2]),
-                                                                    snap.thrust_n, 0.0, 0.0, 0.0, 0.0])
+        m.time_usec = snap.time_us
+        m.group_mlx = 0
+        m.controls = [t[0], t[1], t[2], snap.thrust_n, 0.0, 0.0, 0.0, 0.0]
+
+
+#: ODOMETRY's covariances: unknown (NaN first element), as PX4 sends without an estimate of them.
+UNKNOWN_COVARIANCE = (float("nan"),) + (0.0,) * 20
 
 
 class OdometryStream(Stream):
@@ -390,14 +477,17 @@ class OdometryStream(Stream):
 
     message = "ODOMETRY"
 
-    def build(self, mav, vehicle, snap):
-        p = snap.position_ned_m
-        q = snap.quat_ned_frd
-        v_body = quat_to_matrix(np.asarray(q)).T @ np.asarray(snap.velocity_ned_m_s)
-        r = snap.rates_frd_rad_s
-        unknown = [float("nan")] + [0.0] * 20
-        return mav.odometry_encode(snap.time_us, 1, 12, p[0], p[1], p[2], q, float(v_body[0]), float(v_body[1]),
-                                   float(v_body[2]), r[0], r[1], r[2], unknown, unknown, 0, 0, 100)
+    def fill(self, m, vehicle, snap):
+        vn, ve, vd = snap.velocity_ned_m_s
+        r = snap.ned_to_frd
+        m.time_usec = snap.time_us
+        m.frame_id, m.child_frame_id = 1, 12
+        m.x, m.y, m.z = snap.position_ned_m
+        m.q = snap.quat_ned_frd
+        m.vx, m.vy, m.vz = [0.0 + row[0] * vn + row[1] * ve + row[2] * vd for row in r]
+        m.rollspeed, m.pitchspeed, m.yawspeed = snap.rates_frd_rad_s
+        m.pose_covariance = m.velocity_covariance = UNKNOWN_COVARIANCE
+        m.reset_counter, m.estimator_type, m.quality = 0, 0, 100
 
 
 class MissionCurrentStream(Stream):
@@ -405,8 +495,9 @@ class MissionCurrentStream(Stream):
 
     message = "MISSION_CURRENT"
 
-    def build(self, mav, vehicle, snap):
-        return mav.mission_current_encode(*vehicle.mission.current_fields())
+    def fill(self, m, vehicle, snap):
+        (m.seq, m.total, m.mission_state, m.mission_mode, m.mission_id, m.fence_id,
+         m.rally_points_id) = vehicle.mission.current_fields()
 
 
 STREAM_CLASSES = {cls.message: cls for cls in (
@@ -449,15 +540,6 @@ def default_interval_us(profile: str, message: str) -> int:
     """The table's interval for a message on a profile (0: off)."""
     hz = RATES_HZ[profile].get(message, 0)
     return int(round(1e6 / hz)) if hz > 0 else 0
-
-
-def quat_to_matrix(q: np.ndarray) -> np.ndarray:
-    """Rotation matrix of a unit quaternion (w, x, y, z)."""
-    from sitl.rotation import quat_to_rotmat
-
-    out = np.zeros((3, 3))
-    quat_to_rotmat(float(q[0]), float(q[1]), float(q[2]), float(q[3]), out)
-    return out
 
 
 def mav_enum(mav):
