@@ -8,6 +8,8 @@ batch loop does: observe, law, clip, RK4.
 
 from __future__ import annotations
 
+import functools
+
 import numpy as np
 from numba import njit
 
@@ -36,6 +38,7 @@ def taylor_reference(base: np.ndarray, tau: float, out: np.ndarray) -> None:
     out[R_YAW_ACC] = base[R_YAW_ACC]
 
 
+@functools.cache
 def chunk_runner(module):
     """The compiled n-tick loop for one controller module (a cached specialisation of _chunk_loop)."""
     from flightstack import _chunk_loop

@@ -10,6 +10,7 @@ from __future__ import annotations
 import math
 
 import numpy as np
+from numba import njit
 
 from flightstack.reference.layout import R_ACC, R_JERK, R_POS, R_SIZE, R_SNAP, R_VEL, R_YAW
 
@@ -60,20 +61,29 @@ class QuinticSegment:
 
     def evaluate(self, t_s: float, out: np.ndarray) -> np.ndarray:
         """Fill out (R_*) with the reference at t_s (after the end: the end point, moving at the end velocity)."""
-        out[:] = 0.0
-        out[R_YAW] = self.yaw
-        if t_s >= self.end_time_s:
-            out[R_POS:R_POS + 3] = self.end + self.end_vel * (t_s - self.end_time_s)
-            out[R_VEL:R_VEL + 3] = self.end_vel
-            return out
-        t = max(0.0, t_s - self.t0)
-        c = self.coeffs
-        out[R_POS:R_POS + 3] = c[0] + t * (c[1] + t * (c[2] + t * (c[3] + t * (c[4] + t * c[5]))))
-        out[R_VEL:R_VEL + 3] = c[1] + t * (2 * c[2] + t * (3 * c[3] + t * (4 * c[4] + t * 5 * c[5])))
-        out[R_ACC:R_ACC + 3] = 2 * c[2] + t * (6 * c[3] + t * (12 * c[4] + t * 20 * c[5]))
-        out[R_JERK:R_JERK + 3] = 6 * c[3] + t * (24 * c[4] + t * 60 * c[5])
-        out[R_SNAP:R_SNAP + 3] = 24 * c[4] + t * 120 * c[5]
+        _evaluate(self.coeffs, self.end, self.end_vel, self.t0, self.t0 + self.duration, self.yaw, float(t_s), out)
         return out
+
+
+@njit(cache=True)
+def _evaluate(c: np.ndarray, end: np.ndarray, end_vel: np.ndarray, t0: float, t_end: float, yaw: float, t_s: float,
+              out: np.ndarray) -> None:
+    """QuinticSegment.evaluate compiled (one call per I/O tick instead of a dozen small numpy operations)."""
+    out[:] = 0.0
+    out[R_YAW] = yaw
+    if t_s >= t_end:
+        for i in range(3):
+            out[R_POS + i] = end[i] + end_vel[i] * (t_s - t_end)
+            out[R_VEL + i] = end_vel[i]
+        return
+    t = max(0.0, t_s - t0)
+    for i in range(3):
+        c0, c1, c2, c3, c4, c5 = c[0, i], c[1, i], c[2, i], c[3, i], c[4, i], c[5, i]
+        out[R_POS + i] = c0 + t * (c1 + t * (c2 + t * (c3 + t * (c4 + t * c5))))
+        out[R_VEL + i] = c1 + t * (2 * c2 + t * (3 * c3 + t * (4 * c4 + t * 5 * c5)))
+        out[R_ACC + i] = 2 * c2 + t * (6 * c3 + t * (12 * c4 + t * 20 * c5))
+        out[R_JERK + i] = 6 * c3 + t * (24 * c4 + t * 60 * c5)
+        out[R_SNAP + i] = 24 * c4 + t * 120 * c5
 
 
 #: A stop takes at least this long (s): a shorter quintic would carry huge jerk and snap terms.

@@ -326,7 +326,7 @@ class Vehicle:
             delay = self.param("COM_DISARM_PRFLT")
             if delay > 0 and self.now_s - self.armed_at_s > delay and self.landed:
                 self.disarm("no takeoff")
-        if not np.all(np.isfinite(self.quad.x)):
+        if not all(map(math.isfinite, self.quad.x.tolist())):
             self.failsafe = True
             self.quad.x[:] = initial_state(position_m=(float(np.nan_to_num(self.quad.x[0])),
                                                        float(np.nan_to_num(self.quad.x[1])), 0.0))
