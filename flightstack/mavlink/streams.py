@@ -8,9 +8,6 @@ from __future__ import annotations
 
 import inspect
 import math
-from functools import cached_property
-
-import numpy as np
 
 from flightstack import frames
 from flightstack.control.common import tilt_from_acceleration
@@ -18,7 +15,7 @@ from flightstack.reference.layout import R_ACC, R_POS, R_VEL, R_YAW, R_YAW_RATE
 from flightstack.vehicle import Vehicle
 from sitl.dynamics import O_OMEGA, X_POS, X_QUAT, X_VEL
 from sitl.params import GRAVITY_M_S2
-from sitl.rotation import euler_zxy_to_quat, quat_to_rotmat
+from sitl.rotation import euler_zxy_to_quat
 
 # MAV_SYS_STATUS_SENSOR bits
 SENSOR_GYRO = 1 << 0
@@ -46,70 +43,66 @@ MAG_NED_GAUSS = (0.21, 0.01, 0.42)
 SEA_LEVEL_HPA = 1013.25
 
 
-class Snapshot:
-    """The vehicle at one instant in MAVLink's frames, in plain floats; each quantity computed on first use.
+class _lazy:
+    """A Snapshot quantity computed on first use, then an instance attribute (functools.cached_property without
+    its per-call lock, which on Python 3.11 costs more than most of these quantities)."""
 
-    One snapshot serves every link in one I/O tick. Vectors are tuples of Python floats (no numpy per field).
+    def __init__(self, fn) -> None:
+        self.fn = fn
+        self.name = fn.__name__
+        self.__doc__ = fn.__doc__
+
+    def __get__(self, obj, owner=None):
+        if obj is None:
+            return self
+        value = obj.__dict__[self.name] = self.fn(obj)
+        return value
+
+
+class Snapshot:
+    """The vehicle at one instant in MAVLink's frames, in plain floats (tuples, no numpy per field).
+
+    One snapshot serves every link in one I/O tick. What nearly every tick sends (attitude, rates, position,
+    velocity) is computed at once; the rest on first use.
     """
 
     def __init__(self, vehicle: Vehicle, projection: frames.LocalProjection) -> None:
         self.vehicle = vehicle
         self.projection = projection
-        self.time_us = vehicle.quad.clock.time_us
-        self.time_boot_ms = self.time_us // 1000
+        self.time_us = time_us = vehicle.quad.clock.time_us
+        self.time_boot_ms = time_us // 1000
         self.home = projection.home_int
         command = vehicle.command.tolist()
         self.thrust_n = command[0]
-        self._command = command
         self.thrust_max_n = vehicle.plant.thrust_max_n
-        self._x = vehicle.quad.x.tolist()
+        #: The inner loop's body torques, FRD, N m.
+        self.torque_frd_n_m = frames.flu_to_frd_xyz(command[1], command[2], command[3])
+        x = vehicle.quad.x.tolist()
+        #: Local position, NED, m.
+        self.position_ned_m = frames.enu_to_ned_xyz(x[X_POS], x[X_POS + 1], x[X_POS + 2])
+        #: Velocity, NED, m/s.
+        self.velocity_ned_m_s = frames.enu_to_ned_xyz(x[X_VEL], x[X_VEL + 1], x[X_VEL + 2])
+        #: Attitude quaternion (w, x, y, z), FRD body to NED.
+        self.quat_ned_frd = q = frames.quat_enu_flu_to_ned_frd_wxyz(x[X_QUAT], x[X_QUAT + 1], x[X_QUAT + 2],
+                                                                    x[X_QUAT + 3])
+        #: Roll, pitch, yaw (ZYX, NED), rad.
+        self.euler_ned_rad = euler = frames.euler_ned_from_quat_wxyz(q[0], q[1], q[2], q[3])
+        self.roll_rad, self.pitch_rad, self.yaw_rad = euler
+        obs = vehicle.obs
+        #: Body rates, FRD, rad/s.
+        self.rates_frd_rad_s = frames.flu_to_frd_xyz(float(obs[O_OMEGA]), float(obs[O_OMEGA + 1]),
+                                                     float(obs[O_OMEGA + 2]))
 
-    @cached_property
-    def position_ned_m(self) -> tuple[float, float, float]:
-        """Local position, NED, m."""
-        return frames.enu_to_ned_xyz(*self._x[X_POS:X_POS + 3])
+    @_lazy
+    def ned_to_frd(self) -> tuple[tuple[float, float, float], ...]:
+        """Rows of the rotation taking NED vectors into the FRD body: the transpose of sitl.rotation.quat_to_rotmat
+        of the attitude, in plain floats."""
+        w, x, y, z = self.quat_ned_frd
+        return ((1.0 - 2.0 * (y * y + z * z), 2.0 * (x * y + w * z), 2.0 * (x * z - w * y)),
+                (2.0 * (x * y - w * z), 1.0 - 2.0 * (x * x + z * z), 2.0 * (y * z + w * x)),
+                (2.0 * (x * z + w * y), 2.0 * (y * z - w * x), 1.0 - 2.0 * (x * x + y * y)))
 
-    @cached_property
-    def velocity_ned_m_s(self) -> tuple[float, float, float]:
-        """Velocity, NED, m/s."""
-        return frames.enu_to_ned_xyz(*self._x[X_VEL:X_VEL + 3])
-
-    @cached_property
-    def quat_ned_frd(self) -> tuple[float, float, float, float]:
-        """Attitude quaternion (w, x, y, z), FRD body to NED."""
-        return frames.quat_enu_flu_to_ned_frd_wxyz(*self._x[X_QUAT:X_QUAT + 4])
-
-    @cached_property
-    def euler_ned_rad(self) -> tuple[float, float, float]:
-        """Roll, pitch, yaw (ZYX, NED), rad."""
-        return frames.euler_ned_from_quat_wxyz(*self.quat_ned_frd)
-
-    @property
-    def roll_rad(self) -> float:
-        return self.euler_ned_rad[0]
-
-    @property
-    def pitch_rad(self) -> float:
-        return self.euler_ned_rad[1]
-
-    @property
-    def yaw_rad(self) -> float:
-        return self.euler_ned_rad[2]
-
-    @cached_property
-    def rates_frd_rad_s(self) -> tuple[float, float, float]:
-        """Body rates, FRD, rad/s."""
-        obs = self.vehicle.obs
-        return frames.flu_to_frd_xyz(float(obs[O_OMEGA]), float(obs[O_OMEGA + 1]), float(obs[O_OMEGA + 2]))
-
-    @cached_property
-    def ned_to_frd(self) -> list[list[float]]:
-        """Rows of the rotation taking NED vectors into the FRD body (the transpose of the attitude's)."""
-        rot = np.empty((3, 3))
-        quat_to_rotmat(*self.quat_ned_frd, rot)
-        return rot.T.tolist()
-
-    @cached_property
+    @_lazy
     def global_int(self) -> tuple[int, int, int]:
         """(lat_e7, lon_e7, alt_mm AMSL) through the home projection."""
         north, east, down = self.position_ned_m
@@ -127,24 +120,24 @@ class Snapshot:
     def alt_amsl_mm(self) -> int:
         return self.global_int[2]
 
-    @cached_property
+    @_lazy
     def _ref(self) -> list[float]:
         return self.vehicle.ref.tolist()
 
-    @cached_property
+    @_lazy
     def ref_position_ned_m(self) -> tuple[float, float, float]:
         """The reference position the inner loop tracks, NED, m."""
         return frames.enu_to_ned_xyz(*self._ref[R_POS:R_POS + 3])
 
-    @cached_property
+    @_lazy
     def ref_velocity_ned_m_s(self) -> tuple[float, float, float]:
         return frames.enu_to_ned_xyz(*self._ref[R_VEL:R_VEL + 3])
 
-    @cached_property
+    @_lazy
     def ref_accel_ned_m_s2(self) -> tuple[float, float, float]:
         return frames.enu_to_ned_xyz(*self._ref[R_ACC:R_ACC + 3])
 
-    @cached_property
+    @_lazy
     def ref_yaw_ned_rad(self) -> float:
         return float(frames.yaw_enu_to_ned(self._ref[R_YAW]))
 
@@ -152,7 +145,7 @@ class Snapshot:
     def ref_yaw_rate_ned_rad_s(self) -> float:
         return -self._ref[R_YAW_RATE]
 
-    @cached_property
+    @_lazy
     def target_quat_ned_frd(self) -> tuple[float, float, float, float]:
         """Attitude that points the thrust along the reference acceleration, (w, x, y, z) FRD to NED."""
         ref = self._ref
@@ -160,12 +153,7 @@ class Snapshot:
         phi_c, theta_c = tilt_from_acceleration(ref[R_ACC], ref[R_ACC + 1], ref[R_ACC + 2], yaw, GRAVITY_M_S2, True)
         return frames.quat_enu_flu_to_ned_frd_wxyz(*euler_zxy_to_quat(phi_c, theta_c, yaw))
 
-    @cached_property
-    def torque_frd_n_m(self) -> tuple[float, float, float]:
-        """The inner loop's body torques, FRD, N m."""
-        return frames.flu_to_frd_xyz(*self._command[1:4])
-
-    @cached_property
+    @_lazy
     def specific_force_frd_m_s2(self) -> tuple[float, float, float]:
         """What an accelerometer measures (thrust / m along the body axis; the ground's push at rest), FRD."""
         v = self.vehicle
