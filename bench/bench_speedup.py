@@ -4,10 +4,11 @@
 
 For each speedup a fresh vehicle runs with a GCS link (normal profile) and an API link (onboard profile), both
 sending to one reader in a second process that receives every datagram and walks every frame header (message
-id, and time_boot_ms of ATTITUDE): two processes for the two cores. The vehicle is armed and taking off so
-the whole loop works. A speedup "keeps up" when the vehicle's clock advanced at >= 97% of the asked rate over
-the window and the ATTITUDE stream arrived at its table rate (normal 50 Hz, onboard 100 Hz) within 3% in sim
-time.
+id, and time_boot_ms of ATTITUDE): two processes for the two cores. The reader arms the vehicle and starts a
+takeoff through the GCS link, as a ground station does (from the port the link sends to, so the vehicle gains
+no extra destination), and checks both COMMAND_ACKs; the whole loop then works. A speedup "keeps up" when the
+vehicle's clock advanced at >= 97% of the asked rate over the window and the ATTITUDE stream arrived at its
+table rate (normal 50 Hz, onboard 100 Hz) within 3% in sim time.
 """
 
 from __future__ import annotations
@@ -27,6 +28,10 @@ sys.path.insert(0, str(ROOT))
 os.environ.setdefault("MAVLINK20", "1")
 
 ATTITUDE_ID = 30
+COMMAND_ACK_ID = 77
+MAV_RESULT_ACCEPTED = 0
+#: Wall seconds a vehicle may take to start (a loaded machine loads numba's caches slowly).
+STARTUP_S = 60.0
 
 
 def free_port() -> int:
@@ -35,8 +40,19 @@ def free_port() -> int:
         return s.getsockname()[1]
 
 
+def commands() -> bytes:
+    """One datagram: a GCS HEARTBEAT, arm (400) and takeoff (22, NaN: MIS_TAKEOFF_ALT), packed by pymavlink."""
+    from flightstack.mavlink import dialect
+
+    mav = dialect.load().MAVLink(None, srcSystem=255, srcComponent=190)
+    msgs = [mav.heartbeat_encode(6, 8, 0, 0, 0), mav.command_long_encode(1, 1, 400, 0, 1, 0, 0, 0, 0, 0, 0),
+            mav.command_long_encode(1, 1, 22, 0, *[float("nan")] * 7)]
+    return b"".join(m.pack(mav) for m in msgs)
+
+
 def reader(ports: tuple[int, int], wall_s: float, queue) -> None:
-    """One process reading both links for wall_s seconds: frames per link and (wall, time_boot_ms) of ATTITUDE."""
+    """One process reading both links for wall_s seconds from the first GCS datagram (when it sends the arm and
+    takeoff commands back): frames per link, (wall, time_boot_ms) of ATTITUDE and the COMMAND_ACK results."""
     import select
 
     socks = []
@@ -48,66 +64,64 @@ def reader(ports: tuple[int, int], wall_s: float, queue) -> None:
         socks.append(sock)
     frames = [0, 0]
     stamps: list[list] = [[], []]
-    end = time.monotonic() + wall_s
+    acks: list[tuple[int, int]] = []
+    to_send = commands()
+    end = time.monotonic() + STARTUP_S  # until the first datagram; then wall_s from it
     while time.monotonic() < end:
         ready, _, _ = select.select(socks, [], [], 0.2)
         for sock in ready:
             k = socks.index(sock)
             while True:
                 try:
-                    data = sock.recv(65535)
+                    data, addr = sock.recvfrom(65535)
                 except BlockingIOError:
                     break
                 now = time.monotonic()
+                if to_send and k == 0:
+                    sock.sendto(to_send, addr)
+                    to_send = b""
+                    end = now + wall_s
                 i = 0
                 while i + 12 <= len(data) and data[i] == 0xFD:
                     length = data[i + 1]
                     msgid = data[i + 7] | (data[i + 8] << 8) | (data[i + 9] << 16)
                     if msgid == ATTITUDE_ID and length >= 4:
                         stamps[k].append((now, struct.unpack_from("<I", data, i + 10)[0]))
+                    elif msgid == COMMAND_ACK_ID and length >= 3:
+                        acks.append(struct.unpack_from("<HB", data + bytes(3), i + 10))
                     frames[k] += 1
                     i += 12 + length + (13 if data[i + 2] & 1 else 0)
     for sock in socks:
         sock.close()
-    queue.put(list(zip(frames, stamps, strict=True)))
-
-
-def command(port_out: int, vehicle_port: int) -> None:
-    """Arm and take off through the GCS link (pymavlink), waiting for the ACKs."""
-    from pymavlink import mavutil
-
-    m = mavutil.mavlink_connection(f"udpout:127.0.0.1:{vehicle_port}", source_system=255, source_component=190)
-    m.mav.heartbeat_send(6, 8, 0, 0, 0)
-    m.recv_match(type="HEARTBEAT", blocking=True, timeout=10)
-    for cmd, params in ((400, [1, 0, 0, 0, 0, 0, 0]), (22, [float("nan")] * 7)):
-        m.mav.command_long_send(1, 1, cmd, 0, *params)
-        m.recv_match(type="COMMAND_ACK", blocking=True, timeout=5)
-    m.close()
+    queue.put((list(zip(frames, stamps, strict=True)), acks))
 
 
 def measure(speedup: float, sim_seconds: float) -> dict:
     """Run one speedup; the figures."""
-    gcs, api, ctl = free_port(), free_port(), free_port()
+    gcs, api = free_port(), free_port()
     wall_s = max(sim_seconds / speedup, 3.0)
     queue = mp.Queue()
     readers = [mp.Process(target=reader, args=((gcs, api), wall_s + 1.0, queue))]
     for r in readers:
         r.start()
     proc = subprocess.Popen([sys.executable, "-m", "flightstack", "run", "--speedup", str(speedup),
-                             "--mavlink", f"udpout:127.0.0.1:{gcs}", "--mavlink", f"udpout:127.0.0.1:{api},onboard",
-                             "--mavlink", f"udpin:127.0.0.1:{ctl}"], cwd=ROOT, stdout=subprocess.PIPE,
-                            stderr=subprocess.DEVNULL, text=True)
+                             "--mavlink", f"udpout:127.0.0.1:{gcs}", "--mavlink", f"udpout:127.0.0.1:{api},onboard"],
+                            cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True)
     try:
         proc.stdout.readline()
-        command(0, ctl)
-        results = queue.get(timeout=wall_s + 60)
+        results, acks = queue.get(timeout=wall_s + STARTUP_S + 10)
     finally:
         proc.terminate()
-        proc.wait(timeout=10)
+        try:
+            proc.wait(timeout=30)
+        except subprocess.TimeoutExpired:
+            proc.kill()
+            proc.wait(timeout=10)
         proc.stdout.close()
         for r in readers:
             r.join(timeout=10)
-    out = {"speedup": speedup, "frames": 0, "rate_ok": True}
+    out = {"speedup": speedup, "frames": 0, "rate_ok": True,
+           "flying": sorted(acks) == [(22, MAV_RESULT_ACCEPTED), (400, MAV_RESULT_ACCEPTED)]}
     achieved = []
     for (frames, stamps), expected_hz in zip(results, (50.0, 100.0), strict=True):
         out["frames"] += frames
@@ -122,7 +136,7 @@ def measure(speedup: float, sim_seconds: float) -> dict:
         achieved.append(sim_span / wall_span if wall_span > 0 else 0.0)
         out["frames_per_wall_s"] = out.get("frames_per_wall_s", 0.0) + frames / max(wall_span, 1e-9)
     out["achieved_speedup"] = min(achieved)
-    out["keeps_up"] = bool(out["rate_ok"]) and out["achieved_speedup"] >= 0.97 * speedup
+    out["keeps_up"] = bool(out["rate_ok"]) and out["flying"] and out["achieved_speedup"] >= 0.97 * speedup
     return out
 
 
@@ -137,7 +151,8 @@ def main() -> int:
         r = measure(float(text), args.sim_seconds)
         print(f"speedup {r['speedup']:6g}: achieved {r.get('achieved_speedup', 0):7.1f}x, ATTITUDE "
               f"{r.get('attitude_50hz', 0):6.2f} Hz (normal), {r.get('attitude_100hz', 0):6.2f} Hz (onboard), "
-              f"{r.get('frames_per_wall_s', 0):8.0f} frames/s, keeps up: {r['keeps_up']}", flush=True)
+              f"{r.get('frames_per_wall_s', 0):8.0f} frames/s, armed+takeoff acked: {r['flying']}, "
+              f"keeps up: {r['keeps_up']}", flush=True)
         if r["keeps_up"]:
             best = r["speedup"]
     print(f"highest speedup that keeps up: {best}")
