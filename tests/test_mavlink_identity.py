@@ -49,6 +49,17 @@ def is_protocol_version(msg) -> bool:
     return msg.get_msgId() == PROTOCOL_VERSION_ID or raw_msgid(msg) == PROTOCOL_VERSION_ID
 
 
+def test_frames_carry_consecutive_sequence_numbers(gcs):
+    """Regression (every frame used to carry seq 0, which a ground station counts as 255 lost frames each):
+    600 consecutive frames from the vehicle's link, more than one wrap of the 8-bit counter, step their
+    sequence number by one modulo 256."""
+    gcs.drain()
+    seqs = [msg.get_seq() for msg, _ in zip(gcs.messages(timeout_s=20.0), range(600), strict=False)]
+    assert len(seqs) == 600
+    steps = {(b - a) % 256 for a, b in zip(seqs, seqs[1:], strict=False)}
+    assert steps == {1}, f"sequence steps {sorted(steps)}"
+
+
 def test_heartbeat_identifies_a_disarmed_px4_quadrotor(gcs):
     """HEARTBEAT from (1, 1) in a MAVLink 2 frame: type QUADROTOR, autopilot PX4, mavlink_version 3,
     base_mode with CUSTOM_MODE_ENABLED and without SAFETY_ARMED, custom_mode AUTO.LOITER (PX4's

@@ -184,8 +184,12 @@ class UdpLink:
             self._dests = None
 
     def pack(self, msg) -> bytes:
-        """Frame a message with this link's ids and sequence number."""
-        return msg.pack(self.mav)
+        """Frame a message with this link's ids and its next sequence number (one counter per link, as PX4's
+        per-channel one: receivers count lost frames by the gaps)."""
+        mav = self.mav
+        buf = msg.pack(mav)
+        mav.seq = (mav.seq + 1) & 0xFF
+        return buf
 
     def send(self, msg) -> None:
         """Send to every destination (frames are gathered into one datagram per flush, as PX4 does)."""
@@ -194,7 +198,7 @@ class UdpLink:
             dests = self.destinations()
         if not dests:
             return
-        buf = msg.pack(self.mav)
+        buf = self.pack(msg)
         broadcast = self._broadcast
         if len(broadcast) + len(buf) > MAX_SEND_DATAGRAM:
             self._flush_broadcast(dests)
