@@ -10,7 +10,7 @@ on the machine disturbs less than wall time. Figures per simulated second, best 
 
 - physics/control: Vehicle.step (the modes, the compiled chunk loop, the battery, the checks)
 - telemetry: MavlinkServer.io without its system calls (streams, snapshot, pymavlink encode + pack, queueing)
-- I/O syscalls: select, recvfrom (poll) and sendto
+- I/O syscalls: poll, recvfrom and sendto
 - loop: App.run's own bookkeeping (clock reads, pacing arithmetic)
 
 1000 ms / total is the speedup one core could sustain. `--profile N` prints the top N functions by own time
@@ -35,7 +35,6 @@ os.environ.setdefault("MAVLINK20", "1")
 
 from flightstack import app as app_module  # noqa: E402
 from flightstack.app import App, RunConfig  # noqa: E402
-from flightstack.mavlink import server as server_module  # noqa: E402
 
 #: Simulated seconds run before measuring (take-off transient, first datagrams).
 WARMUP_S = 2.0
@@ -80,13 +79,11 @@ class Timed:
             self.buckets[self.name] += time.process_time() - t0
 
 
-class TimedSelect:
-    """Stands in for the server module's `select` with a timed select()."""
+class TimedPoller:
+    """Stands in for the server's poll object with a timed poll()."""
 
-    def __init__(self, buckets: dict[str, float]) -> None:
-        import select
-
-        self.select = Timed(select.select, buckets, "syscalls")
+    def __init__(self, poller, buckets: dict[str, float]) -> None:
+        self.poll = Timed(poller.poll, buckets, "syscalls")
 
 
 def make_app(ports: tuple[int, int]) -> App:
@@ -115,14 +112,14 @@ def measure(app: App, sim_s: float) -> dict[str, float]:
         link = ls.link
         link._sendto = Timed(type(link)._sendto.__get__(link), buckets, "syscalls")
         link.poll = Timed(type(link).poll.__get__(link), buckets, "syscalls")
-    real_select = server_module.select
-    server_module.select = TimedSelect(buckets)
+    real_poller = server._poller
+    server._poller = TimedPoller(real_poller, buckets)
     try:
         t0 = time.process_time()
         run_for(app, sim_s)
         total = time.process_time() - t0
     finally:
-        server_module.select = real_select
+        server._poller = real_poller
         for obj in [vehicle, server] + [ls.link for ls in server.links]:
             for name in ("step", "io", "_sendto", "poll"):
                 obj.__dict__.pop(name, None)

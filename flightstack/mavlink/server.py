@@ -66,7 +66,11 @@ class MavlinkServer:
         self.vehicle = vehicle
         self.params = params
         self.links = [LinkState(link) for link in links]
-        self._socks = [link.sock for link in links]
+        # one poll object for every socket (cheaper per I/O tick than building select()'s lists each time)
+        self._poller = select.poll()
+        for link in links:
+            self._poller.register(link.sock, select.POLLIN)
+        self._fds = [link.sock.fileno() for link in links]
         self.projection = projection
         self.system_id = system_id
         self.component_id = component_id
@@ -107,9 +111,10 @@ class MavlinkServer:
         at once; with flush_telemetry False the telemetry frames wait to share a datagram with the next ones."""
         now_s = self.vehicle.now_s
         self._snap = None
-        readable, _, _ = select.select(self._socks, [], [], 0)
-        for ls in self.links:
-            if ls.link.sock in readable:
+        ready = self._poller.poll(0)
+        readable = {fd for fd, _ in ready} if ready else ()
+        for ls, fd in zip(self.links, self._fds, strict=True):
+            if fd in readable:
                 # what was queued before this request goes out before its reply: no reordering across a request
                 ls.link.flush_telemetry()
                 for msg, addr in ls.link.poll(now_s):
