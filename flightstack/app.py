@@ -123,17 +123,19 @@ class App:
         wall0 = time.monotonic()
         sim0 = vehicle.now_s
         last_flush = wall0
+        duration_s = self.config.duration_s
         while not self._stop:
-            if self.config.duration_s is not None and vehicle.now_s >= self.config.duration_s:
+            now_s = vehicle.now_s
+            if duration_s is not None and now_s >= duration_s:
                 return ExitReason.DURATION
             target = sim0 + (time.monotonic() - wall0) * speedup
-            if target - vehicle.now_s > MAX_LAG_S * speedup:
+            if target - now_s > MAX_LAG_S * speedup:
                 # we cannot keep up: forget the debt instead of racing to repay it
                 wall0 = time.monotonic()
-                sim0 = vehicle.now_s
+                sim0 = now_s
                 target = sim0
-            if vehicle.now_s + IO_TICKS * dt > target + 1e-9:
-                time.sleep(min(0.002, max(0.0, (vehicle.now_s + IO_TICKS * dt - target) / speedup)))
+            if now_s + IO_TICKS * dt > target + 1e-9:
+                time.sleep(min(0.002, max(0.0, (now_s + IO_TICKS * dt - target) / speedup)))
                 continue
             vehicle.step(IO_TICKS)
             now_wall = time.monotonic()

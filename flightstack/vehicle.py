@@ -314,7 +314,7 @@ class Vehicle:
             q.clock.ticks += done
             if not ok:
                 self._nonfinite()
-        if not idle and not self.on_ground:
+        if not self.took_off and not idle and not self.on_ground:
             self.took_off = True
         self.battery.step(thrust_sum / n if n else 0.0, self.armed, dt * n)
         if self._pending_mode is not None:

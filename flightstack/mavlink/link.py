@@ -198,7 +198,9 @@ class UdpLink:
             dests = self.destinations()
         if not dests:
             return
-        buf = self.pack(msg)
+        mav = self.mav
+        buf = msg.pack(mav)
+        mav.seq = (mav.seq + 1) & 0xFF  # as in pack(), inlined: this is the path of every telemetry frame
         broadcast = self._broadcast
         if len(broadcast) + len(buf) > MAX_SEND_DATAGRAM:
             self._flush_broadcast(dests)
