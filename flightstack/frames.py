@@ -387,7 +387,7 @@ class LocalProjection:
 
     def to_global_int(self, north_m: float, east_m: float, down_m: float) -> tuple[int, int, int]:
         """Global (lat_e7, lon_e7, alt_mm AMSL) integers of a local NED position in metres, rounded to nearest."""
-        lat_deg, lon_deg, alt_m = self.to_global(float(north_m), float(east_m), float(down_m))
+        lat_deg, lon_deg, alt_m = self._to_global_one(float(north_m), float(east_m), float(down_m))
         return _round_half_away(lat_deg * 1e7), _round_half_away(lon_deg * 1e7), _round_half_away(alt_m * 1e3)
 
     def to_local_int(self, lat_e7: int, lon_e7: int, alt_mm: int) -> tuple[float, float, float]:
