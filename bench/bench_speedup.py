@@ -32,6 +32,8 @@ COMMAND_ACK_ID = 77
 MAV_RESULT_ACCEPTED = 0
 #: Wall seconds a vehicle may take to start (a loaded machine loads numba's caches slowly).
 STARTUP_S = 60.0
+#: The reader samples the vehicle's CPU time (Linux /proc) this often, wall s.
+CPU_SAMPLE_S = 0.02
 
 
 def free_port() -> int:
@@ -50,9 +52,20 @@ def commands() -> bytes:
     return b"".join(m.pack(mav) for m in msgs)
 
 
-def reader(ports: tuple[int, int], wall_s: float, queue) -> None:
+def cpu_seconds(pid: int) -> float | None:
+    """User + system CPU time of a process (Linux /proc), or None."""
+    try:
+        with open(f"/proc/{pid}/stat") as f:
+            fields = f.read().rpartition(")")[2].split()
+    except OSError:
+        return None
+    return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
+
+
+def reader(ports: tuple[int, int], wall_s: float, queue, vehicle_pid) -> None:
     """One process reading both links for wall_s seconds from the first GCS datagram (when it sends the arm and
-    takeoff commands back): frames per link, (wall, time_boot_ms) of ATTITUDE and the COMMAND_ACK results."""
+    takeoff commands back): frames per link, (wall, time_boot_ms) of ATTITUDE, the COMMAND_ACK results and
+    (wall, CPU s) samples of the vehicle process."""
     import select
 
     socks = []
@@ -65,10 +78,18 @@ def reader(ports: tuple[int, int], wall_s: float, queue) -> None:
     frames = [0, 0]
     stamps: list[list] = [[], []]
     acks: list[tuple[int, int]] = []
+    cpu: list[tuple[float, float]] = []
     to_send = commands()
     end = time.monotonic() + STARTUP_S  # until the first datagram; then wall_s from it
+    next_cpu = 0.0
     while time.monotonic() < end:
-        ready, _, _ = select.select(socks, [], [], 0.2)
+        ready, _, _ = select.select(socks, [], [], CPU_SAMPLE_S)
+        now = time.monotonic()
+        if not to_send and now >= next_cpu:
+            used = cpu_seconds(vehicle_pid.value)
+            if used is not None:
+                cpu.append((now, used))
+            next_cpu = now + CPU_SAMPLE_S
         for sock in ready:
             k = socks.index(sock)
             while True:
@@ -93,7 +114,7 @@ def reader(ports: tuple[int, int], wall_s: float, queue) -> None:
                     i += 12 + length + (13 if data[i + 2] & 1 else 0)
     for sock in socks:
         sock.close()
-    queue.put((list(zip(frames, stamps, strict=True)), acks))
+    queue.put((list(zip(frames, stamps, strict=True)), acks, cpu))
 
 
 def measure(speedup: float, sim_seconds: float) -> dict:
@@ -101,15 +122,17 @@ def measure(speedup: float, sim_seconds: float) -> dict:
     gcs, api = free_port(), free_port()
     wall_s = max(sim_seconds / speedup, 3.0)
     queue = mp.Queue()
-    readers = [mp.Process(target=reader, args=((gcs, api), wall_s + 1.0, queue))]
+    vehicle_pid = mp.Value("i", 0)
+    readers = [mp.Process(target=reader, args=((gcs, api), wall_s + 1.0, queue, vehicle_pid))]
     for r in readers:
         r.start()
     proc = subprocess.Popen([sys.executable, "-m", "flightstack", "run", "--speedup", str(speedup),
                              "--mavlink", f"udpout:127.0.0.1:{gcs}", "--mavlink", f"udpout:127.0.0.1:{api},onboard"],
                             cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True)
+    vehicle_pid.value = proc.pid
     try:
         proc.stdout.readline()
-        results, acks = queue.get(timeout=wall_s + STARTUP_S + 10)
+        results, acks, cpu = queue.get(timeout=wall_s + STARTUP_S + 10)
     finally:
         proc.terminate()
         try:
@@ -136,8 +159,22 @@ def measure(speedup: float, sim_seconds: float) -> dict:
         achieved.append(sim_span / wall_span if wall_span > 0 else 0.0)
         out["frames_per_wall_s"] = out.get("frames_per_wall_s", 0.0) + frames / max(wall_span, 1e-9)
     out["achieved_speedup"] = min(achieved)
+    out["cpu_ms_per_sim_s"] = cpu_per_sim_second(cpu, window)
     out["keeps_up"] = bool(out["rate_ok"]) and out["flying"] and out["achieved_speedup"] >= 0.97 * speedup
     return out
+
+
+def cpu_per_sim_second(cpu: list[tuple[float, float]], window: list[tuple[float, int]]) -> float | None:
+    """The vehicle's CPU ms per simulated second over an ATTITUDE window [(wall, time_boot_ms)], or None."""
+    inside = [c for c in cpu if window[0][0] <= c[0] <= window[-1][0]]
+    if len(inside) < 2:
+        return None
+    (w0, c0), (w1, c1) = inside[0], inside[-1]
+    # the sim time at the two samples, from the window's own wall -> sim map (linear)
+    span_w = window[-1][0] - window[0][0]
+    span_s = (window[-1][1] - window[0][1]) / 1000.0
+    sim = span_s * (w1 - w0) / span_w if span_w > 0 else 0.0
+    return 1000.0 * (c1 - c0) / sim if sim > 0 else None
 
 
 def main() -> int:
@@ -152,7 +189,8 @@ def main() -> int:
         print(f"speedup {r['speedup']:6g}: achieved {r.get('achieved_speedup', 0):7.1f}x, ATTITUDE "
               f"{r.get('attitude_50hz', 0):6.2f} Hz (normal), {r.get('attitude_100hz', 0):6.2f} Hz (onboard), "
               f"{r.get('frames_per_wall_s', 0):8.0f} frames/s, armed+takeoff acked: {r['flying']}, "
-              f"keeps up: {r['keeps_up']}", flush=True)
+              f"vehicle CPU {r.get('cpu_ms_per_sim_s') or float('nan'):5.2f} ms per sim s, keeps up: {r['keeps_up']}",
+              flush=True)
         if r["keeps_up"]:
             best = r["speedup"]
     print(f"highest speedup that keeps up: {best}")
