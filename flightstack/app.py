@@ -27,6 +27,9 @@ from sitl import WindField
 IO_TICKS = 10
 #: Telemetry frames are sent at least this often (wall s); in between they share datagrams (fast speedups).
 TELEMETRY_FLUSH_WALL_S = 0.002
+#: The loop may run this far (wall s) ahead of the wall clock before it sleeps: fewer, longer naps (each wake-up
+#: costs far more CPU than it sleeps away at tens of x), telemetry at most this much early in wall time.
+PACE_AHEAD_WALL_S = 0.001
 #: When the loop falls behind the wall clock by more than this (wall s), it stops trying to catch up.
 MAX_LAG_S = 0.25
 #: PX4 SITL's default home (Zurich, as in PX4's sitl_gazebo worlds).
@@ -124,6 +127,7 @@ class App:
         sim0 = vehicle.now_s
         last_flush = wall0
         duration_s = self.config.duration_s
+        ahead_s = PACE_AHEAD_WALL_S * speedup  # sim s
         while not self._stop:
             now_s = vehicle.now_s
             if duration_s is not None and now_s >= duration_s:
@@ -134,7 +138,7 @@ class App:
                 wall0 = time.monotonic()
                 sim0 = now_s
                 target = sim0
-            if now_s + IO_TICKS * dt > target + 1e-9:
+            if now_s + IO_TICKS * dt > target + ahead_s + 1e-9:
                 time.sleep(min(0.002, max(0.0, (now_s + IO_TICKS * dt - target) / speedup)))
                 continue
             vehicle.step(IO_TICKS)
