@@ -1,6 +1,6 @@
 """CPU time per simulated second of `flightstack run`'s loop, split into physics/control, telemetry and I/O.
 
-    .venv/bin/python bench/bench_loop_cpu.py [--sim-seconds 30] [--repeats 3] [--profile N]
+    .venv/bin/python bench/bench_loop_cpu.py [--sim-seconds 30] [--repeats 3] [--speedup X] [--profile N]
 
 An in-process App with the two default link profiles (GCS link normal, API link onboard), both sending to a
 reader in a second process that drains every datagram, armed and taking off (then holding) so the whole loop
@@ -13,7 +13,8 @@ on the machine disturbs less than wall time. Figures per simulated second, best 
 - I/O syscalls: poll, recvfrom and sendto
 - loop: App.run's own bookkeeping (clock reads, pacing arithmetic)
 
-1000 ms / total is the speedup one core could sustain. `--profile N` prints the top N functions by own time
+1000 ms / total is the speedup one core could sustain. `--speedup X` paces the loop at X instead (what the
+naps between I/O ticks cost shows up in every part). `--profile N` prints the top N functions by own time
 from one cProfile run instead.
 """
 
@@ -86,9 +87,9 @@ class TimedPoller:
         self.poll = Timed(poller.poll, buckets, "syscalls")
 
 
-def make_app(ports: tuple[int, int]) -> App:
+def make_app(ports: tuple[int, int], speedup: float = UNPACED) -> App:
     """An App streaming the normal profile to ports[0] and the onboard profile to ports[1], armed, taking off."""
-    config = RunConfig(speedup=UNPACED, links=[(f"udpout:127.0.0.1:{ports[0]}", "normal", None),
+    config = RunConfig(speedup=speedup, links=[(f"udpout:127.0.0.1:{ports[0]}", "normal", None),
                                                (f"udpout:127.0.0.1:{ports[1]}", "onboard", None)])
     app = App(config)
     assert app.vehicle.arm() is None
@@ -134,6 +135,7 @@ def main() -> int:
     parser = argparse.ArgumentParser()
     parser.add_argument("--sim-seconds", type=float, default=30.0)
     parser.add_argument("--repeats", type=int, default=3)
+    parser.add_argument("--speedup", type=float, default=UNPACED, metavar="X")
     parser.add_argument("--profile", type=int, default=0, metavar="N")
     args = parser.parse_args()
     ports = (free_port(), free_port())
@@ -149,7 +151,7 @@ def main() -> int:
     reader.start()
     for sock in socks:
         sock.close()
-    app = make_app(ports)
+    app = make_app(ports, args.speedup)
     try:
         run_for(app, WARMUP_S)
         if args.profile:
@@ -167,11 +169,13 @@ def main() -> int:
         stop.set()
         reader.join(timeout=5)
     best = min(runs, key=lambda r: r["total"])
-    print(f"CPU ms per simulated second ({args.sim_seconds:g} sim s, best of {len(runs)}; "
+    pacing = "unpaced" if args.speedup >= UNPACED else f"paced at {args.speedup:g}x"
+    print(f"CPU ms per simulated second ({args.sim_seconds:g} sim s, best of {len(runs)}, {pacing}; "
           f"telemetry flush every {app_module.TELEMETRY_FLUSH_WALL_S * 1000:g} ms wall)")
     for name, value in best.items():
         print(f"  {name:<16}{value:8.2f}")
-    print(f"  one core sustains {1000.0 / best['total']:.0f}x real time")
+    if args.speedup >= UNPACED:
+        print(f"  one core sustains {1000.0 / best['total']:.0f}x real time")
     return 0
 
 
