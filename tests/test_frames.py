@@ -14,11 +14,15 @@ from flightstack.frames import (
     CONSTANTS_RADIUS_OF_EARTH,
     LocalProjection,
     enu_to_ned,
+    enu_to_ned_xyz,
     euler_ned_from_quat,
+    euler_ned_from_quat_wxyz,
     flu_to_frd,
+    flu_to_frd_xyz,
     frd_to_flu,
     ned_to_enu,
     quat_enu_flu_to_ned_frd,
+    quat_enu_flu_to_ned_frd_wxyz,
     quat_from_euler_ned,
     quat_ned_frd_to_enu_flu,
     wrap_pi,
@@ -232,6 +236,27 @@ def test_quaternion_round_trips_and_canonical_sign():
     assert np.allclose(back, qs * sign, atol=1e-12)
     for i in range(0, 200, 37):
         assert np.allclose(quat_enu_flu_to_ned_frd(qs[i]), ned[i], atol=1e-15)
+
+
+def test_plain_float_helpers_equal_the_array_functions():
+    """GIVEN random vectors, unit quaternions and yaws
+    WHEN converted by the plain-float helpers the telemetry uses and by the array functions (one at a time and
+    as a batch)
+    THEN the results are the same floats, bit for bit (the telemetry must not depend on which path ran)."""
+    rng = np.random.default_rng(RNG_SEED + 7)
+    vecs = rng.normal(size=(50, 3))
+    qs = _random_unit_quats(50, RNG_SEED + 8)
+    ned_batch = quat_enu_flu_to_ned_frd(qs)
+    for v in vecs:
+        assert enu_to_ned_xyz(*v.tolist()) == tuple(enu_to_ned(v).tolist())
+        assert flu_to_frd_xyz(*v.tolist()) == tuple(flu_to_frd(v).tolist())
+    for q, batch_row in zip(qs, ned_batch, strict=True):
+        q_ned = quat_enu_flu_to_ned_frd_wxyz(*q.tolist())
+        assert q_ned == tuple(quat_enu_flu_to_ned_frd(q).tolist())
+        assert np.allclose(q_ned, batch_row, rtol=0.0, atol=1e-15)
+        assert euler_ned_from_quat_wxyz(*q_ned) == euler_ned_from_quat(np.array(q_ned))
+    for yaw in rng.uniform(-10.0, 10.0, 50).tolist():
+        assert yaw_enu_to_ned(yaw) == float(yaw_enu_to_ned(np.array([yaw]))[0])
 
 
 def test_quaternion_output_is_normalised():
