@@ -165,7 +165,7 @@ class Snapshot:
 
 
 def take_snapshot(vehicle: Vehicle, projection: frames.LocalProjection) -> Snapshot:
-    """The vehicle in MAVLink frames at this instant (lazy)."""
+    """The vehicle in MAVLink frames at this instant (partly computed on first use)."""
     return Snapshot(vehicle, projection)
 
 
