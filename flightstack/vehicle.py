@@ -336,7 +336,7 @@ class Vehicle:
             q.clock.ticks += done
             if not ok:
                 self._nonfinite()
-        if not idle and not self.on_ground:
+        if not self.took_off and not idle and not self.on_ground:
             self.took_off = True
         self.battery.step(thrust_sum / n if n else 0.0, self.armed, dt * n)
         if self._pending_mode is not None:
@@ -348,7 +348,7 @@ class Vehicle:
             delay = self.param("COM_DISARM_PRFLT")
             if delay > 0 and self.now_s - self.armed_at_s > delay and self.landed:
                 self.disarm("no takeoff")
-        if not np.all(np.isfinite(self.quad.x)):
+        if not all(map(math.isfinite, self.quad.x.tolist())):
             # the telemetry must stay finite: put the vehicle back on the ground where it was (the guard terminates)
             x, y = (float(c) if math.isfinite(c) else 0.0 for c in self.quad.x[:2])
             self.quad.x[:] = initial_state(position_m=(x, y, 0.0))

@@ -229,18 +229,27 @@ class UdpLink:
             self._dests = None
 
     def pack(self, msg) -> bytes:
-        """Frame a message with this link's ids and sequence number."""
-        return msg.pack(self.mav)
+        """Frame a message with this link's ids and its next sequence number (one counter per link, as PX4's
+        per-channel one: receivers count lost frames by the gaps)."""
+        mav = self.mav
+        buf = msg.pack(mav)
+        mav.seq = (mav.seq + 1) & 0xFF
+        return buf
 
     def send(self, msg) -> None:
         """Send to every destination (frames are gathered into one datagram per flush, as PX4 does)."""
-        dests = self._dests if self._dests is not None else self.destinations()
+        dests = self._dests
+        if dests is None:
+            dests = self.destinations()
         if not dests:
             return
-        buf = msg.pack(self.mav)
-        if len(self._broadcast) + len(buf) > MAX_SEND_DATAGRAM:
+        mav = self.mav
+        buf = msg.pack(mav)
+        mav.seq = (mav.seq + 1) & 0xFF  # as in pack(), inlined: this is the path of every telemetry frame
+        broadcast = self._broadcast
+        if len(broadcast) + len(buf) > MAX_SEND_DATAGRAM:
             self._flush_broadcast(dests)
-        self._broadcast += buf
+        broadcast += buf
         self.stats.sent += len(dests)
 
     def flush_telemetry(self) -> None:

@@ -69,7 +69,11 @@ class MavlinkServer:
         self.vehicle = vehicle
         self.params = params
         self.links = [LinkState(link) for link in links]
-        self._socks = [link.sock for link in links]
+        # one poll object for every socket (cheaper per I/O tick than building select()'s lists each time)
+        self._poller = select.poll()
+        for link in links:
+            self._poller.register(link.sock, select.POLLIN)
+        self._fds = [link.sock.fileno() for link in links]
         self.projection = projection
         self.system_id = system_id
         self.component_id = component_id
@@ -131,9 +135,10 @@ class MavlinkServer:
         self._snap = None
         if self.signing.enabled:
             self._lift_signing_timestamps()
-        readable, _, _ = select.select(self._socks, [], [], 0)
-        for ls in self.links:
-            if ls.link.sock in readable:
+        ready = self._poller.poll(0)
+        readable = {fd for fd, _ in ready} if ready else ()
+        for ls, fd in zip(self.links, self._fds, strict=True):
+            if fd in readable:
                 # what was queued before this request goes out before its reply: no reordering across a request
                 ls.link.flush_telemetry()
                 for msg, addr in ls.link.poll(now_s):
@@ -158,12 +163,8 @@ class MavlinkServer:
             if changed:
                 ls.link.send(ls.link.mav.mission_current_encode(*current))
             heap = ls.schedule
-            while heap and heap[0][0] <= now_us:
-                _, order, stream = heapq.heappop(heap)
-                if stream.due(now_us):
-                    self._send_stream(ls, stream)
-                if stream.interval_us > 0:
-                    heapq.heappush(heap, (stream.next_us, order, stream))
+            if heap and heap[0][0] <= now_us:
+                self._send_due(ls, heap, now_us)
             for _ in range(min(PARAMS_PER_TICK, len(ls.param_queue))):
                 index, addr = ls.param_queue.popleft()
                 self._send_param(ls, index, addr)
@@ -180,6 +181,22 @@ class MavlinkServer:
         if self._snap is None:
             self._snap = take_snapshot(self.vehicle, self.projection)
         return self._snap
+
+    def _send_due(self, ls: LinkState, heap: list, now_us: int) -> None:
+        """Send every stream of the link's schedule that is due at now_us (in schedule order) and reschedule it."""
+        snap = self.snapshot()
+        vehicle = self.vehicle
+        link = ls.link
+        mav = link.mav
+        send = link.send
+        while heap and heap[0][0] <= now_us:
+            _, order, stream = heap[0]
+            if stream.due(now_us):
+                send(stream.build(mav, vehicle, snap))
+            if stream.interval_us > 0:
+                heapq.heapreplace(heap, (stream.next_us, order, stream))
+            else:
+                heapq.heappop(heap)
 
     def _send_stream(self, ls: LinkState, stream, addr=None) -> None:
         msg = stream.build(ls.link.mav, self.vehicle, self.snapshot())
