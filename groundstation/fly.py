@@ -110,6 +110,15 @@ class Flight:
         end = self.window[1] if self.window else None
         return start is not None and t >= start and (end is None or t <= end)
 
+    def _time_nearest(self, point_ned: np.ndarray, after_s: float) -> float:
+        """Sim time (s) of the tracked position nearest point_ned (NED, m) from after_s on."""
+        times = np.asarray(self.track_t)
+        keep = times >= after_s
+        if not keep.any():
+            return self.link.sim_time_s
+        d = np.linalg.norm(np.asarray(self.track_ned)[keep] - point_ned, axis=1)
+        return float(times[keep][int(np.argmin(d))])
+
     def _time_error(self, t: float, msg):
         if self.config.via != "offboard" or self._helix_t0 is None:
             return None
@@ -220,6 +229,9 @@ class Flight:
             raise FlightError(f"the vehicle refused AUTO.MISSION (MAV_RESULT {result})")
         start_seq, last_seq = 2, len(items) - 2
         reached: dict[int, float] = {}
+        mission_t0 = self.link.sim_time_s
+        helix_start = frames.enu_to_ned(self.helix.start_m())
+        helix_end = frames.enu_to_ned(self.helix.evaluate(self.helix.duration_s)[R_POS:R_POS + 3])
 
         def note_reached():
             # MISSION_ITEM_REACHED is not repeated: on a lossy link one can be lost, so an item also counts as
@@ -229,9 +241,11 @@ class Flight:
                     reached.setdefault(msg.seq, self.link.sim_time_s)
                 else:
                     done = msg.seq if getattr(msg, "mission_state", 0) != 5 else len(items)
-                    for seq in (start_seq, last_seq):
-                        if done > seq:
-                            reached.setdefault(seq, self.link.sim_time_s)
+                    for seq, point in ((start_seq, helix_start), (last_seq, helix_end)):
+                        if done > seq and seq not in reached:
+                            # the REACHED message was lost and MISSION_CURRENT may come late (it can be lost
+                            # too): the time the vehicle was nearest that waypoint, from the track
+                            reached[seq] = self._time_nearest(point, reached.get(start_seq, mission_t0))
             self._reached_queue.clear()
             if start_seq in reached and self._helix_t0 is None:
                 self._helix_t0 = reached[start_seq]

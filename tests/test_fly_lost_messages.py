@@ -70,7 +70,8 @@ def script(lost: set[tuple[str, int]]) -> list[list]:
         if k % (RATE_HZ // 2) == 0:
             current = 1 + max((s for s, at in reach_at.items() if at <= t), default=-1)
             state = MISSION_COMPLETE if current > last + 1 else MISSION_ACTIVE
-            batch.append(mav.mission_current_encode(min(current, last + 1), last + 2, state, 0, 0, 0, 0))
+            if state == MISSION_COMPLETE or ("MISSION_CURRENT", min(current, last + 1)) not in lost:
+                batch.append(mav.mission_current_encode(min(current, last + 1), last + 2, state, 0, 0, 0, 0))
         parser = D.MAVLink(None)
         batches.append([parser.parse_buffer(m.pack(mav))[0] for m in batch])
     return batches
@@ -141,14 +142,19 @@ def fly_scripted(tmp_path, monkeypatch, lost: set[tuple[str, int]]) -> dict:
         flight.close()
 
 
-@pytest.mark.parametrize("lost", [set(), {("MISSION_ITEM_REACHED", 2)}, {("MISSION_ITEM_REACHED", POINTS + 1)}],
-                         ids=["nothing lost", "first helix item lost", "last helix item lost"])
+@pytest.mark.parametrize("lost", [set(), {("MISSION_ITEM_REACHED", 2)}, {("MISSION_ITEM_REACHED", POINTS + 1)},
+                                  {("MISSION_ITEM_REACHED", POINTS + 1), ("MISSION_CURRENT", POINTS + 2)}],
+                         ids=["nothing lost", "first helix item lost", "last helix item lost",
+                              "last helix item and the MISSION_CURRENTs after it lost"])
 def test_regression_a_lost_item_reached_does_not_put_the_takeoff_into_the_helix_figures(tmp_path, monkeypatch, lost):
     """Regression (bug: when the MISSION_ITEM_REACHED of the first or last helix waypoint was lost, the flight
     went on, but the log's helix window fell back to the whole AUTO.MISSION stretch, so the takeoff from home,
     2.2 m off the helix, became its max cross-track error; found by the fault-proxy flight test).
     GIVEN a scripted flight exactly on the helix WHEN one of those messages is lost THEN the live and the logged
-    summary agree, cover the helix (within one waypoint) and show no error."""
+    summary agree, cover the helix (within one waypoint) and show no error. Regression too (seen once in CI
+    through the fault proxy, max 2.24 m): with the MISSION_CURRENTs after the last helix item lost as well, the
+    next one to arrive said COMPLETE after the landing, and the window ended there; an inferred reach now takes
+    the time the track was nearest that waypoint."""
     live = fly_scripted(tmp_path, monkeypatch, lost)
     logged = summarize(live["log"])
     assert live["ok"] and logged["max_cross_track_m"] == live["max_cross_track_m"] < 1e-3

@@ -99,7 +99,7 @@ def transfers(seeds: list[int]) -> list[Run]:
     runs = [Run(seed) for seed in seeds]
     link = VehicleLink("udpin:127.0.0.1:0")  # bound first, on a port nobody else can take meanwhile
     try:
-        gs_port = link.conn.port.getsockname()[1]
+        gs_port = link.udp.local_port
         with FaultProxy(gs_port, vehicle_side="client", to_vehicle=FAULTS, to_gs=FAULTS, seed=seeds[0]) as proxy, \
                 VehicleProcess("--mavlink", f"udpout:127.0.0.1:{proxy.port}", "--speedup", "1"):
             link.wait_heartbeat(30.0)

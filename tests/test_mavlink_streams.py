@@ -261,9 +261,9 @@ def test_set_message_interval(links):
         assert count_ok(len(c.collect(["ATTITUDE"], 4.0)["ATTITUDE"]), 50, 4.0)
         assert c.command(interval, imu_id, 50_000).result == mavlink.MAV_RESULT_ACCEPTED
         assert count_ok(len(c.collect(["HIGHRES_IMU"], 4.0)["HIGHRES_IMU"]), 20, 4.0)
-    finally:
-        c.command_long(interval, imu_id, -1)
-        c.command_long(interval, att_id, 0)
+    finally:  # restore, and wait for the ACKs: a late ACCEPTED would answer the next test's command (flaky)
+        c.command(interval, imu_id, -1)
+        c.command(interval, att_id, 0)
 
 
 @pytest.mark.parametrize("params, result", [
