@@ -178,6 +178,18 @@ def test_duplicate_item_is_dropped_without_failing(setup):
     assert len(ls.link.sent) == n and proto.stats.dropped_duplicates == 1 and proto.upload.expected == 1
 
 
+def test_a_repeated_mission_count_continues_the_upload(setup):
+    """GIVEN an upload at item 1 of 3 WHEN the same MISSION_COUNT comes again (a duplicated datagram) THEN the
+    transfer goes on (item 1 requested again, item 0 kept), as PX4 does; a different count starts afresh."""
+    proto, ls, client, _ = setup
+    proto.on_count(ls, client.msg("mission_count", 1, 1, 3, 0), ADDR, 0.0)
+    proto.on_item(ls, client.msg("mission_item_int", *waypoint(0, 1.0, 1.0, 5.0)), ADDR, 0.0, True)
+    proto.on_count(ls, client.msg("mission_count", 1, 1, 3, 0), ADDR, 0.1)
+    assert proto.upload.expected == 1 and ls.link.sent[-1].seq == 1
+    proto.on_count(ls, client.msg("mission_count", 1, 1, 4, 0), ADDR, 0.2)
+    assert proto.upload.expected == 0 and proto.upload.count == 4 and ls.link.sent[-1].seq == 0
+
+
 def test_repeated_final_item_is_acked_again(setup):
     proto, ls, client, _ = setup
     upload(proto, ls, client, 3)

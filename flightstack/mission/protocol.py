@@ -128,6 +128,14 @@ class MissionProtocol:
             if now_s - self.upload.last_request_s < ITEM_TIMEOUT_S * MAX_RETRIES * self.time_scale:
                 self._ack(partner, mi.DENIED, mission_type)  # busy with someone else's upload
                 return
+        up = self.upload
+        if (up is not None and self._same_peer(up.partner, partner) and up.mission_type == mission_type
+                and up.count == msg.count and up.expected > 0):
+            # a repeated MISSION_COUNT (a duplicate, or the client's retry after a lost request) continues the
+            # transfer, as PX4 does, instead of starting it again from item 0
+            self.stats.dropped_duplicates += 1
+            self._request(up, now_s)
+            return
         self.upload = None
         if msg.count > mi.CAPACITY[mission_type]:
             self.stats.failed_uploads += 1
