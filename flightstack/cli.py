@@ -145,13 +145,11 @@ def cmd_run(args: argparse.Namespace) -> int:
             raise CliError(str(exc)) from None
         links.append((url, profile, None))
     wind = WindField.step(args.wind, args.wind_at) if any(args.wind) else WindField.none()
-    key = None
-    if args.signing_key_file is not None:
-        from flightstack.mavlink.signing import SigningKeyError, load_key_file
-        try:
-            key = load_key_file(args.signing_key_file)
-        except SigningKeyError as exc:
-            raise CliError(str(exc)) from None
+    from flightstack.mavlink.signing import SigningKeyError, key_option
+    try:
+        key = key_option(args.signing_key_file)
+    except SigningKeyError as exc:
+        raise CliError(str(exc)) from None
     config = RunConfig(controller=args.controller, gains=args.gains, speedup=args.speedup, links=links,
                        instance=args.instance, system_id=args.sysid, home=home, wind=wind,
                        duration_s=args.duration, signing_key=key, state_dir=args.state_dir, given=given)

@@ -72,13 +72,11 @@ def cmd_fly(args: argparse.Namespace) -> int:
         raise CliError("--timeout must be a positive number of seconds")
     if args.points is not None and not 2 <= args.points <= 1990:
         raise CliError("--points must be between 2 and 1990")
-    key = None
-    if args.signing_key_file is not None:
-        from flightstack.mavlink.signing import SigningKeyError, load_key_file
-        try:
-            key = load_key_file(args.signing_key_file)
-        except SigningKeyError as exc:
-            raise CliError(str(exc)) from None
+    from flightstack.mavlink.signing import SigningKeyError, key_option
+    try:
+        key = key_option(args.signing_key_file)
+    except SigningKeyError as exc:
+        raise CliError(str(exc)) from None
     config = FlightConfig(connect=args.connect, via=args.via, helix=helix, log_dir=Path(args.log_dir),
                           rerun_url=args.rerun, timeout_s=args.timeout, points=args.points, signing_key=key)
 

@@ -98,6 +98,11 @@ def load_key_file(path: str | os.PathLike) -> bytes:
     return key
 
 
+def key_option(path: str | None) -> bytes | None:
+    """The key of a --signing-key-file option (None when the option was not given); SigningKeyError if bad."""
+    return None if path is None else load_key_file(path)
+
+
 def write_key_file(path: str | os.PathLike, key: bytes) -> None:
     """Write a key as 64 hex digits, readable by the owner only."""
     p = Path(path)
