@@ -146,22 +146,29 @@ class MavlinkServer:
             elif ls.link.peers:
                 ls.link.expire_peers(now_s)
         self.missions.tick(now_s)
-        executor = self.vehicle.mission
-        reached = list(executor.reached)
-        executor.reached.clear()
-        texts = list(self.vehicle.statustexts)
-        self.vehicle.statustexts.clear()
+        vehicle = self.vehicle
+        executor = vehicle.mission
+        reached = executor.reached
+        if reached:
+            reached = list(reached)
+            executor.reached.clear()
+        texts = vehicle.statustexts
+        if texts:
+            texts = list(texts)
+            vehicle.statustexts.clear()
         current = self.mission_current_fields()
         changed = current != self._mission_current_sent
         self._mission_current_sent = current
-        now_us = self.vehicle.quad.clock.time_us
+        now_us = vehicle.quad.clock.time_us
         for ls in self.links:
-            for text in texts:
-                ls.link.send(ls.link.mav.statustext_encode(text.severity, text.text.encode()[:50]))
-            for seq in reached:
-                ls.link.send(ls.link.mav.mission_item_reached_encode(seq))
-            if changed:
-                ls.link.send(ls.link.mav.mission_current_encode(*current))
+            if texts or reached or changed:
+                link, mav = ls.link, ls.link.mav
+                for text in texts:
+                    link.send(mav.statustext_encode(text.severity, text.text.encode()[:50]))
+                for seq in reached:
+                    link.send(mav.mission_item_reached_encode(seq))
+                if changed:
+                    link.send(mav.mission_current_encode(*current))
             heap = ls.schedule
             if heap and heap[0][0] <= now_us:
                 self._send_due(ls, heap, now_us)
@@ -189,14 +196,28 @@ class MavlinkServer:
         link = ls.link
         mav = link.mav
         send = link.send
+        heapreplace = heapq.heapreplace
         while heap and heap[0][0] <= now_us:
             _, order, stream = heap[0]
-            if stream.due(now_us):
-                send(stream.build(mav, vehicle, snap))
-            if stream.interval_us > 0:
-                heapq.heapreplace(heap, (stream.next_us, order, stream))
-            else:
+            interval = stream.interval_us
+            if interval <= 0:
                 heapq.heappop(heap)
+                continue
+            # Stream.due() and Stream.build() inlined (the path of every telemetry frame): keep the phase, skip
+            # missed slots rather than bursting after a pause; refill the stream's own message object
+            next_us = stream.next_us
+            if now_us >= next_us:
+                next_us += interval
+                if next_us <= now_us:
+                    next_us = now_us + interval
+                stream.next_us = next_us
+                msg = stream._msg
+                if msg is None:
+                    msg = stream.build(mav, vehicle, snap)
+                else:
+                    stream.fill(msg, vehicle, snap)
+                send(msg)
+            heapreplace(heap, (next_us, order, stream))
 
     def _send_stream(self, ls: LinkState, stream, addr=None) -> None:
         msg = stream.build(ls.link.mav, self.vehicle, self.snapshot())
