@@ -466,13 +466,16 @@ class FailsafeManager:
                     del active[fs.name]
         if triggered:
             self._trigger(triggered, now_s)
-        for a in active.values():
-            if a.due_s is not None and now_s >= a.due_s:
-                a.due_s = None
-                if not a.taken_over:
-                    self._act(a.verdict)
-        v.failsafe = v.terminated or (v.armed and any(a.verdict.action > Action.WARN and not a.taken_over
-                                                      for a in active.values()))
+        if not active:  # nearly every tick: nothing in force
+            v.failsafe = v.terminated
+        else:
+            for a in active.values():
+                if a.due_s is not None and now_s >= a.due_s:
+                    a.due_s = None
+                    if not a.taken_over:
+                        self._act(a.verdict)
+            v.failsafe = v.terminated or (v.armed and any(a.verdict.action > Action.WARN and not a.taken_over
+                                                          for a in active.values()))
         if v.fault is not None and v.terminated:
             v.fault = None
 

@@ -152,12 +152,15 @@ class Vehicle:
         params.subscribe(self._on_params)
         self.failsafes = FailsafeManager(self, params, LANDED_SPEED_M_S, ON_GROUND_M)
         compile_all(m.module for m in self.bank.controllers.values())
+        #: each controller's compiled n-tick loop, looked up once (chunk_runner costs imports per call)
+        self._runners = {name: chunk_runner(c.module) for name, c in self.bank.controllers.items()}
 
     # ----- ModeContext -----
     @property
     def now_s(self) -> float:
         """Sim time, s."""
-        return self.quad.time_s
+        clock = self.quad.clock
+        return clock.ticks * clock.step_us * 1e-6  # SimClock.time_s without its two property calls (same value)
 
     @property
     def position_m(self) -> np.ndarray:
@@ -328,8 +331,9 @@ class Vehicle:
                 self.quad.step(self.command[0], self.command[1:4])
                 thrust_sum += self.command[0]
         else:
-            ctrl = self.bank.controllers[self.bank.active]
-            run = chunk_runner(ctrl.module)
+            active = self.bank.active
+            ctrl = self.bank.controllers[active]
+            run = self._runners[active]
             q = self.quad
             done, _clipped, thrust_sum, ok = run(q.x, self.ref, n, q.time_s, dt, ctrl.gains, ctrl.model, q._p,
                                                  ctrl.mem, q._w, self.obs, self._out, self.command, q._work)
