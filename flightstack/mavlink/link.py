@@ -286,7 +286,7 @@ class UdpLink:
             if pending:
                 self._sendto(bytes(pending), addr)
                 pending.clear()
-        if telemetry:
+        if telemetry and self._broadcast:
             self._flush_broadcast(self.destinations())
         if len(self._pending) > 4 * MAX_PEERS:
             self._pending = {a: p for a, p in self._pending.items() if p}

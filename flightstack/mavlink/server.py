@@ -172,9 +172,10 @@ class MavlinkServer:
             heap = ls.schedule
             if heap and heap[0][0] <= now_us:
                 self._send_due(ls, heap, now_us)
-            for _ in range(min(PARAMS_PER_TICK, len(ls.param_queue))):
-                index, addr = ls.param_queue.popleft()
-                self._send_param(ls, index, addr)
+            if ls.param_queue:
+                for _ in range(min(PARAMS_PER_TICK, len(ls.param_queue))):
+                    index, addr = ls.param_queue.popleft()
+                    self._send_param(ls, index, addr)
             ls.link.flush(flush_telemetry)
 
     def counters(self) -> dict:

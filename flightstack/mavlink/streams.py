@@ -71,7 +71,6 @@ class Snapshot:
         self.projection = projection
         self.time_us = time_us = vehicle.quad.clock.time_us
         self.time_boot_ms = time_us // 1000
-        self.home = projection.home_int
         command = vehicle.command.tolist()
         self.thrust_n = command[0]
         self.thrust_max_n = vehicle.plant.thrust_max_n
@@ -88,10 +87,9 @@ class Snapshot:
         #: Roll, pitch, yaw (ZYX, NED), rad.
         self.euler_ned_rad = euler = frames.euler_ned_from_quat_wxyz(q[0], q[1], q[2], q[3])
         self.roll_rad, self.pitch_rad, self.yaw_rad = euler
-        obs = vehicle.obs
+        wx, wy, wz = vehicle.obs[O_OMEGA:O_OMEGA + 3].tolist()
         #: Body rates, FRD, rad/s.
-        self.rates_frd_rad_s = frames.flu_to_frd_xyz(float(obs[O_OMEGA]), float(obs[O_OMEGA + 1]),
-                                                     float(obs[O_OMEGA + 2]))
+        self.rates_frd_rad_s = frames.flu_to_frd_xyz(wx, wy, wz)
 
     @_lazy
     def ned_to_frd(self) -> tuple[tuple[float, float, float], ...]:
@@ -101,6 +99,11 @@ class Snapshot:
         return ((1.0 - 2.0 * (y * y + z * z), 2.0 * (x * y + w * z), 2.0 * (x * z - w * y)),
                 (2.0 * (x * y - w * z), 1.0 - 2.0 * (x * x + z * z), 2.0 * (y * z + w * x)),
                 (2.0 * (x * z + w * y), 2.0 * (y * z - w * x), 1.0 - 2.0 * (x * x + y * y)))
+
+    @_lazy
+    def home(self) -> tuple[int, int, int]:
+        """Home (lat_e7, lon_e7, alt_mm AMSL)."""
+        return self.projection.home_int
 
     @_lazy
     def global_int(self) -> tuple[int, int, int]:
