@@ -17,6 +17,7 @@ import math
 import random
 import statistics
 import sys
+import threading
 import time
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
@@ -45,6 +46,8 @@ from support.vehicle import VehicleProcess  # noqa: E402
 
 FAULTS = Faults(loss=0.10, duplicate=0.05, delay_min_s=0.0, delay_max_s=0.050)
 RUNS = 50
+#: Wall seconds all vehicles together may take to start (the barrier before the first transfer).
+STARTUP_S = 120.0
 VEHICLES = 25
 ITEMS = 100
 NAV_LOITER_TIME = 19
@@ -94,16 +97,21 @@ def quiet_fast_streams(link: VehicleLink) -> None:
             break
 
 
-def transfers(seeds: list[int]) -> list[Run]:
-    """One vehicle behind one proxy (vehicle udpout -> proxy -> ground station udpin): the runs of `seeds`."""
+def transfers(seeds: list[int], all_ready: threading.Barrier | None = None) -> list[Run]:
+    """One vehicle behind one proxy (vehicle udpout -> proxy -> ground station udpin): the runs of `seeds`. With
+    all_ready, the runs start once every vehicle of the test is up: 25 vehicles starting at once saturate both
+    cores for seconds, and a transfer caught in that (its ground station and proxy starved of CPU for 5 s of
+    wall time, the vehicle's item timeout at --speedup 1) was once given up by the vehicle."""
     runs = [Run(seed) for seed in seeds]
     link = VehicleLink("udpin:127.0.0.1:0")  # bound first, on a port nobody else can take meanwhile
     try:
         gs_port = link.udp.local_port
         with FaultProxy(gs_port, vehicle_side="client", to_vehicle=FAULTS, to_gs=FAULTS, seed=seeds[0]) as proxy, \
-                VehicleProcess("--mavlink", f"udpout:127.0.0.1:{proxy.port}", "--speedup", "1"):
+                VehicleProcess("--mavlink", f"udpout:127.0.0.1:{proxy.port}", "--speedup", "1") as vehicle:
             link.wait_heartbeat(30.0)
             quiet_fast_streams(link)
+            if all_ready is not None:
+                all_ready.wait(STARTUP_S)
             for run in runs:
                 proxy.reseed(run.seed)
                 items = mission_for(run.seed)
@@ -114,8 +122,9 @@ def transfers(seeds: list[int]) -> list[Run]:
                     start = time.monotonic()
                     back = link.download_mission()
                     run.download_s = time.monotonic() - start
-                except FlightError as exc:
-                    run.error = str(exc)
+                except FlightError as exc:  # what the vehicle saw goes with it, to find the cause of a failure
+                    counters = vehicle.counters()
+                    run.error = f"{exc}; vehicle: mission {counters['mission']}, links {counters['links']}"
                     continue
                 finally:
                     run.proxy = proxy.counters()
@@ -133,7 +142,8 @@ def test_fifty_seeded_100_item_missions_upload_and_download_identical_through_th
     seeds = list(range(1, RUNS + 1))
     shares = [seeds[k::VEHICLES] for k in range(VEHICLES)]
     with ThreadPoolExecutor(VEHICLES) as pool:
-        runs = [run for share in pool.map(transfers, shares) for run in share]
+        all_ready = threading.Barrier(VEHICLES)
+        runs = [run for share in pool.map(lambda share: transfers(share, all_ready), shares) for run in share]
     failed = [(r.seed, r.error or "download differs") for r in runs if not r.identical]
     assert len(runs) == RUNS and not failed, f"{len(failed)} of {RUNS} runs failed: {failed}"
     for r in runs:
