@@ -213,7 +213,7 @@ class VehicleLink:
         sent_count_at = time.monotonic()
         self.mav.mission_count_send(self.target_system, self.target_component, n, mission_type)
         retries = 0
-        last_sent = None  # (seq, as MISSION_ITEM_INT) of the item sent last
+        last_sent = None  # (seq, as MISSION_ITEM_INT) of the furthest item sent
         while True:
             msgs = self.pump(0.02)
             for msg in msgs:
@@ -222,8 +222,11 @@ class VehicleLink:
                         mission_type:
                     if not 0 <= msg.seq < n:
                         continue
-                    last_sent = (msg.seq, kind == "MISSION_REQUEST_INT")
-                    self._send_item(items, *last_sent, mission_type)
+                    self._send_item(items, msg.seq, kind == "MISSION_REQUEST_INT", mission_type)
+                    # the furthest item sent is the one to repeat on a timeout: a late duplicate of an older
+                    # request must not make us repeat an older item, which a vehicle that is done ignores
+                    if last_sent is None or msg.seq >= last_sent[0]:
+                        last_sent = (msg.seq, kind == "MISSION_REQUEST_INT")
                     sent_count_at = time.monotonic()
                     retries = 0
                 elif kind == "MISSION_ACK" and getattr(msg, "mission_type", 0) == mission_type:

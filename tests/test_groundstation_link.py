@@ -107,6 +107,39 @@ def test_regression_a_lost_final_ack_repeats_the_last_item_not_the_whole_upload(
     assert job["result"] == 77 and counts == 1 and finals == 2
 
 
+def test_regression_a_late_duplicate_request_does_not_hide_the_final_item():
+    """Regression (bug: a duplicated request for an older item arriving after the final item was sent made the
+    ground station repeat that older item on the ACK timeout; a vehicle that is done ignores it, so a lost
+    final ACK ended in "the vehicle stopped requesting items"; seen once in 50 fault-proxy runs, the vehicle's
+    counters showing the upload accepted). GIVEN a vehicle that, after the final item, sends a stale request for
+    item 1 and loses its ACK WHEN the upload waits THEN the final item is repeated and its ACK ends the upload."""
+    fake = FakeVehicle()
+    link = VehicleLink(f"udpout:127.0.0.1:{fake.port}")
+    last = len(ITEMS) - 1
+    try:
+        job = in_thread(lambda: (link.wait_heartbeat(5.0), link.upload_mission(ITEMS))[1])
+        finals = 0
+        for msg in fake.messages(15.0):
+            if msg.get_type() == "MISSION_COUNT":
+                fake.send(fake.mav.mission_request_int_encode(255, 190, 0, 0))
+            elif msg.get_type() == "MISSION_ITEM_INT":
+                if msg.seq < last and finals == 0:
+                    fake.send(fake.mav.mission_request_int_encode(255, 190, msg.seq + 1, 0))
+                elif msg.seq == last:
+                    finals += 1
+                    if finals == 1:  # done; the ACK is "lost", and a stale duplicate request arrives
+                        fake.send(fake.mav.mission_request_int_encode(255, 190, 1, 0))
+                    else:
+                        fake.send(fake.mav.mission_ack_encode(255, 190, D.MAV_MISSION_ACCEPTED, 0, 78))
+                        break
+        job["thread"].join(10.0)
+    finally:
+        link.close()
+        fake.close()
+    assert "error" not in job, job.get("error")
+    assert job["result"] == 78 and finals == 2
+
+
 def test_regression_download_asks_for_a_lost_item_more_often_than_the_spec_retries():
     """Regression (bug: the download gave up an item after 6 requests, so over a link losing 10% each way about
     one 100-item download in 200 failed; the first retry also waited 1 s instead of the spec's 0.25 s).
