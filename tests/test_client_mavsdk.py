@@ -334,8 +334,8 @@ def test_offboard_helix_is_tracked_within_5_cm():
     WHEN MAVSDK streams the helix R = 2 m, period 20 s, climb 0.1 m/s (started from rest with a 5 s ramp) as
     position + velocity + acceleration setpoints (set_position_velocity_acceleration_ned) at 25 Hz of vehicle
     time for 25 s of vehicle time, the helix evaluated at the vehicle's own time
-    THEN after a 5 s settling period every position_velocity_ned sample lies within 0.05 m of the helix at the
-    same vehicle time, the mode stays OFFBOARD throughout, and offboard.stop() ends in HOLD."""
+    THEN after a 5 s settling period every ODOMETRY position (stamped with the vehicle's time) lies within 0.05 m
+    of the helix at that vehicle time, the mode stays OFFBOARD throughout, and offboard.stop() ends in HOLD."""
 
     async def scenario():
         async with mavsdk_session(SPEEDUP) as s:
@@ -352,6 +352,7 @@ def test_offboard_helix_is_tracked_within_5_cm():
             t0 = w.clock.now()
             w.modes_seen.clear()
             w.positions.clear()
+            w.odometry.clear()
             w.recording = True
             sent = 0
             next_t = 0.0
@@ -376,9 +377,11 @@ def test_offboard_helix_is_tracked_within_5_cm():
             assert 20.0 <= rate <= 50.0, f"streamed {rate:.1f} setpoints per vehicle second"
             assert w.modes_seen in ([], [FlightMode.OFFBOARD]), f"left OFFBOARD: {w.modes_seen}"
 
-            errors = np.array([math.dist(smp.position, helix_ned(smp.t_s - t0)[0]) for smp in w.positions
-                               if SETTLE_S <= smp.t_s - t0 <= HELIX.duration_s])
-            assert errors.size > 0.8 * 30 * (HELIX.duration_s - SETTLE_S), "too few position samples"
+            # ODOMETRY carries the vehicle's own time stamp: the error is measured at the vehicle time of each
+            # sample (position_velocity_ned has none, and a late callback once showed 81 mm that was not there)
+            errors = np.array([math.dist((n, e, d), helix_ned(t_s - t0)[0]) for t_s, n, e, d in w.odometry
+                               if SETTLE_S <= t_s - t0 <= HELIX.duration_s])
+            assert errors.size > 0.8 * 30 * (HELIX.duration_s - SETTLE_S), "too few ODOMETRY samples"
             worst, rms = float(errors.max()), float(np.sqrt(np.mean(errors ** 2)))
             print(f"helix tracking over {errors.size} samples: max {worst * 1000:.1f} mm, RMS {rms * 1000:.1f} mm, "
                   f"{rate:.1f} setpoints/s (vehicle time), speedup {SPEEDUP:g}")

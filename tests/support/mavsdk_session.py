@@ -97,6 +97,8 @@ class Watch:
     position: PositionSample | None = None
     positions: list[PositionSample] = field(default_factory=list)
     attitudes: list[tuple[float, float, float]] = field(default_factory=list)  # (vehicle t s, roll, pitch deg)
+    #: (vehicle t s from the message's own time_usec, north, east, down m): ODOMETRY, recorded like the others
+    odometry: list[tuple[float, float, float, float]] = field(default_factory=list)
     recording: bool = False  # while true, every position and attitude sample is appended to the lists
     flight_mode: FlightMode | None = None
     modes_seen: list[FlightMode] = field(default_factory=list)  # every flight mode reported, in order
@@ -185,6 +187,11 @@ def _start_watch(telemetry: TelemetryAsync, watch: Watch) -> list[asyncio.Task]:
         if watch.recording:
             watch.positions.append(sample)
 
+    def on_odometry(o) -> None:
+        if watch.recording:
+            p = o.position_body
+            watch.odometry.append((o.time_usec * 1e-6, p.x_m, p.y_m, p.z_m))
+
     def setter(name):
         return lambda value: setattr(watch, name, value)
 
@@ -199,6 +206,7 @@ def _start_watch(telemetry: TelemetryAsync, watch: Watch) -> list[asyncio.Task]:
     feeds = [
         (telemetry.subscribe_attitude_euler(), on_attitude),
         (telemetry.subscribe_position_velocity_ned(), on_position),
+        (telemetry.subscribe_odometry(), on_odometry),
         (telemetry.subscribe_flight_mode(), on_mode),
         (telemetry.subscribe_armed(), setter("armed")),
         (telemetry.subscribe_in_air(), setter("in_air")),
