@@ -36,18 +36,13 @@ os.environ.setdefault("MAVLINK20", "1")
 
 from flightstack import app as app_module  # noqa: E402
 from flightstack.app import App, RunConfig  # noqa: E402
+from tests.support.vehicle import free_udp_port  # noqa: E402
 
 #: Simulated seconds run before measuring (take-off transient, first datagrams).
 WARMUP_S = 2.0
 #: A speedup no loop reaches: App.run never sleeps.
 UNPACED = 1e9
 
-
-def free_port() -> int:
-    """A free UDP port on 127.0.0.1."""
-    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
 
 
 def drain(socks: list[socket.socket], stop) -> None:
@@ -138,7 +133,7 @@ def main() -> int:
     parser.add_argument("--speedup", type=float, default=UNPACED, metavar="X")
     parser.add_argument("--profile", type=int, default=0, metavar="N")
     args = parser.parse_args()
-    ports = (free_port(), free_port())
+    ports = (free_udp_port(), free_udp_port())
     socks = []
     for port in ports:
         sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)

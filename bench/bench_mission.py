@@ -27,7 +27,6 @@ import os
 import socket
 import statistics
 import struct
-import subprocess
 import sys
 import time
 from pathlib import Path
@@ -40,6 +39,7 @@ from flightstack import frames  # noqa: E402
 from flightstack.mavlink import dialect as dialect_module  # noqa: E402
 from flightstack.reference.helix import Helix  # noqa: E402
 from groundstation.mission import helix_mission  # noqa: E402
+from tests.support.vehicle import VehicleProcess, free_udp_port  # noqa: E402
 
 D = dialect_module.load()
 HOME = (47.397742, 8.545594, 488.0)
@@ -49,37 +49,13 @@ PARSED = {0, 42, 44, 46, 47, 51, 73, 77, 253}  # HEARTBEAT, MISSION_CURRENT/COUN
 STAMPED = {30, 32}  # ATTITUDE, LOCAL_POSITION_NED: time_boot_ms first
 
 
-def free_port() -> int:
-    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
-
-
-class Vehicle:
-    """`flightstack run` on a loopback udpin port."""
+class Vehicle(VehicleProcess):
+    """`flightstack run` on a free loopback udpin port (the tests' VehicleProcess)."""
 
     def __init__(self, speedup: float, *extra: str) -> None:
-        self.port = free_port()
-        env = dict(os.environ, PYTHONUNBUFFERED="1", MAVLINK20="1")
-        self.proc = subprocess.Popen([sys.executable, "-m", "flightstack", "run", "--mavlink",
-                                      f"udpin:127.0.0.1:{self.port}", "--speedup", f"{speedup:g}", "--duration",
-                                      "100000", *extra], cwd=ROOT, env=env, stdout=subprocess.PIPE,
-                                     stderr=subprocess.PIPE, text=True)
-        line = self.proc.stdout.readline()
-        if not line.startswith("flightstack ready"):
-            self.stop()
-            raise RuntimeError(f"vehicle did not start: {line!r}")
-
-    def stop(self) -> None:
-        if self.proc.poll() is None:
-            self.proc.terminate()
-            try:
-                self.proc.wait(timeout=10)
-            except subprocess.TimeoutExpired:
-                self.proc.kill()
-                self.proc.wait(timeout=10)
-        for stream in (self.proc.stdout, self.proc.stderr):
-            stream.close()
+        self.port = free_udp_port()
+        super().__init__("--mavlink", f"udpin:127.0.0.1:{self.port}", "--speedup", f"{speedup:g}", "--duration",
+                         "100000", *extra)
 
 
 class LeanClient:

@@ -25,6 +25,9 @@ from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
+
+from tests.support.vehicle import free_udp_port  # noqa: E402
+
 os.environ.setdefault("MAVLINK20", "1")
 
 ATTITUDE_ID = 30
@@ -35,11 +38,6 @@ STARTUP_S = 60.0
 #: The reader samples the vehicle's CPU time (Linux /proc) this often, wall s.
 CPU_SAMPLE_S = 0.02
 
-
-def free_port() -> int:
-    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
 
 
 def commands() -> bytes:
@@ -119,7 +117,7 @@ def reader(ports: tuple[int, int], wall_s: float, queue, vehicle_pid) -> None:
 
 def measure(speedup: float, sim_seconds: float) -> dict:
     """Run one speedup; the figures."""
-    gcs, api = free_port(), free_port()
+    gcs, api = free_udp_port(), free_udp_port()
     wall_s = max(sim_seconds / speedup, 3.0)
     queue = mp.Queue()
     vehicle_pid = mp.Value("i", 0)

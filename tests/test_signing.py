@@ -174,13 +174,13 @@ def signed_client(port: int) -> MavClient:
 
 
 def wait_counters(proc, want: dict[str, int], timeout_s: float = 30.0) -> dict:
-    """The vehicle's link counters once every `want` counter reached its value (bounded)."""
+    """The vehicle's link counters once every `want` counter reached its value (bounded). Each counters() call
+    waits for the vehicle's own answer (its next I/O tick), so the loop is paced by the vehicle, not a sleep."""
     deadline = time.monotonic() + timeout_s
     while True:
         (link,) = proc.counters()["links"].values()
         if all(link[k] >= v for k, v in want.items()) or time.monotonic() > deadline:
             return link
-        time.sleep(0.1)  # polling a counter the vehicle owns; nothing to synchronise on
 
 
 def forgery_burst(proc, sock, port: int, frames: list[bytes], copies: int, counter: str,
