@@ -1,8 +1,10 @@
 """`flightstack run`: one process, one thread, one fixed-step loop on the simulation clock.
 
 Each physics tick (1 kHz) the vehicle steps; every IO_TICKS ticks the MAVLink server drains its sockets and
-sends the telemetry that is due. Pacing against wall time (`--speedup`) sleeps between ticks and never
-changes what a tick does. The only wall-clock reads are here, in the pacing and the boot time stamp.
+sends the telemetry that is due. Pacing against wall time (`--speedup`) waits on the sockets between ticks
+(answering what arrives at once) and never changes what a tick does. The only wall-clock reads are here, in the
+pacing and the boot time stamp. All one-time work (compiling, lazy imports) is done before the ready line
+(`App.warm_up`); the longest gap between two loop iterations after it is in the counters (`max_loop_gap_ms`).
 
 With a state directory (`RunConfig.state_dir`, flightstack.state) the parameters and plans come from it and
 are saved back: the plans when accepted, the parameters at most once per I/O tick after a change. The options
@@ -13,13 +15,14 @@ given on the command line (`RunConfig.given`); otherwise the stored value wins, 
 from __future__ import annotations
 
 import enum
+import gc
 import json
 import signal
 import sys
 import time
 from dataclasses import dataclass, field
 
-from flightstack import frames
+from flightstack import frames, warmup
 from flightstack.mavlink import dialect as dialect_module
 from flightstack.mavlink.link import PEER_TIMEOUT_S, LinkUrl, UdpLink
 from flightstack.mavlink.server import MavlinkServer
@@ -36,6 +39,8 @@ TELEMETRY_FLUSH_WALL_S = 0.002
 #: The loop may run this far (wall s) ahead of the wall clock before it sleeps: fewer, longer naps (each wake-up
 #: costs far more CPU than it sleeps away at tens of x), telemetry at most this much early in wall time.
 PACE_AHEAD_WALL_S = 0.001
+#: The longest the loop waits on its sockets in one go (wall s); a datagram ends the wait at once.
+MAX_WAIT_WALL_S = 0.002
 #: When the loop falls behind the wall clock by more than this (wall s), it stops trying to catch up.
 MAX_LAG_S = 0.25
 #: PX4 SITL's default home (Zurich, as in PX4's sitl_gazebo worlds).
@@ -125,15 +130,36 @@ class App:
             link.peer_timeout_s = PEER_TIMEOUT_S * max(1.0, config.speedup)  # 10 s of the peer's (wall) time
         SystemTimeStream.boot_unix_us = int(boot_unix_s * 1e6)
         self._stop = False
+        self._warming = False
         self._counters_requested = False
+        #: the longest wall-clock gap between two loop iterations since the loop started (s): a stall shows here
+        self.max_loop_gap_s = 0.0
+
+    def warm_up(self) -> None:
+        """Compile or load every kernel the vehicle can reach, before ready (saying so on a cold cache)."""
+        cold = warmup.is_cold()
+        if cold:
+            print(f"flightstack: compiling (first run after an install or edit, ~{warmup.COLD_ESTIMATE_S} s)",
+                  file=sys.stderr, flush=True)
+        self._warming = True
+        try:
+            took_s = warmup.warm_up(self.config.gains, self.projection)
+        finally:
+            self._warming = False
+        if cold:
+            print(f"flightstack: compiled in {took_s:.1f} s", file=sys.stderr, flush=True)
+        gc.collect()
+        gc.freeze()  # what exists now is never scanned again: no long collection of the start-up objects later
 
     def _report_state(self, text: str) -> None:
         print(f"flightstack: {text}", file=sys.stderr, flush=True)
         self.vehicle.say(text[:50], 4)
 
     def stop(self, *_args) -> None:
-        """Ask the loop to end (signal handler)."""
+        """Ask the loop to end (signal handler); during the warm-up, end the process at once (exit code 0)."""
         self._stop = True
+        if self._warming:
+            raise SystemExit(0)
 
     def request_counters(self, *_args) -> None:
         """Ask the loop to print its counters line at the next I/O tick (SIGUSR1 handler)."""
@@ -142,7 +168,8 @@ class App:
     def print_counters(self) -> None:
         """One stdout line `flightstack counters {json}`: what every link and handler dropped or refused."""
         self._counters_requested = False
-        report = dict(self.server.counters(), sim_time_s=round(self.vehicle.now_s, 6))
+        report = dict(self.server.counters(), sim_time_s=round(self.vehicle.now_s, 6),
+                      max_loop_gap_ms=round(self.max_loop_gap_s * 1000.0, 3))
         if self.state is not None:
             report["state"] = dict(self.state.saves)  # saves done and failed
         print("flightstack counters " + json.dumps(report, sort_keys=True), flush=True)
@@ -174,25 +201,33 @@ class App:
         last_flush = wall0
         duration_s = self.config.duration_s
         ahead_s = PACE_AHEAD_WALL_S * speedup  # sim s
+        server = self.server
+        last_iteration = wall0
         while not self._stop:
+            now_wall = time.monotonic()
+            gap_s = now_wall - last_iteration
+            if gap_s > self.max_loop_gap_s:
+                self.max_loop_gap_s = gap_s
+            last_iteration = now_wall
             now_s = vehicle.now_s
             if duration_s is not None and now_s >= duration_s:
                 return ExitReason.DURATION
-            target = sim0 + (time.monotonic() - wall0) * speedup
+            target = sim0 + (now_wall - wall0) * speedup
             if target - now_s > MAX_LAG_S * speedup:
                 # we cannot keep up: forget the debt instead of racing to repay it
-                wall0 = time.monotonic()
+                wall0 = now_wall
                 sim0 = now_s
                 target = sim0
             if now_s + IO_TICKS * dt > target + ahead_s + 1e-9:
-                time.sleep(min(0.002, max(0.0, (now_s + IO_TICKS * dt - target) / speedup)))
+                # wait on the sockets, not in a sleep: a request is answered as it arrives
+                server.wait(min(MAX_WAIT_WALL_S, max(0.0, (now_s + IO_TICKS * dt - target) / speedup)))
                 continue
             vehicle.step(IO_TICKS)
             now_wall = time.monotonic()
             flush = now_wall - last_flush >= TELEMETRY_FLUSH_WALL_S
             if flush:
                 last_flush = now_wall
-            self.server.io(flush)
+            server.io(flush)
             if self.state is not None:
                 self.state.flush()
             if self._counters_requested:
@@ -207,6 +242,11 @@ def run_main(config: RunConfig) -> int:
     signal.signal(signal.SIGINT, app.stop)
     if hasattr(signal, "SIGUSR1"):
         signal.signal(signal.SIGUSR1, app.request_counters)
+    try:
+        app.warm_up()
+    except BaseException:
+        app.close(save=False)
+        raise
     print(app.describe(), flush=True)
     try:
         reason = app.run()

@@ -1,7 +1,8 @@
 """The vehicle's MAVLink endpoint: links, streams, and the protocol handlers (PX4 behaviour).
 
-`io(now)` is called by the app loop at the I/O rate: it drains every link, hands each valid message to its
-handler, and sends what the stream schedule says is due. Handlers validate every field; a bad value is
+`io()` is called by the app loop at the I/O rate (sim time): it drains every link, hands each valid message to
+its handler, and sends what the stream schedule says is due. Between I/O ticks the loop waits in `wait()`, which
+answers protocol traffic the moment it arrives. Handlers validate every field; a bad value is
 answered with the protocol's own refusal and changes nothing.
 """
 
@@ -50,13 +51,13 @@ class LinkState:
     def __init__(self, link: UdpLink) -> None:
         self.link = link
         self.streams = streams_for(link.profile)
+        self.param_queue: deque[tuple[int, tuple[str, int]]] = deque()
         self.reschedule()
 
     def reschedule(self) -> None:
         """Rebuild the send schedule: a heap of (next send time us, order, stream) of the streams that are on."""
         self.schedule = [(st.next_us, i, st) for i, st in enumerate(self.streams.values()) if st.interval_us > 0]
         heapq.heapify(self.schedule)
-        self.param_queue: deque[tuple[int, tuple[str, int]]] = deque()
 
 
 class MavlinkServer:
@@ -135,16 +136,7 @@ class MavlinkServer:
         self._snap = None
         if self.signing.enabled:
             self._lift_signing_timestamps()
-        ready = self._poller.poll(0)
-        readable = {fd for fd, _ in ready} if ready else ()
-        for ls, fd in zip(self.links, self._fds, strict=True):
-            if fd in readable:
-                # what was queued before this request goes out before its reply: no reordering across a request
-                ls.link.flush_telemetry()
-                for msg, addr in ls.link.poll(now_s):
-                    self.dispatch(ls, msg, addr)
-            elif ls.link.peers:
-                ls.link.expire_peers(now_s)
+        self._receive(self._poller.poll(0), now_s)
         self.missions.tick(now_s)
         vehicle = self.vehicle
         executor = vehicle.mission
@@ -177,6 +169,33 @@ class MavlinkServer:
                     index, addr = ls.param_queue.popleft()
                     self._send_param(ls, index, addr)
             ls.link.flush(flush_telemetry)
+
+    def wait(self, timeout_s: float) -> bool:
+        """Wait up to timeout_s (wall s) for a datagram on any link and answer what arrived at once (replies sent,
+        telemetry queued before them sent first); True if anything arrived. What a message changes in the
+        vehicle's motion takes effect at its next physics tick, stamped in sim time."""
+        ready = self._poller.poll(max(0.0, timeout_s) * 1000.0)
+        if not ready:
+            return False
+        self._snap = None
+        if self.signing.enabled:
+            self._lift_signing_timestamps()
+        self._receive(ready, self.vehicle.now_s)
+        for ls in self.links:
+            ls.link.flush()
+        return True
+
+    def _receive(self, ready: list, now_s: float) -> None:
+        """Drain the readable links and dispatch what they parsed; expire silent peers of the others."""
+        readable = {fd for fd, _ in ready} if ready else ()
+        for ls, fd in zip(self.links, self._fds, strict=True):
+            if fd in readable:
+                # what was queued before this request goes out before its reply: no reordering across a request
+                ls.link.flush_telemetry()
+                for msg, addr in ls.link.poll(now_s):
+                    self.dispatch(ls, msg, addr)
+            elif ls.link.peers:
+                ls.link.expire_peers(now_s)
 
     def counters(self) -> dict:
         """Every drop/refusal counter: per link (by name), the server's and the mission protocol's."""

@@ -25,12 +25,14 @@ def free_udp_port() -> int:
 class VehicleProcess:
     """`flightstack run` with the given arguments; `ready` is the line it printed when its links were open."""
 
-    def __init__(self, *args: str, timeout_s: float = 60.0) -> None:
-        env = dict(os.environ, PYTHONUNBUFFERED="1", MAVLINK20="1")
+    def __init__(self, *args: str, timeout_s: float = 300.0, env: dict[str, str] | None = None) -> None:
+        # the bound on the start covers a cold compile cache on a loaded 2-core machine (~20-60 s of kernels)
+        env = dict(os.environ if env is None else env, PYTHONUNBUFFERED="1", MAVLINK20="1")
         env.pop("PYTHONDONTWRITEBYTECODE", None)  # let the vehicle cache its bytecode: ~0.2 s less per start
         self.proc = subprocess.Popen([sys.executable, "-m", "flightstack", "run", *args], cwd=ROOT, env=env,
                                      stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
         self._pending = b""  # stdout bytes read but not yet split into lines
+        self.stderr_text = ""  # what the vehicle wrote on stderr, read by stop()
         try:
             self.ready = self._line_starting("flightstack ready", timeout_s)
             return
@@ -80,6 +82,11 @@ class VehicleProcess:
             except subprocess.TimeoutExpired:
                 self.proc.kill()
                 self.proc.wait(timeout=10)
+        if self.proc.stderr and not self.proc.stderr.closed:
+            try:
+                self.stderr_text = self.proc.stderr.read()
+            except (OSError, ValueError):
+                pass
         for stream in (self.proc.stdout, self.proc.stderr):
             if stream:
                 stream.close()

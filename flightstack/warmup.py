@@ -1,0 +1,124 @@
+"""One-time work before `flightstack run` says ready: every compiled kernel and lazy import the vehicle can reach.
+
+numba compiles (or loads from its cache) a kernel on its first call, and scipy's spline module is imported when
+the first mission path is built. Done inside the paced loop, either stops HEARTBEAT and telemetry for seconds on
+a cold cache (a fresh install or an edit). `warm_up` flies a short scripted flight on a scratch vehicle of its
+own (its own parameters, nothing shared with the real one) that reaches every mode, a mission path, an offboard
+setpoint, every controller and the crossfade between them, and fills every telemetry stream once.
+
+A marker file in numba's cache folder says that a warm-up has completed with these sources: without it the
+cache is cold and the caller says so on stderr before waiting.
+"""
+
+from __future__ import annotations
+
+import os
+import time
+from pathlib import Path
+
+import numpy as np
+
+from flightstack import frames
+from flightstack.mission import items as mi
+from flightstack.params import ParamStore
+from flightstack.vehicle import CONTROLLER_BLEND_S, CONTROLLER_ORDER, Vehicle
+
+#: The marker file in NUMBA_CACHE_DIR written after a completed warm-up.
+MARKER = "warm-up-done"
+#: What a cold warm-up took on the 2-core development machine (s), said to the user while it happens.
+COLD_ESTIMATE_S = 30
+#: Bound on the scripted flight (sim s): the warm-up gives up a mode that has not finished by then.
+MAX_PHASE_S = 30.0
+#: Sim time per step of the scripted flight (physics ticks), as the app's I/O tick.
+STEP_TICKS = 10
+
+
+def cache_folder() -> Path | None:
+    """numba's cache folder for these sources (sitl sets NUMBA_CACHE_DIR on import), None if unset."""
+    folder = os.environ.get("NUMBA_CACHE_DIR")
+    return Path(folder) if folder else None
+
+
+def is_cold() -> bool:
+    """True when no warm-up has completed with these sources (a fresh install or an edit)."""
+    folder = cache_folder()
+    return folder is None or not (folder / MARKER).exists()
+
+
+def _mark_warm() -> None:
+    folder = cache_folder()
+    if folder is None:
+        return
+    try:
+        folder.mkdir(parents=True, exist_ok=True)
+        (folder / MARKER).write_text(f"{time.time():.0f}\n")
+    except OSError:
+        pass  # a read-only cache: every start is a cold one, and says so
+
+
+def _run_until(v: Vehicle, done, max_s: float = MAX_PHASE_S) -> None:
+    end = v.now_s + max_s
+    while v.now_s < end and not done():
+        v.step(STEP_TICKS)
+
+
+def _mission(projection: frames.LocalProjection) -> list[mi.MissionItem]:
+    """Takeoff, a speed change, eight waypoints on a small circle (a quintic spline path), a land."""
+    out = [mi.MissionItem(0, mi.FRAME_GLOBAL_RELATIVE_ALT_INT, mi.NAV_TAKEOFF, 1, 1, 0.0, 0.0, 0.0, float("nan"),
+                          0, 0, 1.0),
+           mi.MissionItem(1, mi.FRAME_MISSION, mi.DO_CHANGE_SPEED, 0, 1, 1.0, 1.0, -1.0, 0.0, 0, 0, 0.0)]
+    for k in range(8):
+        angle = 2.0 * np.pi * k / 8
+        lat, lon, _ = projection.to_global_int(float(np.cos(angle)) - 1.0, float(np.sin(angle)), 0.0)
+        out.append(mi.MissionItem(len(out), mi.FRAME_GLOBAL_RELATIVE_ALT_INT, mi.NAV_WAYPOINT, 0, 1, 0.0, 0.0, 0.0,
+                                  0.0, lat, lon, 1.0 + 0.05 * k))
+    out.append(mi.MissionItem(len(out), mi.FRAME_GLOBAL_RELATIVE_ALT_INT, mi.NAV_LAND, 0, 1, 0.0, 0.0, 0.0,
+                              float("nan"), 0, 0, 0.0))
+    return out
+
+
+def _streams(v: Vehicle, projection: frames.LocalProjection) -> None:
+    """Fill every telemetry stream once (their first fill builds the message objects)."""
+    from flightstack.mavlink import dialect as dialect_module
+    from flightstack.mavlink.streams import streams_for, take_snapshot
+
+    mav = dialect_module.load().MAVLink(None, srcSystem=1, srcComponent=1)
+    snap = take_snapshot(v, projection)
+    for profile in ("normal", "onboard"):
+        for stream in streams_for(profile).values():
+            msg = stream.build(mav, v, snap)
+            if msg is not None:
+                msg.pack(mav)
+
+
+def scripted_flight(gain_set: str, projection: frames.LocalProjection) -> Vehicle:
+    """Fly a scratch vehicle through every mode and controller (the warm-up's flight, a few sim seconds)."""
+    from flightstack.modes import OffboardSetpoint
+
+    params = ParamStore(gain_set)
+    v = Vehicle(params)
+    _streams(v, projection)
+    _run_until(v, lambda: v.arm() is None)  # waits out any pre-arm condition (sim time)
+    v.mission.set_mission(_mission(projection), projection)
+    v.set_mode("AUTO.MISSION")
+    _run_until(v, lambda: v.mission.current_seq >= 3)  # takeoff done, the spline path under way
+    # every controller after another: each crossfade (both laws) and then its own compiled loop
+    for name in (*CONTROLLER_ORDER[1:], CONTROLLER_ORDER[0]):
+        params.set("CTRL_TYPE", CONTROLLER_ORDER.index(name))
+        _run_until(v, lambda: False, CONTROLLER_BLEND_S + 0.1)
+    here = np.array(v.position_m, dtype=float)
+    v.offboard.accept(OffboardSetpoint(here + np.array([0.2, 0.0, 0.0]), None, None, 0.1, None,
+                                       received_s=v.now_s, valid_from_s=v.now_s))
+    for mode in ("OFFBOARD", "POSCTL", "AUTO.TAKEOFF", "AUTO.LOITER", "AUTO.RTL", "AUTO.LAND"):
+        v.set_mode(mode)
+        _run_until(v, lambda: False, 0.3)
+    _streams(v, projection)
+    return v
+
+
+def warm_up(gain_set: str, projection: frames.LocalProjection) -> float:
+    """Compile or load every kernel the vehicle can reach and do its lazy imports; the wall time it took, s."""
+    start = time.monotonic()
+    scripted_flight(gain_set, projection)
+    _mark_warm()
+    return time.monotonic() - start
