@@ -36,7 +36,7 @@ def cold_env(cache: Path) -> dict[str, str]:
 def start_fly(env: dict[str, str], port: int, log_dir: Path, *extra: str) -> subprocess.Popen:
     """`groundstation fly` as the demo runs it (its own process)."""
     return subprocess.Popen([sys.executable, "-m", "groundstation", "fly", "--connect", f"udpin:127.0.0.1:{port}",
-                             "--log-dir", str(log_dir), "--json", "--duration", "15", *extra], cwd=ROOT, env=env,
+                             "--log-dir", str(log_dir), "--json", *extra], cwd=ROOT, env=env,
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
 
 
@@ -55,7 +55,7 @@ def test_cold_cache_mission_flight_with_controller_switches_never_stalls(tmp_pat
     fly_port, control_port = free_udp_port(), free_udp_port()
     v = cold_vehicle(env, fly_port, control_port)
     try:
-        fly = start_fly(env, fly_port, tmp_path)
+        fly = start_fly(env, fly_port, tmp_path)  # the whole 50 s helix (200 waypoints), as the demo flies it
         gcs = MavClient(control_port)
         try:
             gcs.connect(timeout_s=60)
@@ -85,7 +85,7 @@ def test_cold_cache_offboard_flight_never_stalls(tmp_path):
     fly_port, control_port = free_udp_port(), free_udp_port()
     v = cold_vehicle(env, fly_port, control_port)
     try:
-        fly = start_fly(env, fly_port, tmp_path, "--via", "offboard")
+        fly = start_fly(env, fly_port, tmp_path, "--via", "offboard", "--duration", "15")
         out, err = fly.communicate(timeout=200)
         assert fly.returncode == 0, err[-2000:]
         assert json.loads(out)["max_cross_track_m"] <= 0.05

@@ -10,6 +10,7 @@ acceleration, jerk and snap follow by the chain rule, so the inner loop gets its
 from __future__ import annotations
 
 import numpy as np
+from numba import njit
 
 from flightstack.reference.helix import ramp_profile
 from flightstack.reference.layout import R_ACC, R_JERK, R_POS, R_SNAP, R_VEL, R_YAW
@@ -59,7 +60,8 @@ class SplinePath:
         self.speed = speed
         self.ramp = ramp
         self.duration = self.length / speed + ramp if self.length > 0 else 0.0
-        self.knot_times = np.array([self.time_at(u) for u in self.knots])
+        self.knot_times = np.empty(len(self.knots))
+        _times_at(self.knots, self.speed, self.ramp, self.duration, self.length, self.knot_times)
 
     @property
     def end_time_s(self) -> float:
@@ -86,14 +88,9 @@ class SplinePath:
 
     def time_at(self, u: float) -> float:
         """Time after t0 at which the path reaches curve parameter u (bisection on the monotone u(t))."""
-        lo, hi = 0.0, self.duration
-        for _ in range(60):
-            mid = 0.5 * (lo + hi)
-            if self._progress(mid)[0] < u:
-                lo = mid
-            else:
-                hi = mid
-        return hi
+        out = np.empty(1)
+        _times_at(np.array([float(u)]), self.speed, self.ramp, self.duration, self.length, out)
+        return float(out[0])
 
     def evaluate(self, t_s: float, out: np.ndarray) -> np.ndarray:
         """Fill out (R_*) with the reference at t_s (the last waypoint at rest after the end)."""
@@ -113,3 +110,30 @@ class SplinePath:
         out[R_SNAP:R_SNAP + 3] = (c4 * u1 ** 4 + 6 * c3 * u1 * u1 * u2 + c2 * (3 * u2 * u2 + 4 * u1 * u3)
                                   + c1 * u4)
         return out
+
+
+@njit(cache=True)
+def _u_at(t: float, speed: float, ramp: float, duration: float, length: float) -> float:
+    """The curve parameter u (m) at time t after t0 (SplinePath._progress's first value)."""
+    if t <= 0.0 or length <= 0.0:
+        return 0.0
+    if t >= duration:
+        return length
+    return speed * (ramp_profile(t, ramp)[0] - ramp_profile(t - (duration - ramp), ramp)[0])
+
+
+@njit(cache=True)
+def _times_at(us: np.ndarray, speed: float, ramp: float, duration: float, length: float, out: np.ndarray) -> None:
+    """out[k] = the time after t0 at which u reaches us[k], by bisection on the monotone u(t) (s).
+
+    Compiled: done in Python for the 200 knots of the helix mission it took ~40 ms, a stall of the vehicle's loop
+    when the path leg began."""
+    for k in range(us.shape[0]):
+        lo, hi = 0.0, duration
+        for _ in range(60):
+            mid = 0.5 * (lo + hi)
+            if _u_at(mid, speed, ramp, duration, length) < us[k]:
+                lo = mid
+            else:
+                hi = mid
+        out[k] = hi
