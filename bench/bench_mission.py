@@ -71,6 +71,7 @@ class LeanClient:
         self.parser = D.MAVLink(None)
         self.parser.robust_parsing = True
         self.sim_ms: int | None = None
+        self.parsed = PARSED  # message ids parsed (a user of the client may add to it)
         self._hb = -math.inf
         self.heartbeat()
 
@@ -89,7 +90,7 @@ class LeanClient:
             msgid = data[i + 7] | data[i + 8] << 8 | data[i + 9] << 16
             if msgid in STAMPED:
                 self.sim_ms = struct.unpack_from("<I", data[i + 10:i + 10 + length] + bytes(4))[0]
-            elif msgid in PARSED:
+            elif msgid in self.parsed:
                 self.parser.buf = bytearray()
                 self.parser.buf_index = 0
                 self.parser.expected_length = D.HEADER_LEN_V1 + 2

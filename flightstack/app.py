@@ -134,6 +134,8 @@ class App:
         self._counters_requested = False
         #: the longest wall-clock gap between two loop iterations since the loop started (s): a stall shows here
         self.max_loop_gap_s = 0.0
+        #: the CPU time this process used during that longest gap (s): near zero, the machine was busy elsewhere
+        self.max_loop_gap_cpu_s = 0.0
 
     def warm_up(self) -> None:
         """Compile or load every kernel the vehicle can reach, before ready (saying so on a cold cache)."""
@@ -169,7 +171,8 @@ class App:
         """One stdout line `flightstack counters {json}`: what every link and handler dropped or refused."""
         self._counters_requested = False
         report = dict(self.server.counters(), sim_time_s=round(self.vehicle.now_s, 6),
-                      max_loop_gap_ms=round(self.max_loop_gap_s * 1000.0, 3))
+                      max_loop_gap_ms=round(self.max_loop_gap_s * 1000.0, 3),
+                      max_loop_gap_cpu_ms=round(self.max_loop_gap_cpu_s * 1000.0, 3))
         if self.state is not None:
             report["state"] = dict(self.state.saves)  # saves done and failed
         print("flightstack counters " + json.dumps(report, sort_keys=True), flush=True)
@@ -203,12 +206,16 @@ class App:
         ahead_s = PACE_AHEAD_WALL_S * speedup  # sim s
         server = self.server
         last_iteration = wall0
+        last_cpu = time.process_time()
         while not self._stop:
             now_wall = time.monotonic()
             gap_s = now_wall - last_iteration
             if gap_s > self.max_loop_gap_s:
+                cpu = time.process_time()
                 self.max_loop_gap_s = gap_s
+                self.max_loop_gap_cpu_s = cpu - last_cpu
             last_iteration = now_wall
+            last_cpu = time.process_time()
             now_s = vehicle.now_s
             if duration_s is not None and now_s >= duration_s:
                 return ExitReason.DURATION

@@ -25,6 +25,11 @@ from support.vehicle import ROOT, VehicleProcess, free_udp_port  # noqa: E402
 MAX_LOOP_GAP_MS = 50.0
 
 
+def gap_report(counters: dict) -> str:
+    """The longest loop gap and the CPU the vehicle used in it (little CPU: it was not running, not stalled)."""
+    return f"max loop gap {counters['max_loop_gap_ms']} ms, {counters['max_loop_gap_cpu_ms']} ms of it on the CPU"
+
+
 def cold_env(cache: Path) -> dict[str, str]:
     """The environment with an empty compile cache of its own (and no NUMBA_CACHE_DIR that would win over it)."""
     env = {k: v for k, v in os.environ.items() if k != "NUMBA_CACHE_DIR"}
@@ -73,7 +78,7 @@ def test_cold_cache_mission_flight_with_controller_switches_never_stalls(tmp_pat
     finally:
         v.stop()
     assert "flightstack: compiling (first run" in v.stderr_text  # said so, on the cold cache
-    assert counters["max_loop_gap_ms"] <= MAX_LOOP_GAP_MS, counters["max_loop_gap_ms"]
+    assert counters["max_loop_gap_ms"] <= MAX_LOOP_GAP_MS, gap_report(counters)
     assert counters["server"]["handler_errors"] == 0
 
 
@@ -92,4 +97,4 @@ def test_cold_cache_offboard_flight_never_stalls(tmp_path):
         counters = v.counters()
     finally:
         v.stop()
-    assert counters["max_loop_gap_ms"] <= MAX_LOOP_GAP_MS, counters["max_loop_gap_ms"]
+    assert counters["max_loop_gap_ms"] <= MAX_LOOP_GAP_MS, gap_report(counters)
