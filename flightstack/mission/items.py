@@ -6,10 +6,11 @@ from an older client is converted on arrival and converted back for such a clien
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import operator
 import zlib
-from dataclasses import astuple, dataclass, fields
+from dataclasses import dataclass, fields
 
 import numpy as np
 
@@ -133,9 +134,7 @@ class MissionItem:
 
     def with_seq(self, seq: int) -> MissionItem:
         """A copy with another sequence number."""
-        values = list(astuple(self))
-        values[0] = seq
-        return MissionItem(*values)
+        return dataclasses.replace(self, seq=seq)
 
     def local_enu(self, projection: frames.LocalProjection) -> np.ndarray | None:
         """Position in the sim's z-up world relative to home (m), None for items without one."""
