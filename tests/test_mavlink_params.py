@@ -57,7 +57,7 @@ def param_list(gcs):
     by_index: dict[int, object] = {}
     count = None
     for msg in gcs.messages(10.0):
-        if msg.get_type() != "PARAM_VALUE":
+        if msg.get_type() != "PARAM_VALUE" or msg.param_id == "_HASH_CHECK":  # PX4's hash is no parameter
             continue
         count = msg.param_count if count is None else count
         assert msg.param_count == count, "param_count changed during the list"

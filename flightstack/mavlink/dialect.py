@@ -1,6 +1,7 @@
-"""The MAVLink dialect the vehicle speaks: pymavlink's `common` plus PROTOCOL_VERSION (id 300).
+"""The MAVLink dialect the vehicle speaks: pymavlink's `common` plus PROTOCOL_VERSION (id 300),
+COMPONENT_INFORMATION (395) and COMPONENT_METADATA (397).
 
-pymavlink's shipped dialects lack PROTOCOL_VERSION, which QGroundControl and MAVSDK ask for. Rather than
+pymavlink's shipped dialects lack these, which QGroundControl and MAVSDK ask for. Rather than
 hand-pack its bytes, the dialect is generated once with pymavlink's own mavgen from common.xml plus the
 message's XML definition (as in the MAVLink repository), cached per pymavlink version, and imported.
 """
@@ -32,6 +33,20 @@ EXTRA_XML = """<?xml version="1.0"?>
       <field type="uint16_t" name="max_version">Maximum MAVLink version supported</field>
       <field type="uint8_t[8]" name="spec_version_hash">The first 8 bytes of the git hash.</field>
       <field type="uint8_t[8]" name="library_version_hash">The first 8 bytes of the git hash.</field>
+    </message>
+    <message id="395" name="COMPONENT_INFORMATION">
+      <description>Component information message (deprecated by COMPONENT_METADATA; QGC falls back to it).</description>
+      <field type="uint32_t" name="time_boot_ms" units="ms">Timestamp (time since system boot).</field>
+      <field type="uint32_t" name="general_metadata_file_crc">CRC32 of the general metadata file.</field>
+      <field type="char[100]" name="general_metadata_uri">MAVLink FTP URI of the general metadata file.</field>
+      <field type="uint32_t" name="peripherals_metadata_file_crc">CRC32 of the peripherals metadata file.</field>
+      <field type="char[100]" name="peripherals_metadata_uri">MAVLink FTP URI of the peripherals metadata file.</field>
+    </message>
+    <message id="397" name="COMPONENT_METADATA">
+      <description>Component metadata: MAVLink FTP URI and CRC of the general metadata file.</description>
+      <field type="uint32_t" name="time_boot_ms" units="ms">Timestamp (time since system boot).</field>
+      <field type="uint32_t" name="file_crc">CRC32 of the general metadata file.</field>
+      <field type="char[100]" name="uri">MAVLink FTP URI of the general metadata file.</field>
     </message>
   </messages>
 </mavlink>

@@ -11,17 +11,19 @@ import dataclasses
 import heapq
 import math
 import select
+import struct
 from collections import deque
 from dataclasses import dataclass
 
 import numpy as np
 
 from flightstack import frames
-from flightstack.mavlink import signing
+from flightstack.mavlink import ftp, signing
 from flightstack.mavlink.link import UdpLink
 from flightstack.mavlink.streams import STREAM_CLASSES, Snapshot, default_interval_us, streams_for, take_snapshot
 from flightstack.mission.protocol import MissionProtocol
 from flightstack.modes import MAIN_AUTO, OffboardSetpoint, mode_for_custom
+from flightstack.param_metadata import GENERAL_PATH, metadata_fs, mftp_uri, param_hash
 from flightstack.params import ParamStore, normalize_param_id
 from flightstack.vehicle import Vehicle
 
@@ -31,6 +33,10 @@ RETRANSMIT_WINDOW_S = 5.0
 #: PARAM_VALUE messages sent per I/O tick while answering PARAM_REQUEST_LIST.
 PARAMS_PER_TICK = 30
 FORCE_ARM_MAGIC = (21196, 2989)
+#: PX4's parameter hash: PARAM_VALUE "_HASH_CHECK", type UINT32, param_index -1 (65535 on the wire), sent first
+#: in a PARAM_REQUEST_LIST answer (mavlink_parameters.cpp); its param_queue entry uses this index.
+HASH_CHECK_NAME = "_HASH_CHECK"
+HASH_CHECK_INDEX = -1
 
 
 @dataclass
@@ -90,6 +96,11 @@ class MavlinkServer:
         self.signing = signing.SignatureChecker(None, self.signing_boot_timestamp)
         self._on_signing_key = on_signing_key
         self.set_signing_key(signing_key)
+        defs = tuple(params.def_by_index(i) for i in range(len(params)))
+        fs, general = metadata_fs(component_id=component_id, defs=defs)
+        #: MAVLink FTP over the metadata files; sessions close after 10 s of the client's (wall) time
+        self.ftp = ftp.FtpServer(fs, session_timeout_s=10.0 * self.time_scale)
+        self._general_metadata = (ftp.crc32_px4(general), mftp_uri(GENERAL_PATH, component_id))
         self._handlers = {
             "HEARTBEAT": self.on_heartbeat,
             "PARAM_REQUEST_LIST": self.on_param_request_list,
@@ -111,6 +122,7 @@ class MavlinkServer:
             "MISSION_SET_CURRENT": self.on_mission_set_current,
             "SYSTEM_TIME": lambda *a: None,
             "SETUP_SIGNING": self.on_setup_signing,
+            "FILE_TRANSFER_PROTOCOL": self.on_file_transfer_protocol,
         }
 
     def set_signing_key(self, key: bytes | None) -> None:
@@ -182,7 +194,8 @@ class MavlinkServer:
         """Every drop/refusal counter: per link (by name), the server's and the mission protocol's."""
         return {"links": {ls.link.name: dataclasses.asdict(ls.link.stats) for ls in self.links},
                 "server": dataclasses.asdict(self.stats),
-                "mission": dataclasses.asdict(self.missions.stats)}
+                "mission": dataclasses.asdict(self.missions.stats),
+                "ftp": dataclasses.asdict(self.ftp.stats)}
 
     def snapshot(self) -> Snapshot:
         """The vehicle in MAVLink frames at this I/O tick."""
@@ -283,8 +296,22 @@ class MavlinkServer:
         if msg.tc1 == 0:
             ls.link.send_to(ls.link.mav.timesync_encode(self.vehicle.quad.clock.time_us * 1000, msg.ts1), addr)
 
+    # ----- MAVLink FTP -----
+    def on_file_transfer_protocol(self, ls, msg, addr) -> None:
+        """MAVLink FTP (ftp.py); replies go to the sender, addressed to its sysid/compid (PX4)."""
+        if msg.target_network != 0:
+            self.ftp.stats.wrong_network += 1
+            return
+        sysid, compid = msg.get_srcSystem(), msg.get_srcComponent()
+        mav = ls.link.mav
+        for reply in self.ftp.handle(msg.payload, (ls.link.name, addr, sysid, compid), self.vehicle.now_s):
+            ls.link.send_to(mav.file_transfer_protocol_encode(0, sysid, compid, reply), addr)
+
     # ----- parameters -----
     def _send_param(self, ls: LinkState, index: int, addr) -> None:
+        if index == HASH_CHECK_INDEX:
+            self._send_hash_check(ls, addr)
+            return
         pdef = self.params.def_by_index(index)
         value, ptype = self.params.wire_value(pdef.name)
         msg = ls.link.mav.param_value_encode(pdef.name.encode(), value, int(ptype), len(self.params), index)
@@ -294,7 +321,19 @@ class MavlinkServer:
         if msg.target_component not in (0, self.component_id):
             self.stats.wrong_target += 1
             return
-        ls.param_queue = deque((i, addr) for i in range(len(self.params)))
+        # PX4: the hash first (QGC loads its cache if it matches); a restart while sending skips it
+        first = [] if ls.param_queue else [(HASH_CHECK_INDEX, addr)]
+        ls.param_queue = deque([*first, *((i, addr) for i in range(len(self.params)))])
+
+    def _send_hash_check(self, ls: LinkState, addr) -> None:
+        """PARAM_VALUE _HASH_CHECK: PX4's param_hash_check() of the values now, its uint32 bits in the float."""
+        crc = param_hash(self.params)
+        (value,) = struct.unpack("<f", struct.pack("<I", crc))
+        if struct.unpack("<I", struct.pack("<f", value))[0] != crc:
+            return  # a signalling-NaN pattern would be quieted on the way out: never send a hash that is not one
+        msg = ls.link.mav.param_value_encode(HASH_CHECK_NAME.encode(), value, self.dialect.MAV_PARAM_TYPE_UINT32,
+                                             len(self.params), 0xFFFF)
+        ls.link.send_to(msg, addr)
 
     def on_param_request_read(self, ls, msg, addr) -> None:
         if msg.param_index >= 0:
@@ -308,12 +347,17 @@ class MavlinkServer:
             return
         if name in self.params:
             self._send_param(ls, self.params.index_of(name), addr)
+        elif name == HASH_CHECK_NAME:  # PX4 answers it by name
+            self._send_hash_check(ls, addr)
 
     def on_param_set(self, ls, msg, addr) -> None:
         try:
             name = normalize_param_id(msg.param_id)
         except (ValueError, TypeError):
             self.stats.bad_fields += 1
+            return
+        if name == HASH_CHECK_NAME:  # PX4: the GCS's cache matched the hash, stop sending it the list
+            ls.param_queue = deque(e for e in ls.param_queue if e[1] != addr)
             return
         if name not in self.params:
             self.stats.bad_fields += 1
@@ -482,6 +526,14 @@ class MavlinkServer:
             self._send_autopilot_version(ls, addr)
         elif msg_id == d.MAVLINK_MSG_ID_PROTOCOL_VERSION:
             self._send_protocol_version(ls, addr)
+        elif msg_id == d.MAVLINK_MSG_ID_COMPONENT_METADATA:
+            crc, uri = self._general_metadata
+            ls.link.send_to(ls.link.mav.component_metadata_encode(self.vehicle.quad.clock.time_us // 1000, crc,
+                                                                  uri.encode()), addr)
+        elif msg_id == d.MAVLINK_MSG_ID_COMPONENT_INFORMATION:
+            crc, uri = self._general_metadata
+            ls.link.send_to(ls.link.mav.component_information_encode(self.vehicle.quad.clock.time_us // 1000, crc,
+                                                                     uri.encode(), 0, b""), addr)
         else:
             name = _message_name(d, msg_id)
             if name not in STREAM_CLASSES:
