@@ -5,7 +5,8 @@ Mutations: every message id of the dialect with a random payload and the CRC rig
 negative numbers, random strings reach the handlers; payloads are random bytes read by the generated class's
 own struct, as pymavlink's decoder does, then the message is packed by pymavlink), the same with special values
 (NaN, +-inf, float extremes, integer extremes) and with target ids biased to this vehicle and command ids
-biased to the ones it handles; bit flips, truncation, changed length bytes, MAVLink 1 frames, frames signed by
+biased to the ones it handles, MAVLink FTP requests with plausible headers (real opcodes, paths, sessions, sizes
+and offsets, each sometimes wrong); bit flips, truncation, changed length bytes, MAVLink 1 frames, frames signed by
 pymavlink with a random key and frames with only the signed flag set; random bytes; several frames in one
 datagram. No exception may escape, no handler may raise (`handler_errors` stays 0: a handler exception is a
 bug), and a valid frame still parses after all that.
@@ -26,6 +27,7 @@ import pytest
 from flightstack.app import App, RunConfig
 from flightstack.mavlink import dialect as dialect_module
 from flightstack.mavlink import signing
+from flightstack.mavlink.ftp import pack_payload
 from flightstack.mavlink.link import MAX_PARSED_BYTES, UdpLink
 
 pytestmark = pytest.mark.timeout(120)
@@ -66,7 +68,22 @@ PLAUSIBLE = {
     "PARAM_REQUEST_READ": {"param_index": (-1, 0, 5, 32767)},
     "TIMESYNC": {"tc1": (0,)},
     "HEARTBEAT": {"type": (6, 2), "autopilot": (8, 12)},
+    "FILE_TRANSFER_PROTOCOL": {"target_network": (0,)},
 }
+#: MAVLink FTP requests: real opcodes (and junk), paths the vehicle serves and ones it must refuse.
+FTP_OPCODES = (*range(17), 128, 129, 255)
+FTP_PATHS = (b"/", b"/metadata", b"/metadata/general.json", b"metadata/parameters.json", b"/../../etc/passwd", b"",
+             b"@PARAM/param.pck", b"/" + b"a" * 238)
+
+
+def ftp_payload(rng: random.Random) -> bytes:
+    """A FILE_TRANSFER_PROTOCOL payload with a plausible header: opcode, session, size, offset and a path, each
+    sometimes wrong (size past the data field, offsets past the end, sessions never opened, no NUL)."""
+    data = rng.choice(FTP_PATHS) + rng.choice((b"", b"\0", rng.randbytes(rng.randint(0, 40))))
+    size = rng.choice((len(data), len(data), rng.randint(0, 255)))
+    offset = rng.choice((0, 0, 239, 4780, 2**32 - 1, rng.randint(0, 40_000)))
+    return pack_payload(rng.randint(0, 0xFFFF), rng.choice((0, 0, 1, rng.randint(0, 255))), rng.choice(FTP_OPCODES),
+                        size, rng.randint(0, 255), rng.randint(0, 1), offset, data)
 #: Commands the vehicle acts on (so random parameters reach those branches).
 COMMANDS = (D.MAV_CMD_COMPONENT_ARM_DISARM, D.MAV_CMD_NAV_TAKEOFF, D.MAV_CMD_NAV_LAND, D.MAV_CMD_NAV_RETURN_TO_LAUNCH,
             D.MAV_CMD_DO_SET_MODE, D.MAV_CMD_MISSION_START, D.MAV_CMD_DO_SET_MISSION_CURRENT, D.MAV_CMD_DO_REPOSITION,
@@ -122,6 +139,8 @@ class Fuzzer:
         for name, choices in PLAUSIBLE.get(cls.msgname, {}).items():
             if rng.random() < 0.5:
                 setattr(msg, name, rng.choice(choices))
+        if cls.msgname == "FILE_TRANSFER_PROTOCOL" and rng.random() < 0.8:
+            msg.payload = ftp_payload(rng)
         if special:
             self._specials(msg, cls)
         return msg
@@ -241,6 +260,8 @@ def test_100k_mutated_frames_through_parse_and_dispatch_raise_nothing(vehicle):
         signer = fuzzer.signer
     else:
         assert dispatched > FRAMES / 2
+        ftp = server.ftp.stats
+        assert ftp.requests > 300 and ftp.acks > 10 and ftp.naks > 100, ftp  # the FTP server was reached, deeply
     probe = signer.param_request_read_encode(1, 1, b"MIS_TAKEOFF_ALT", -1)
     got, _ = link._parse(bytes(probe.pack(signer)))
     assert [m.get_type() for m in got] == ["PARAM_REQUEST_READ"]
