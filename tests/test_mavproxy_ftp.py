@@ -51,3 +51,20 @@ def test_mavproxy_ftp_lists_and_fetches_the_metadata(tmp_path):
             counters = vehicle.counters()
             assert counters["server"]["handler_errors"] == 0
             assert counters["ftp"]["sessions_opened"] >= 1 and counters["ftp"]["acks"] > 0
+
+
+def test_mavproxy_with_parameter_ftp_on_falls_back_to_the_parameter_protocol(tmp_path):
+    """GIVEN a vehicle whose FTP has no @PARAM/param.pck (PX4's packed parameter file) WHEN MAVProxy starts with
+    `set param_ftp 1` (its default: parameters over FTP first) THEN the FTP fetch is refused (FileNotFound) and
+    MAVProxy downloads the parameters with PARAM_REQUEST_LIST instead: exactly the vehicle's param_count."""
+    port = free_udp_port()
+    with Observer() as obs, VehicleProcess("--speedup", "2", "--duration", "300",
+                                           "--mavlink", f"udpout:127.0.0.1:{port}",
+                                           "--mavlink", f"udpout:127.0.0.1:{obs.port}") as vehicle:
+        obs.wait(lambda m: m.get_type() == "HEARTBEAT", 10, "first HEARTBEAT")
+        with MavproxyProcess(port, tmp_path, "--cmd", "set param_ftp 1") as mp:
+            received = int(mp.expect(r"Received (\d+) parameters", 40, "parameter download").group(1))
+            assert received == obs.read_param("SYS_AUTOSTART").param_count
+            counters = vehicle.counters()
+            assert counters["ftp"]["by_error"].get("FILE_NOT_FOUND", 0) >= 1
+            assert counters["server"]["handler_errors"] == 0
