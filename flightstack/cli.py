@@ -102,7 +102,23 @@ def build_parser() -> argparse.ArgumentParser:
                           "if missing) and start from them; a stored value wins over --controller, --gains and "
                           "--sysid unless the option is given. Without it nothing is written")
     run.set_defaults(func=cmd_run)
+    prm = sub.add_parser("params", help="write the parameter metadata (QGroundControl's JSON, as served over FTP)")
+    prm.add_argument("--metadata", required=True, metavar="FILE", help="write the parameter metadata JSON to FILE")
+    prm.add_argument("--gains", default="tuned", choices=("seed", "tuned"), help="gain set of the defaults")
+    prm.set_defaults(func=cmd_params)
     return parser
+
+
+def cmd_params(args: argparse.Namespace) -> int:
+    """Write the parameter metadata file."""
+    from flightstack.param_metadata import write_metadata
+
+    try:
+        write_metadata(args.metadata, args.gains)
+    except OSError as exc:
+        raise CliError(f"cannot write {args.metadata}: {exc.strerror or exc}") from None
+    print(f"parameter metadata written to {args.metadata}")
+    return 0
 
 
 def cmd_run(args: argparse.Namespace) -> int:

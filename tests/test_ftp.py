@@ -12,6 +12,7 @@ import struct
 
 import pytest
 
+from flightstack.cli import main as flightstack_main
 from flightstack.mavlink.ftp import (
     BURST_CHUNKS,
     MAX_DATA,
@@ -441,3 +442,13 @@ def test_virtual_fs_refuses_bad_paths():
         with pytest.raises(ValueError):
             fs.add(bad, b"")
     assert fs.listing("/") == ["Da"] and fs.is_dir("/a") and not fs.is_dir("a/b") and fs.file("/a/b") == b"1"
+
+
+def test_cli_writes_the_parameter_metadata(tmp_path, capsys):
+    """GIVEN the CLI WHEN `flightstack params --metadata FILE --gains seed` runs, and again into a folder that does
+    not exist THEN the first exits 0 with the seed set's metadata in FILE, the second exits 2 with one error line."""
+    out = tmp_path / "params.json"
+    assert flightstack_main(["params", "--metadata", str(out), "--gains", "seed"]) == 0
+    assert json.loads(out.read_text()) == parameter_metadata("seed")
+    assert flightstack_main(["params", "--metadata", str(tmp_path / "no" / "x.json")]) == 2
+    assert capsys.readouterr().err.count("\n") == 1
