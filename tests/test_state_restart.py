@@ -96,7 +96,7 @@ def param_list(client: MavClient, timeout_s: float = 10.0) -> dict[str, tuple[fl
     got: dict[int, tuple[str, float, int]] = {}
     total = None
     for msg in client.messages(timeout_s):
-        if msg.get_type() == "PARAM_VALUE":
+        if msg.get_type() == "PARAM_VALUE" and msg.param_id != "_HASH_CHECK":  # PX4's hash is no parameter
             got[msg.param_index] = (msg.param_id, msg.param_value, msg.param_type)
             total = msg.param_count
             if len(got) == total:
