@@ -15,6 +15,7 @@ import pytest
 from flightstack.cli import main as flightstack_main
 from flightstack.mavlink.ftp import (
     BURST_CHUNKS,
+    CHUNKS_PER_TICK,
     MAX_DATA,
     MAX_SESSIONS,
     PAYLOAD_LEN,
@@ -102,6 +103,7 @@ def burst_download(c: Client, session: int = 0, max_requests: int = 100) -> tupl
     out = bytearray()
     headers = []
     for _ in range(max_requests):
+        c.now_s += 0.001  # each burst request in its own I/O tick
         replies = c.req(Op.BURST_READ_FILE, session=session, offset=len(out), size=MAX_DATA)
         headers.append([h for h, _ in replies])
         for h, data in replies:
@@ -452,3 +454,17 @@ def test_cli_writes_the_parameter_metadata(tmp_path, capsys):
     assert json.loads(out.read_text()) == parameter_metadata("seed")
     assert flightstack_main(["params", "--metadata", str(tmp_path / "no" / "x.json")]) == 2
     assert capsys.readouterr().err.count("\n") == 1
+
+
+def test_bursts_of_one_tick_share_a_bounded_budget(fs):
+    """GIVEN big.bin open WHEN 10 bursts arrive in one I/O tick (same now_s) THEN together they send at most
+    CHUNKS_PER_TICK chunks plus one per request, each shortened burst ends with burst_complete (so the client asks
+    again), and in the next tick a burst is full length again."""
+    c = Client(FtpServer(fs))
+    open_ro(c, b"metadata/big.bin")
+    sent = [c.req(Op.BURST_READ_FILE, size=MAX_DATA) for _ in range(10)]
+    assert sum(len(r) for r in sent) <= CHUNKS_PER_TICK + 10
+    assert all(r[-1][0].burst_complete == 1 for r in sent)
+    assert c.server.stats.bursts_shortened >= 10 - CHUNKS_PER_TICK // BURST_CHUNKS
+    c.now_s = 0.001
+    assert len(c.req(Op.BURST_READ_FILE, size=MAX_DATA)) == BURST_CHUNKS

@@ -46,7 +46,12 @@ def test_mavproxy_ftp_lists_and_fetches_the_metadata(tmp_path):
             local = tmp_path / "parameters.json"
             mp.send(f"ftp get /{PARAMETERS_PATH} {local}")
             mp.expect(rf"Wrote {len(expected)} bytes to", 30, "the download finished")
-            assert local.read_bytes() == expected
+            for _ in range(20):  # "Wrote" comes before MAVProxy ends the session and drops (closes) the file
+                mp.send("ftp status")
+                if mp.expect(r"No transfer in progress|FTP session \d+", 10, "ftp status").group(0)[0] == "N":
+                    break
+            got_bytes = local.read_bytes()
+            assert got_bytes == expected, f"{len(got_bytes)} bytes fetched, {len(expected)} served"
             assert len(json.loads(expected)["parameters"]) == obs.read_param("SYS_AUTOSTART").param_count
             counters = vehicle.counters()
             assert counters["server"]["handler_errors"] == 0

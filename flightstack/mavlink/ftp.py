@@ -15,7 +15,8 @@ rely on (https://mavlink.io/en/services/ftp.html):
   are kept per client (PX4 keeps its last small reply); data reads are side-effect free and are simply run again.
 - BurstReadFile: consecutive ACK chunks (seq + 1, + 2, ...) from the offset; a burst is at most BURST_CHUNKS
   chunks, the last of a burst that stopped before the end of the file has burst_complete = 1 (the client asks
-  for the next burst), and the end of the file is a NAK EOF right after the last chunk (PX4).
+  for the next burst), and the end of the file is a NAK EOF right after the last chunk (PX4). All bursts of one
+  I/O tick share a budget of CHUNKS_PER_TICK chunks (at least one chunk per request).
 - The vehicle is read-only: create/write/remove/rename/truncate/mkdir/rmdir are NAK FailErrno EROFS.
 - Nothing in a payload can raise: a malformed request is a NAK with the protocol's error code, or dropped and
   counted when it cannot even be parsed.
@@ -43,6 +44,9 @@ MAX_CLIENTS = 16
 #: Chunks sent for one BurstReadFile request at most (4.8 kB; build + encode ~1-2 ms, so a burst cannot stall the
 #: loop; PX4 bursts ~35 kB but paces them by its TX buffer).
 BURST_CHUNKS = 20
+#: Burst chunks sent per I/O tick (calls with the same now_s) at most, all clients together: a flood of burst
+#: requests gets one chunk each (burst_complete set, so a real client goes on) instead of stalling the loop.
+CHUNKS_PER_TICK = 60
 #: Longest file or directory name in the virtual file system (a listing entry must fit one reply).
 MAX_NAME = 100
 
@@ -193,6 +197,7 @@ class FtpStats:
     acks: int = 0
     naks: int = 0
     burst_chunks: int = 0
+    bursts_shortened: int = 0  # bursts cut short by the per-tick budget
     resent: int = 0  # a repeated request answered from the reply cache
     dropped: int = 0  # unparsable payloads (no reply)
     wrong_network: int = 0  # target_network != 0 (counted by the server's handler, no reply)
@@ -211,11 +216,13 @@ class FtpServer:
     """The FTP protocol over a VirtualFs: `handle(payload, client, now_s)` -> the reply payloads, in order."""
 
     def __init__(self, fs: VirtualFs, session_timeout_s: float = 10.0, max_sessions: int = MAX_SESSIONS,
-                 burst_chunks: int = BURST_CHUNKS) -> None:
+                 burst_chunks: int = BURST_CHUNKS, chunks_per_tick: int = CHUNKS_PER_TICK) -> None:
         self.fs = fs
         self.session_timeout_s = session_timeout_s
         self.max_sessions = max_sessions
         self.burst_chunks = max(1, int(burst_chunks))
+        self.chunks_per_tick = max(1, int(chunks_per_tick))
+        self._tick: tuple[float, int] = (float("nan"), 0)  # (now_s of this tick, burst chunks sent in it)
         self.stats = FtpStats()
         self._sessions: dict[tuple, _Session] = {}
         self._cache: OrderedDict[tuple, tuple[bytes, tuple[bytes, ...]]] = OrderedDict()
@@ -373,11 +380,17 @@ class FtpServer:
         if h.offset >= len(s.data):
             return [self._nak(h, Err.EOF)]
         chunk = self._chunk(h)
+        tick_s, used = self._tick
+        if tick_s != now_s:
+            used = 0
+        limit = max(1, min(self.burst_chunks, self.chunks_per_tick - used))
+        if limit < self.burst_chunks:
+            self.stats.bursts_shortened += 1
         out = []
         offset, seq = h.offset, h.seq + 1
-        for i in range(self.burst_chunks):
+        for i in range(limit):
             piece = s.data[offset:offset + chunk]
-            last_of_burst = i == self.burst_chunks - 1 and offset + len(piece) < len(s.data)
+            last_of_burst = i == limit - 1 and offset + len(piece) < len(s.data)
             out.append(pack_payload(seq, h.session, Op.ACK, len(piece), Op.BURST_READ_FILE, int(last_of_burst),
                                     offset, piece))
             offset += len(piece)
@@ -388,6 +401,7 @@ class FtpServer:
                 out.append(pack_payload(seq, h.session, Op.NAK, 1, Op.BURST_READ_FILE, 0, offset, bytes([Err.EOF])))
                 break
         self.stats.burst_chunks += len(out)
+        self._tick = (now_s, used + len(out))
         return out
 
     def _crc(self, h: Header, data: bytes) -> bytes:
