@@ -210,6 +210,7 @@ def test_path_ends_at_size_or_at_a_nul(fs):
     path short names another file (FileNotFound)."""
     c = Client(FtpServer(fs))
     assert open_ro(c, b"top.txt", session=1) == 5
+    assert open_ro(c, b"//metadata//a.json", session=4) == 8  # QGC's URI parsing leaves '//' in front
     assert struct.unpack("<I", ack_data(c.one(Op.OPEN_FILE_RO, b"top.txt\0junk", session=2)))[0] == 5
     assert nak(c.one(Op.OPEN_FILE_RO, b"top.txtjunk", session=3, size=6)) == (Err.FILE_NOT_FOUND,)
 

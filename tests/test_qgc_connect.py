@@ -103,10 +103,11 @@ class QgcLikeClient:
                 raise AssertionError(f"no FTP reply seq {want} within {ANSWER_S} s")
 
     def ftp_download(self, uri: str) -> bytes:
-        """FTPManager::download of an mftp:// URI: open, bursts from the expected offset until NAK EOF, reset."""
-        prefix = "mftp://[;comp=1]"
-        assert uri.startswith(prefix), uri
-        path = uri[len(prefix):].encode()
+        """FTPManager::download of an mftp:// URI: open, bursts from the expected offset until NAK EOF, reset.
+        The path is made as QGC's _parseURI makes it: 'mftp:/' cut off, '[;comp=N]' removed (leaving '//')."""
+        assert uri.startswith("mftp://[;comp=1]/"), uri
+        path = uri[len("mftp:/"):].replace("[;comp=1]", "").encode()
+        assert path.startswith(b"//")
         seq = self.ftp_send(OPEN_RO, data=path)
         h, data = next(self.ftp_replies(seq))
         assert (h[2], h[4], h[3]) == (ACK, OPEN_RO, 4), f"open {path}: {h} {data}"
