@@ -469,3 +469,42 @@ def test_bursts_of_one_tick_share_a_bounded_budget(fs):
     assert c.server.stats.bursts_shortened >= 10 - CHUNKS_PER_TICK // BURST_CHUNKS
     c.now_s = 0.001
     assert len(c.req(Op.BURST_READ_FILE, size=MAX_DATA)) == BURST_CHUNKS
+
+
+def test_the_servers_ftp_handler_checks_targets_and_answers_the_sender():
+    """GIVEN an in-process vehicle (App, loopback link, replies read from a sink socket) WHEN FTP None requests
+    arrive for system 2, for component 5, for network 1, and for (1, 0) and (1, 1) THEN the first two are counted
+    wrong_target and the third wrong_network, none answered; the last two are ACKed in FILE_TRANSFER_PROTOCOL
+    frames from (1, 1) addressed to network 0 and the sender's (255, 190)."""
+    import select
+    import socket
+
+    from flightstack.app import App, RunConfig
+    from flightstack.mavlink import dialect as dialect_module
+
+    d = dialect_module.load()
+    gcs = d.MAVLink(None, srcSystem=255, srcComponent=190)
+    app = App(RunConfig(links=[("udpin:127.0.0.1:0", "normal", None)]))
+    sink = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    sink.bind(("127.0.0.1", 0))
+    try:
+        server, ls = app.server, app.server.links[0]
+        for seq, (net, sysid, compid) in enumerate(((0, 2, 1), (0, 1, 5), (1, 1, 1), (0, 1, 0), (0, 1, 1))):
+            msg = gcs.file_transfer_protocol_encode(net, sysid, compid, pack_payload(seq, 0, Op.NONE, 0, 0, 0, 0))
+            (parsed,), _ = ls.link._parse(bytes(msg.pack(gcs)))
+            server.dispatch(ls, parsed, sink.getsockname())
+        server.io()
+        parser = d.MAVLink(None)
+        replies = []
+        while select.select([sink], [], [], 0.1)[0]:
+            replies += [m for m in parser.parse_buffer(sink.recv(65535)) or []
+                        if m.get_type() == "FILE_TRANSFER_PROTOCOL"]
+        assert [unpack_payload(bytes(m.payload))[0].seq for m in replies] == [4, 5]
+        for m in replies:
+            assert (m.get_srcSystem(), m.get_srcComponent()) == (1, 1)
+            assert (m.target_network, m.target_system, m.target_component) == (0, 255, 190)
+        assert server.stats.wrong_target == 2 and server.ftp.stats.wrong_network == 1
+        assert server.stats.handler_errors == 0
+    finally:
+        app.close()
+        sink.close()
