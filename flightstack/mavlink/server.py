@@ -191,7 +191,7 @@ class MavlinkServer:
             ls.link.flush(flush_telemetry)
 
     def counters(self) -> dict:
-        """Every drop/refusal counter: per link (by name), the server's and the mission protocol's."""
+        """Every drop/refusal counter: per link (by name), the server's, the mission protocol's and the FTP server's."""
         return {"links": {ls.link.name: dataclasses.asdict(ls.link.stats) for ls in self.links},
                 "server": dataclasses.asdict(self.stats),
                 "mission": dataclasses.asdict(self.missions.stats),
