@@ -43,6 +43,7 @@ class ModeContext(Protocol):
     yaw_rad: float
     landed: bool
     cruise_speed_m_s: float
+    home_set: bool  # home position valid (the GPS fix); Return needs it
 
     def param(self, name: str) -> float:
         """A parameter's value (SI)."""
@@ -211,6 +212,10 @@ class ReturnMode(FlightMode):
         self.legs: list[MinJerkSegment] = []
         self.land = LandMode()
         self.landing = False
+
+    def can_activate(self, ctx: ModeContext) -> str | None:
+        """PX4 refuses Return without a home position (set at the GPS fix)."""
+        return None if getattr(ctx, "home_set", True) else "no home position"
 
     def on_activation(self, ctx: ModeContext) -> None:
         super().on_activation(ctx)

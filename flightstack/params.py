@@ -137,11 +137,22 @@ PX4_PARAMS: tuple[ParamDef, ...] = (
     _i("SYS_AUTOSTART", 10016, 0, 9999999, "",
        "Autostart airframe (10016 = SITL iris quadrotor); QGroundControl requires it non-zero"),
     _i("SYS_HITL", 0, -1, 2, "", "Hardware-in-the-loop: -1 external HITL, 0 off, 1 HITL, 2 SIH"),
+    # sensor set-up (readiness): PX4 SITL's simulated sensors' device ids (ROMFS init.d-posix/rcS); QGroundControl
+    # counts a sensor as calibrated when its CAL_*0_ID is non-zero, and its Sensors page reads SENS_BOARD_ROT
+    _i("CAL_ACC0_ID", 1310988, -2147483648, 2147483647, "",
+       "Accelerometer 0 device id (1310988: DRV_IMU_DEVTYPE_SIM, bus 1, address 1, simulation)"),
+    _i("CAL_GYRO0_ID", 1310988, -2147483648, 2147483647, "",
+       "Gyroscope 0 device id (1310988: DRV_IMU_DEVTYPE_SIM, bus 1, address 1, simulation)"),
+    _i("CAL_MAG0_ID", 197388, -2147483648, 2147483647, "",
+       "Magnetometer 0 device id (197388: DRV_MAG_DEVTYPE_MAGSIM, bus 3, address 1, simulation)"),
+    _i("SENS_BOARD_ROT", 0, -1, 40, "", "Board rotation (0 = none; -1 = unset)"),
 )
 
 #: Our own parameters (no PX4 counterpart).
 OWN_PARAMS: tuple[ParamDef, ...] = (
     _f("SIM_DRAG", 0.05, 0.0, 10.0, "N s/m", "translational drag coefficient of the simulated plant"),
+    _f("SIM_GPS_FIX_T", 3.0, 0.0, 300.0, "s",
+       "sim time after boot when the simulated GPS gets its 3D fix and home is set (arming refused before)"),
 )
 
 

@@ -32,7 +32,12 @@ ON_GROUND_M = 1e-6
 
 # MAV_LANDED_STATE
 LANDED_UNDEFINED, LANDED_ON_GROUND, LANDED_IN_AIR, LANDED_TAKEOFF, LANDED_LANDING = range(5)
+#: Why arming is refused before the simulated GPS fix (STATUSTEXT, < 50 chars; the ACK says TEMPORARILY_REJECTED,
+#: as PX4 answers an arming its health checks refuse).
+ARM_DENIED_NOT_READY = "Arming denied: no GPS fix, home not set"
+
 # MAV_SEVERITY
+SEVERITY_CRITICAL = 2
 SEVERITY_WARNING = 4
 SEVERITY_NOTICE = 5
 SEVERITY_INFO = 6
@@ -136,6 +141,9 @@ class Vehicle:
         self.fault: str | None = None  # what this step found not finite (read by the numerical guard)
         self.mode_requests = 0  # mode changes the user commanded (a failsafe takeover)
         self.last_gcs_heartbeat_s: float | None = None  # sim s of the last GCS HEARTBEAT (MavlinkServer)
+        #: The simulated GPS has its 3D fix and home is set (at the local origin, where the vehicle boots): from
+        #: SIM_GPS_FIX_T of sim time after boot on, latched. Before it arming is refused (readiness, as PX4 SITL).
+        self.gps_fixed = False
         self.battery = Battery(self.plant.hover_thrust_n, float(params.get("BAT1_CAPACITY")))
         self.statustexts: deque[StatusText] = deque(maxlen=64)
         self.ref = np.zeros(R_SIZE)
@@ -150,6 +158,7 @@ class Vehicle:
         observe(self.quad.x, self.obs)
         self.mode.on_activation(self)
         params.subscribe(self._on_params)
+        self._update_gps()  # SIM_GPS_FIX_T 0: fixed at boot
         self.failsafes = FailsafeManager(self, params, LANDED_SPEED_M_S, ON_GROUND_M)
         compile_all(m.module for m in self.bank.controllers.values())
         #: each controller's compiled n-tick loop, looked up once (chunk_runner costs imports per call)
@@ -206,6 +215,21 @@ class Vehicle:
         """Ask for a mode change at the end of this tick."""
         self._pending_mode = (name, reason)
 
+    @property
+    def home_set(self) -> bool:
+        """Home is set (HOME_POSITION valid): at the simulated GPS fix."""
+        return self.gps_fixed
+
+    @property
+    def ready_to_arm(self) -> bool:
+        """The pre-arm checks pass (SYS_STATUS MAV_SYS_STATUS_PREARM_CHECK): GPS fix and home set."""
+        return self.gps_fixed and not self.terminated
+
+    def _update_gps(self) -> None:
+        """Latch the GPS fix once the sim time reaches SIM_GPS_FIX_T (s)."""
+        if self.now_s >= self.param("SIM_GPS_FIX_T"):
+            self.gps_fixed = True
+
     # ----- commands -----
     @property
     def landed_state(self) -> int:
@@ -228,6 +252,8 @@ class Vehicle:
             return "arming denied: not landed"
         if not force and self.battery.remaining < self.param("BAT_CRIT_THR"):
             return "arming denied: battery critical"
+        if not force and not self.gps_fixed:
+            return ARM_DENIED_NOT_READY
         self.armed = True
         self.armed_at_s = self.now_s
         self.took_off = False
@@ -357,6 +383,8 @@ class Vehicle:
             x, y = (float(c) if math.isfinite(c) else 0.0 for c in self.quad.x[:2])
             self.quad.x[:] = initial_state(position_m=(x, y, 0.0))
             self.fault = self.fault or "physics not finite"
+        if not self.gps_fixed:
+            self._update_gps()
         self.failsafes.update(self.now_s)
 
     def _nonfinite(self) -> None:

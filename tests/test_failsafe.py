@@ -14,6 +14,7 @@ import math
 import numpy as np
 import pytest
 from support.mavclient import MODES, mavlink, reposition, set_interval, takeoff, vehicle_and_client
+from support.ready import step_until_ready
 
 from flightstack import frames
 from flightstack.app import IO_TICKS
@@ -49,10 +50,13 @@ MAV = D.MAVLink(None, 1, 1)
 # ------------------------------------------------------------------------------------------------ helpers
 
 def make_vehicle(**params) -> Vehicle:
+    """A vehicle with the given parameters, stepped past its GPS fix (ready to arm)."""
     store = ParamStore("tuned")
     for name, value in params.items():
         assert store.set(name, value).accepted, name
-    return Vehicle(store)
+    v = Vehicle(store)
+    step_until_ready(v)
+    return v
 
 
 def run_until(v: Vehicle, predicate, max_sim_s: float, each=None) -> bool:
@@ -273,7 +277,7 @@ def test_gcs_link_loss_with_com_fail_act_t_holds_first():
             assert not run_until(v, lambda x: x.mode.name == "AUTO.RTL", 8.0)
         else:
             assert run_until(v, lambda x: x.mode.name == "AUTO.RTL", 8.0)
-            assert 5.0 <= v.now_s - held <= 5.0 + FIRE_WITHIN_S
+            assert 5.0 <= round(v.now_s - held, 6) <= 5.0 + FIRE_WITHIN_S  # the sim clock counts whole us
 
 
 @pytest.mark.parametrize("act", [5, 6], ids=["terminate", "disarm"])

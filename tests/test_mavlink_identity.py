@@ -41,6 +41,7 @@ def gcs():
     with running_vehicle(speedup=10) as (_proc, port):
         client = MavClient(port)
         client.connect()
+        client.wait_ready()  # home set (HOME_POSITION is requested below)
         yield client
         client.close()
 

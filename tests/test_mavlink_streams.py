@@ -60,6 +60,7 @@ def links():
         for port in ports:
             clients.append(MavClient(port))
             clients[-1].connect()
+        clients[0].wait_ready()  # the telemetry of a vehicle with its GPS fix and home set
         yield Links(proc, *clients)
     finally:
         for c in clients:

@@ -7,7 +7,8 @@ import pytest
 
 from flightstack.modes import OffboardSetpoint, mode_for_custom
 from flightstack.params import ParamStore
-from flightstack.vehicle import CONTROLLER_BLEND_S, LANDED_IN_AIR, LANDED_ON_GROUND, Vehicle
+from flightstack.vehicle import ARM_DENIED_NOT_READY, CONTROLLER_BLEND_S, LANDED_IN_AIR, LANDED_ON_GROUND, Vehicle
+from tests.support.ready import step_until_ready
 
 TICKS = 5
 
@@ -32,6 +33,7 @@ def airborne(controller: str = "pd", altitude: float | None = None) -> Vehicle:
     v = make_vehicle(controller)
     if altitude is not None:
         v.params.set("MIS_TAKEOFF_ALT", altitude)
+    step_until_ready(v)
     assert v.arm() is None
     assert v.set_mode("AUTO.TAKEOFF") is None
     assert run_until(v, lambda x: x.mode.name == "AUTO.LOITER", 30.0)
@@ -44,6 +46,36 @@ def test_boots_disarmed_on_the_ground_in_hold():
     assert not v.armed and v.landed and v.mode.name == "AUTO.LOITER"
     assert v.landed_state == LANDED_ON_GROUND
     assert v.mode.custom_mode == (4 << 16) | (3 << 24)
+
+
+def test_arming_refused_until_the_gps_fix_at_sim_gps_fix_t():
+    """GIVEN a vehicle just booted (SIM_GPS_FIX_T = 3 s of sim time by default)
+    WHEN it is asked to arm before and after the fix
+    THEN before: refused with the reason, no GPS fix, no home, Return refused; the fix comes at the first step at
+    or after SIM_GPS_FIX_T (within one I/O tick of 10 physics ticks), and then arming works."""
+    v = make_vehicle()
+    fix_s = v.param("SIM_GPS_FIX_T")
+    assert fix_s == 3.0
+    assert not v.gps_fixed and not v.home_set and not v.ready_to_arm
+    assert v.arm() == ARM_DENIED_NOT_READY and len(ARM_DENIED_NOT_READY) < 50 and not v.armed
+    assert v.modes["AUTO.RTL"].can_activate(v) == "no home position"
+    while not v.ready_to_arm:
+        assert v.now_s < fix_s + 1e-9, "no fix at SIM_GPS_FIX_T"
+        assert v.arm() is not None
+        v.step(10)
+    assert fix_s <= v.now_s < fix_s + 0.010 + 1e-9
+    assert v.gps_fixed and v.home_set and v.modes["AUTO.RTL"].can_activate(v) is None
+    assert v.arm() is None and v.armed
+
+
+def test_gps_fix_at_boot_with_sim_gps_fix_t_zero_and_force_arm_before_the_fix():
+    """SIM_GPS_FIX_T = 0: ready at boot. A forced arm (PX4's magic 21196) skips the readiness check, as PX4's
+    force-arm skips the pre-arm checks."""
+    params = ParamStore("tuned")
+    params.set("SIM_GPS_FIX_T", 0.0)
+    assert Vehicle(params).ready_to_arm
+    v = make_vehicle()
+    assert v.arm(force=True) is None and v.armed and not v.gps_fixed
 
 
 @pytest.mark.parametrize("controller", ["pd", "smc", "bsc"])
@@ -199,6 +231,7 @@ def test_offboard_position_step_from_the_ground_does_not_flip(controller, target
     past 80 deg and holds the target within 5 cm after 25 s."""
     v = make_vehicle(controller)
     goal = np.array(target)
+    step_until_ready(v)
     assert v.arm() is None
 
     def feed() -> None:

@@ -23,7 +23,7 @@ from flightstack.mavlink.streams import STREAM_CLASSES, Snapshot, default_interv
 from flightstack.mission.protocol import MissionProtocol
 from flightstack.modes import MAIN_AUTO, OffboardSetpoint, mode_for_custom
 from flightstack.params import ParamStore, normalize_param_id
-from flightstack.vehicle import Vehicle
+from flightstack.vehicle import ARM_DENIED_NOT_READY, SEVERITY_CRITICAL, Vehicle
 
 FLIGHT_SW_VERSION = 0x010F00FF  # 1.15.0 release, PX4's encoding
 #: MAVLink commands retransmitted (same sender and command, higher confirmation) within this window run once.
@@ -215,19 +215,21 @@ class MavlinkServer:
                 msg = stream._msg
                 if msg is None:
                     msg = stream.build(mav, vehicle, snap)
-                else:
-                    stream.fill(msg, vehicle, snap)
-                send(msg)
+                elif stream.fill(msg, vehicle, snap) is False:
+                    msg = None
+                if msg is not None:  # None: nothing to send now (HOME_POSITION before home is set)
+                    send(msg)
             heapreplace(heap, (next_us, order, stream))
 
-    def _send_stream(self, ls: LinkState, stream, addr=None) -> None:
+    def _send_stream(self, ls: LinkState, stream, addr=None) -> bool:
         msg = stream.build(ls.link.mav, self.vehicle, self.snapshot())
         if msg is None:
-            return
+            return False
         if addr is None:
             ls.link.send(msg)
         else:
             ls.link.send_to(msg, addr)
+        return True
 
     def dispatch(self, ls: LinkState, msg, addr) -> None:
         """Hand one message to its handler; nothing it contains can raise out of here."""
@@ -371,6 +373,9 @@ class MavlinkServer:
                 return denied
             force = int(p[1]) in FORCE_ARM_MAGIC if math.isfinite(p[1]) else False
             why = v.arm(force) if p[0] == 1.0 else v.disarm("commanded", force)
+            if why == ARM_DENIED_NOT_READY:  # PX4: health checks failing, CRITICAL text, TEMPORARILY_REJECTED
+                v.say(why, SEVERITY_CRITICAL)
+                return d.MAV_RESULT_TEMPORARILY_REJECTED
             if why:
                 v.say(why, 4)
                 return denied
@@ -487,7 +492,8 @@ class MavlinkServer:
             if name not in STREAM_CLASSES:
                 return d.MAV_RESULT_UNSUPPORTED
             stream = ls.streams[name]
-            self._send_stream(ls, stream, addr)
+            if not self._send_stream(ls, stream, addr):
+                return d.MAV_RESULT_DENIED  # nothing to send yet (HOME_POSITION before home is set), as PX4
         return d.MAV_RESULT_ACCEPTED
 
     def _set_interval(self, ls, p) -> int:

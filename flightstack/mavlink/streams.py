@@ -37,6 +37,11 @@ SENSORS = (SENSOR_GYRO | SENSOR_ACCEL | SENSOR_MAG | SENSOR_ABS_PRESSURE | SENSO
            | SENSOR_ATTITUDE_STABILIZATION | SENSOR_YAW_POSITION | SENSOR_Z_ALTITUDE_CONTROL
            | SENSOR_XY_POSITION_CONTROL | SENSOR_MOTOR_OUTPUTS | SENSOR_GEOFENCE | SENSOR_AHRS | SENSOR_BATTERY
            | SENSOR_PREARM_CHECK)
+#: SYS_STATUS health before the simulated GPS fix: the GPS present but unhealthy, the pre-arm checks failing.
+SENSORS_NOT_READY = SENSORS & ~(SENSOR_GPS | SENSOR_PREARM_CHECK)
+# GPS_FIX_TYPE
+GPS_FIX_TYPE_NO_FIX = 1
+GPS_FIX_TYPE_3D_FIX = 3
 
 #: Earth magnetic field used for HIGHRES_IMU, gauss, NED (roughly Zurich).
 MAG_NED_GAUSS = (0.21, 0.01, 0.42)
@@ -189,7 +194,8 @@ def blank_message(mav, name: str):
 class Stream:
     """One periodic message. Subclasses set `message` and implement `fill` (set every field, as PX4's streams do).
 
-    Each stream owns one message object of its type and refills it on every `build`.
+    Each stream owns one message object of its type and refills it on every `build`. A `fill` that returns False
+    has nothing to send now (PX4's streams send HOME_POSITION only once home is set): that slot is skipped.
     """
 
     message = ""
@@ -220,11 +226,12 @@ class Stream:
         msg = self._msg
         if msg is None:
             msg = self._msg = blank_message(mav, self.message)
-        self.fill(msg, vehicle, snap)
+        if self.fill(msg, vehicle, snap) is False:
+            return None
         return msg
 
-    def fill(self, m, vehicle: Vehicle, snap: Snapshot) -> None:
-        """Set every field of m (this stream's message) from the vehicle and the snapshot."""
+    def fill(self, m, vehicle: Vehicle, snap: Snapshot) -> bool | None:
+        """Set every field of m (this stream's message) from the vehicle and the snapshot; False: send nothing."""
         raise NotImplementedError
 
 
@@ -259,7 +266,7 @@ class SysStatusStream(Stream):
     def fill(self, m, vehicle, snap):
         b = vehicle.battery
         m.onboard_control_sensors_present = m.onboard_control_sensors_enabled = SENSORS
-        m.onboard_control_sensors_health = SENSORS
+        m.onboard_control_sensors_health = SENSORS if vehicle.ready_to_arm else SENSORS_NOT_READY
         m.load = 100
         m.voltage_battery = int(b.voltage_v * 1000)
         m.current_battery = int(b.current_a * 100)
@@ -316,10 +323,16 @@ class GpsRawIntStream(Stream):
     message = "GPS_RAW_INT"
 
     def fill(self, m, vehicle, snap):
+        m.time_usec = snap.time_us
+        if not vehicle.gps_fixed:  # the receiver is there, searching: no position, accuracy unknown
+            m.fix_type = GPS_FIX_TYPE_NO_FIX
+            m.lat = m.lon = m.alt = 0
+            m.eph = m.epv = m.vel = m.cog = 65535
+            m.satellites_visible = 0
+            return
         v = snap.velocity_ned_m_s
         ground = math.hypot(v[0], v[1])
-        m.time_usec = snap.time_us
-        m.fix_type = 3
+        m.fix_type = GPS_FIX_TYPE_3D_FIX
         m.lat, m.lon, m.alt = snap.global_int
         m.eph, m.epv = 70, 90
         m.vel = int(round(ground * 100))
@@ -331,6 +344,8 @@ class HomePositionStream(Stream):
     message = "HOME_POSITION"
 
     def fill(self, m, vehicle, snap):
+        if not vehicle.home_set:
+            return False
         m.latitude, m.longitude, m.altitude = snap.home
         m.x = m.y = m.z = 0.0
         m.q = [1.0, 0.0, 0.0, 0.0]
@@ -342,6 +357,8 @@ class GpsGlobalOriginStream(Stream):
     message = "GPS_GLOBAL_ORIGIN"
 
     def fill(self, m, vehicle, snap):
+        if not vehicle.home_set:  # PX4: the EKF's origin is set with the first GPS fix it uses
+            return False
         m.latitude, m.longitude, m.altitude = snap.home
         m.time_usec = snap.time_us
 

@@ -33,6 +33,9 @@ PARAM_REAL32 = mavlink.MAV_PARAM_TYPE_REAL32
 #: The home of `flightstack run` without --home (PX4 SITL's Zurich default).
 HOME = (47.397742, 8.545594, 488.0)
 PROTOCOL_VERSION_ID = 300
+#: SYS_STATUS sensor bits of readiness (MAV_SYS_STATUS_SENSOR).
+SENSOR_GPS = mavlink.MAV_SYS_STATUS_SENSOR_GPS
+SENSOR_PREARM_CHECK = mavlink.MAV_SYS_STATUS_PREARM_CHECK
 #: Messages whose `time_usec` is the vehicle's boot time (not Unix time).
 _TIME_USEC_BOOT = {"GPS_RAW_INT", "ALTITUDE", "HIGHRES_IMU", "ACTUATOR_CONTROL_TARGET", "HOME_POSITION",
                    "GPS_GLOBAL_ORIGIN"}
@@ -281,6 +284,13 @@ class MavClient:
         """The next vehicle HEARTBEAT."""
         return self.wait("HEARTBEAT", timeout_s, "HEARTBEAT")
 
+    def wait_ready(self, timeout_s: float = 10.0):
+        """The first SYS_STATUS saying the vehicle is ready to arm (MAV_SYS_STATUS_PREARM_CHECK and GPS healthy: its
+        simulated GPS fix, home set), as a ground station waits before arming."""
+        want = SENSOR_PREARM_CHECK | SENSOR_GPS
+        return self.wait(lambda m: m.get_type() == "SYS_STATUS" and m.onboard_control_sensors_health & want == want,
+                         timeout_s, "SYS_STATUS ready to arm (pre-arm checks, GPS fix)")
+
     def wait_mode(self, mode: str, timeout_s: float = 10.0):
         """The first HEARTBEAT showing PX4 mode `mode` (name in MODES)."""
         want = MODES[mode]
@@ -366,7 +376,9 @@ def wait_still(client: MavClient, still_s: float = 0.5, speed_m_s: float = 0.05,
 
 def takeoff(client: MavClient, timeout_s: float = 20.0) -> None:
     """Arm, NAV_TAKEOFF with NaN params (MIS_TAKEOFF_ALT), wait for Hold after the climb and for the vehicle to
-    be at rest (so a later test measures its own manoeuvre, not the end of the takeoff)."""
+    be at rest (so a later test measures its own manoeuvre, not the end of the takeoff). Waits for the vehicle
+    to be ready to arm first (its GPS fix)."""
+    client.wait_ready()
     ack = client.command(mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 1)
     assert ack.result == mavlink.MAV_RESULT_ACCEPTED, f"arm: {ack}"
     nan = math.nan
