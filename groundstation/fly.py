@@ -25,6 +25,9 @@ PREARM_BIT = 1 << 28
 GPS_BIT = 1 << 5
 #: Offboard setpoints are sent at this rate of vehicle time.
 OFFBOARD_RATE_HZ = 25.0
+#: How long (s of vehicle time) to wait for the vehicle to be ready to arm (GPS fix, home set) after connecting:
+#: PX4 SITL gets there in seconds; a real vehicle waiting for satellites may take a minute.
+READY_TIMEOUT_SIM_S = 120.0
 
 
 @dataclass
@@ -83,6 +86,7 @@ class Flight:
         self.time_errors: list[float] = []
         self.mode = ""
         self.armed = False
+        self.ready = False  # the last SYS_STATUS said ready to arm: pre-arm checks and GPS healthy
         self._curve = cKDTree(frames.enu_to_ned(self.helix.curve(40000)))
         self._helix_t0: float | None = None
         self.last_error_m = float("nan")
@@ -95,6 +99,9 @@ class Flight:
         if kind == "HEARTBEAT":
             self.mode = mode_name(msg)
             self.armed = bool(msg.base_mode & 128)
+        elif kind == "SYS_STATUS":
+            health = msg.onboard_control_sensors_health
+            self.ready = bool(health & PREARM_BIT and health & GPS_BIT)
         elif kind == "LOCAL_POSITION_NED":
             t = msg.time_boot_ms / 1000.0
             self.track_t.append(t)
@@ -154,8 +161,7 @@ class Flight:
         link.wait_heartbeat(cfg.timeout_s)
         self.controller = self._controller()
         self._open_log()
-        link.wait_for(lambda m: m.get_type() == "SYS_STATUS" and m.onboard_control_sensors_health & PREARM_BIT
-                      and m.onboard_control_sensors_health & GPS_BIT, cfg.timeout_s, "a healthy SYS_STATUS")
+        self._wait_ready()
         home = self._home()
         if cfg.via == "mission":
             self._fly_mission(home)
@@ -171,6 +177,15 @@ class Flight:
         except FlightError:
             return "unknown"
 
+    def _wait_ready(self) -> None:
+        """Wait (in vehicle time, up to READY_TIMEOUT_SIM_S) until SYS_STATUS says ready to arm, as a ground station
+        does before arming: PX4 refuses to arm before its GPS fix and home position."""
+        if self.ready:
+            return
+        self.progress.show("waiting for the vehicle to be ready to arm (GPS fix, home position)")
+        self._wait_sim(lambda: self.ready, READY_TIMEOUT_SIM_S,
+                       "the vehicle to be ready to arm (SYS_STATUS pre-arm check: GPS fix, home position)")
+
     def _home(self) -> tuple[float, float, float]:
         d = self.link.dialect
         msg = self.link.last.get("HOME_POSITION")
@@ -184,7 +199,9 @@ class Flight:
         d = self.link.dialect
         result = self.link.command(d.MAV_CMD_COMPONENT_ARM_DISARM, [1])
         if result != d.MAV_RESULT_ACCEPTED:
-            raise FlightError(f"arming denied (MAV_RESULT {result})")
+            text = self.link.last.get("STATUSTEXT")
+            why = f": {text.text}" if text is not None else ""
+            raise FlightError(f"arming denied (MAV_RESULT {result}){why}")
 
     def _wait_sim(self, predicate, sim_timeout_s: float, what: str) -> None:
         """Pump until predicate(); FlightError when the vehicle's time advanced sim_timeout_s without it, or

@@ -59,6 +59,9 @@ def script(lost: set[tuple[str, int]]) -> list[list]:
         ms = int(round(t * 1000))
         armed = t < LANDED_S
         batch = [mav.local_position_ned_encode(ms, *position_ned(t), 0.0, 0.0, 0.0)]
+        if k == 0:  # ready to arm (pre-arm checks and GPS healthy): what `groundstation fly` waits for first
+            ready = D.MAV_SYS_STATUS_PREARM_CHECK | D.MAV_SYS_STATUS_SENSOR_GPS
+            batch.append(mav.sys_status_encode(ready, ready, ready, 0, 12000, 0, 100, 0, 0, 0, 0, 0, 0))
         if k % RATE_HZ == 0 or not armed:
             batch.append(mav.heartbeat_encode(D.MAV_TYPE_QUADROTOR, D.MAV_AUTOPILOT_PX4,
                                               (128 if armed else 0) | 1, MISSION_MODE, 4))
