@@ -22,6 +22,8 @@ from flightstack.reference.layout import R_ACC, R_POS, R_VEL
 from tests.support.mavsdk_session import Session, await_bounded, mavsdk_session, run
 
 SPEEDUP = 3.0
+#: SIM_GPS_FIX_T's default: the vehicle's simulated GPS fix and home, s of vehicle time after boot.
+GPS_FIX_S = 3.0
 #: Wall-clock bound of one MAVSDK call (a command is retried by MAVSDK for at most ~1.5 s).
 CALL_S = 10.0
 
@@ -64,7 +66,8 @@ def test_health_all_ok():
     WHEN MAVSDK connects and reads telemetry.health()
     THEN every health flag becomes true (gyro, accel and mag calibration, local and global position, home
     position, armable) and health_all_ok() is true: SYS_STATUS carries the sensor/pre-arm bits and
-    HOME_POSITION is answered."""
+    HOME_POSITION is answered; not before the simulated GPS fix (SIM_GPS_FIX_T, 3 s of vehicle time): a health
+    MAVSDK reported before it says not armable, without home."""
 
     async def scenario():
         async with mavsdk_session(SPEEDUP) as s:
@@ -82,6 +85,12 @@ def test_health_all_ok():
                 bad = [f for f in fields if h is None or not getattr(h, f)]
                 raise AssertionError(f"MAVSDK health not ok: {bad} false ({h})") from None
             assert await await_bounded(s.telemetry.health_all_ok(), CALL_S, "health_all_ok")
+            # the vehicle's time as MAVSDK's telemetry tells it (ATTITUDE stamps and the wall clock): +-0.3 s
+            first_ok = next(t for t, h in s.watch.healths if all(getattr(h, f) for f in fields))
+            assert first_ok is None or first_ok >= GPS_FIX_S - 0.3, f"all ok at {first_ok:.2f} s, before the fix"
+            for t, h in s.watch.healths:
+                if t is not None and t < GPS_FIX_S - 0.3:
+                    assert not h.is_armable and not h.is_home_position_ok, f"at {t:.2f} s: {h}"
 
     run(scenario(), 60)
 

@@ -106,6 +106,8 @@ class Watch:
     in_air: bool | None = None
     landed_state: object = None
     health: object = None
+    #: every health report as (vehicle t s, or None before the clock is known; the health)
+    healths: list[tuple[float | None, object]] = field(default_factory=list)
     status_texts: list[str] = field(default_factory=list)
     roll_deg: float | None = None
     pitch_deg: float | None = None
@@ -195,6 +197,10 @@ def _start_watch(telemetry: TelemetryAsync, watch: Watch) -> list[asyncio.Task]:
     def setter(name):
         return lambda value: setattr(watch, name, value)
 
+    def on_health(h) -> None:
+        watch.health = h
+        watch.healths.append((clock.now() if clock.ready else None, h))
+
     def on_text(t) -> None:
         watch.status_texts.append(t.text)
 
@@ -211,7 +217,7 @@ def _start_watch(telemetry: TelemetryAsync, watch: Watch) -> list[asyncio.Task]:
         (telemetry.subscribe_armed(), setter("armed")),
         (telemetry.subscribe_in_air(), setter("in_air")),
         (telemetry.subscribe_landed_state(), setter("landed_state")),
-        (telemetry.subscribe_health(), setter("health")),
+        (telemetry.subscribe_health(), on_health),
         (telemetry.subscribe_status_text(), on_text),
     ]
     return [asyncio.create_task(_consume(gen, fn, watch)) for gen, fn in feeds]
