@@ -44,6 +44,7 @@ def ground():
     with running_vehicle(speedup=10) as (_proc, port):
         client = MavClient(port)
         client.connect()
+        client.wait_ready()  # GPS fix, home set: arming allowed
         yield client
         client.close()
 
@@ -220,6 +221,7 @@ def test_takeoff_with_nan_params_climbs_to_mis_takeoff_alt_then_holds():
     ~zero torques, ATTITUDE_TARGET has a unit quaternion with the vehicle's yaw and a normalised thrust in
     (0.05, 0.95), and POSITION_TARGET_LOCAL_NED is the hover point."""
     with vehicle_and_client(speedup=20) as (_proc, c):
+        c.wait_ready()
         c.set_param_real("MIS_TAKEOFF_ALT", 4.0)
         assert c.command(ARM, 1).result == ACCEPTED
         assert c.command(TAKEOFF, NAN, NAN, NAN, NAN, NAN, NAN, NAN).result == ACCEPTED
@@ -256,6 +258,7 @@ def test_takeoff_hands_over_to_hold_smoothly():
     (ACTUATOR_CONTROL_TARGET controls[3]) never drops below half of its hover value: Takeoff ends in a calm
     Hold."""
     with vehicle_and_client(speedup=20) as (_proc, c):
+        c.wait_ready()
         assert c.command(ARM, 1).result == ACCEPTED
         assert c.command(TAKEOFF, NAN, NAN, NAN, NAN, NAN, NAN, NAN).result == ACCEPTED
         c.wait_mode("AUTO.LOITER", 20.0)
@@ -271,6 +274,7 @@ def test_takeoff_hands_over_to_hold_smoothly():
 def test_takeoff_to_the_altitude_in_param7():
     """NAV_TAKEOFF with param7 = 494 m AMSL (6 m above the 488 m home) climbs to 6 m and holds there."""
     with vehicle_and_client(speedup=20) as (_proc, c):
+        c.wait_ready()
         assert c.command(ARM, 1).result == ACCEPTED
         assert c.command(TAKEOFF, NAN, NAN, NAN, NAN, NAN, NAN, HOME[2] + 6.0).result == ACCEPTED
         c.wait_mode("AUTO.LOITER", 20.0)
@@ -283,6 +287,7 @@ def test_retransmitted_takeoff_runs_once():
     ACKed ACCEPTED, but it runs once (one "Takeoff to" STATUSTEXT in the next 1 s of sim time); the same
     command sent afresh with confirmation 0 runs again (one more STATUSTEXT)."""
     with vehicle_and_client(speedup=10) as (_proc, c):
+        c.wait_ready()
         assert c.command(ARM, 1).result == ACCEPTED
 
         def send_and_count(confirmations) -> tuple[list[int], int]:
