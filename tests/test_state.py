@@ -29,6 +29,7 @@ from flightstack.state import (
     VehicleState,
     plans_document,
 )
+from tests.support.ready import step_until_ready
 from tests.support.vehicle import ROOT
 from tests.test_mission_protocol import ADDR, HOME, Client, FakeLinkState, download, upload
 
@@ -431,6 +432,29 @@ def test_the_app_takes_controller_and_system_id_from_the_state_unless_given(tmp_
     third = app(system_id=3, given=frozenset({"sysid"}))
     assert (third.config.controller, third.server.system_id, third.params.get("MAV_SYS_ID")) == ("smc", 3, 3)
     third.close()
+
+
+def test_a_restart_with_the_state_is_a_fresh_boot_waiting_for_its_gps_fix(tmp_path):
+    """GIVEN a run with a state directory that got its GPS fix, set SIM_GPS_FIX_T to 2 s (stored) and was stopped
+    WHEN the app starts again with the same state
+    THEN it boots at sim time 0 not ready to arm (no fix, no home) and gets its fix again at the stored 2 s."""
+    from flightstack.app import App, RunConfig
+
+    def app() -> App:
+        return App(RunConfig(links=[("udpin:127.0.0.1:0", "normal", None)], state_dir=str(tmp_path)))
+
+    first = app()
+    assert first.params.set("SIM_GPS_FIX_T", 2.0).accepted
+    step_until_ready(first.vehicle)
+    assert first.vehicle.home_set
+    first.close()
+    again = app()
+    v = again.vehicle
+    assert v.now_s == 0.0 and not v.gps_fixed and not v.ready_to_arm and v.param("SIM_GPS_FIX_T") == 2.0
+    assert v.arm() is not None
+    assert 2.0 <= step_until_ready(v) <= 2.0 + 0.01 + 1e-9
+    assert v.arm() is None
+    again.close()
 
 
 # ------------------------------------------------------------------------------------------------ command line

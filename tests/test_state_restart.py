@@ -143,6 +143,7 @@ def test_parameters_and_plans_survive_a_restart(tmp_path):
         ids = {MISSION: upload_ok(gcs, mission), FENCE: upload_ok(gcs, fence, FENCE),
                RALLY: upload_ok(gcs, rally, RALLY)}
         before = param_list(client)
+        client.wait_ready()
         assert client.command(mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 1).result == mavlink.MAV_RESULT_ACCEPTED
         nan = math.nan
         assert client.command(mavlink.MAV_CMD_NAV_TAKEOFF, nan, nan, nan, nan, nan, nan, nan).result == 0
@@ -323,6 +324,7 @@ class Lane:
     def fly_and_save(self, client: MavClient, state: tuple) -> None:
         """Arm, take off, then stream lock-step PARAM_SETs and alternate A / B uploads until a seeded random
         moment; what a restart may then hold goes to params_ok / missions_ok."""
+        client.wait_ready()  # a fresh boot: its GPS fix comes SIM_GPS_FIX_T after the start
         ack = client.command(mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 1)
         assert ack.result == mavlink.MAV_RESULT_ACCEPTED, f"arm: {ack}"
         nan = math.nan
