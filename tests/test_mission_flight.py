@@ -14,6 +14,7 @@ from flightstack.reference.helix import Helix
 from flightstack.vehicle import Vehicle
 from groundstation.mission import helix_mission
 from sitl import WindField
+from tests.support.ready import step_until_ready
 
 HOME = (47.397742, 8.545594, 488.0)
 PROJ = frames.LocalProjection(*HOME)
@@ -34,6 +35,7 @@ def vehicle_with_mission(controller: str, items) -> Vehicle:
     params.set("CTRL_TYPE", ["pd", "smc", "bsc"].index(controller))
     v = Vehicle(params)
     v.mission.set_mission(items, PROJ)
+    step_until_ready(v)
     assert v.arm() is None
     assert v.set_mode("AUTO.MISSION") is None
     return v
@@ -111,7 +113,8 @@ def test_restart_from_an_item():
 
 def test_mission_without_items_is_refused():
     v = Vehicle(ParamStore("tuned"))
-    v.arm()
+    step_until_ready(v)
+    assert v.arm() is None
     assert v.set_mode("AUTO.MISSION") == "no mission uploaded"
 
 

@@ -41,6 +41,7 @@ from tests.support.mission_gcs import (
     ext,
     from_groundstation,
 )
+from tests.support.ready import step_until_ready
 
 pytestmark = pytest.mark.timeout(90)
 
@@ -74,6 +75,7 @@ def helix_start_offset_s(controller: str) -> float:
                             it.param3, it.param4, it.x, it.y, it.z) for k, it in enumerate(mission_items())]
     v.mission.set_mission(items, PROJECTION)
     v.step(100)
+    step_until_ready(v)
     assert v.arm() is None and v.set_mode("AUTO.MISSION") is None
     t0 = v.now_s
     for _ in range(10_000):  # 100 s of sim time at most
@@ -101,6 +103,7 @@ def fly(controller: str, wind_at: float | None):
             assert up.ack.type == ACCEPTED, f"helix mission refused: {up.ack}"
             ready = client.wait(lambda m: m.sim_ms is not None, 5, "vehicle clock").sim_ms / 1000
             assert ready < GO_SIM_S - 1.0, f"connect + upload took until sim {ready:.1f} s (plan: go at {GO_SIM_S})"
+            client.wait_ready()  # GPS fix and home, well before GO_SIM_S
             client.wait(lambda m: m.sim_ms is not None and m.sim_ms >= (GO_SIM_S - 0.3) * 1000, 10,
                         f"sim time {GO_SIM_S - 0.3} s")
             ack = client.command(mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 1)
