@@ -65,6 +65,7 @@ def flying():
         assert gcs.upload(MISSION).ack.type == 0
         client.set_param_real("MPC_XY_CRUISE", 4.0)
         client.set_param_real("MIS_TAKEOFF_ALT", 5.0)
+        client.wait_ready()
         assert client.command(D.MAV_CMD_COMPONENT_ARM_DISARM, 1).result == D.MAV_RESULT_ACCEPTED
         assert client.command(D.MAV_CMD_NAV_TAKEOFF, NAN, 0, 0, NAN, NAN, NAN, NAN).result == 0
         client.wait_mode("AUTO.LOITER", 30.0)

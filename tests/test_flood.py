@@ -159,6 +159,7 @@ def test_a_malformed_flood_during_a_mission_changes_nothing():
             gcs = MissionGcs(client)
             assert gcs.upload(MISSION).ack.type == 0
             cruise = client.param_read("MPC_XY_CRUISE").param_value
+            client.wait_ready()
             before = proc.counters()["links"]
             ack = client.command(mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 1)
             assert ack.result == mavlink.MAV_RESULT_ACCEPTED

@@ -59,6 +59,7 @@ def test_offboard_position_from_the_ground():
     climbs to the setpoint (0, 0, -3) and then flies to (5, 2, -3), holding it within 0.2 m;
     POSITION_TARGET_LOCAL_NED reports that setpoint in NED and the yaw stays at the commanded 90 deg."""
     with vehicle_and_client(speedup=10) as (_proc, c):
+        c.wait_ready()
         tolerate_client_stalls(c)
         sp = SetpointStreamer(c)
         sp.set(MASK_POSITION, x=0.0, y=0.0, z=-3.0, yaw=EAST)
