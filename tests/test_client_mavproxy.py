@@ -131,6 +131,8 @@ def test_mavproxy_mode_change_arm_and_takeoff(tmp_path):
         mp.expect(r"Mode LOITER", 10, "LOITER shown")
         obs.wait(lambda m: is_heartbeat(m) and modes(m) == (4, 3), 10, "HEARTBEAT in AUTO.LOITER")
 
+        obs.wait_ready()
+
         command(mp, obs, "arm throttle")
         expect_ack(mp, "COMPONENT_ARM_DISARM")
         obs.wait(lambda m: is_heartbeat(m) and m.base_mode & ARMED_FLAG, 10, "armed HEARTBEAT")
@@ -152,6 +154,8 @@ def test_mavproxy_takeoff_command_altitude_is_amsl(tmp_path):
         mp.expect(r"Received \d+ parameters", 30, "parameter download")
         gp = obs.wait(lambda m: m.get_type() == "GLOBAL_POSITION_INT", 10, "GLOBAL_POSITION_INT")
         home_amsl = (gp.alt - gp.relative_alt) / 1000.0
+
+        obs.wait_ready()
 
         command(mp, obs, "arm throttle")
         expect_ack(mp, "COMPONENT_ARM_DISARM")

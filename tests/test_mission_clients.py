@@ -243,6 +243,8 @@ def mavproxy_fly(tmp_path: Path, rows: list[list[str]]) -> dict:
                     assert math.isclose(float(m.group(4)), float(r[9]), abs_tol=2e-7)
                 assert math.isclose(float(m.group(5)), float(r[10]), abs_tol=1e-3)
 
+            obs.wait_ready()
+
             mp.send("arm throttle")
             obs.wait(lambda m: m.get_type() == "HEARTBEAT" and m.get_srcComponent() == 1 and m.base_mode & 128, 10,
                      "armed HEARTBEAT")

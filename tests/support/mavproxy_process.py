@@ -179,6 +179,18 @@ class Observer:
                              f"{self.latest.get('HEARTBEAT')}, LOCAL_POSITION_NED "
                              f"{self.latest.get('LOCAL_POSITION_NED')}")
 
+    def wait_ready(self, timeout_s: float = 10.0):
+        """A SYS_STATUS saying the vehicle is ready to arm (pre-arm check and GPS healthy: its GPS fix, home set),
+        the latest one if it already did (readiness is latched), as a user waits before `arm throttle`."""
+        want = mavlink2.MAV_SYS_STATUS_PREARM_CHECK | mavlink2.MAV_SYS_STATUS_SENSOR_GPS
+
+        def ready(m) -> bool:
+            return m is not None and m.get_type() == "SYS_STATUS" and m.onboard_control_sensors_health & want == want
+
+        if ready(self.latest.get("SYS_STATUS")):
+            return self.latest["SYS_STATUS"]
+        return self.wait(ready, timeout_s, "SYS_STATUS ready to arm (pre-arm check, GPS fix)")
+
     def collect(self, kind: str, timeout_s: float, until) -> list:
         """Messages of type `kind` until until(list) is true (bounded by timeout_s wall seconds)."""
         out: list = []
