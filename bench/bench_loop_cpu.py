@@ -87,6 +87,8 @@ def make_app(ports: tuple[int, int], speedup: float = UNPACED) -> App:
     config = RunConfig(speedup=speedup, links=[(f"udpout:127.0.0.1:{ports[0]}", "normal", None),
                                                (f"udpout:127.0.0.1:{ports[1]}", "onboard", None)])
     app = App(config)
+    while not app.vehicle.ready_to_arm:  # its simulated GPS fix (SIM_GPS_FIX_T), unpaced
+        app.vehicle.step(10)
     assert app.vehicle.arm() is None
     assert app.vehicle.set_mode("AUTO.TAKEOFF") is None
     return app

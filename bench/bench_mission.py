@@ -192,6 +192,9 @@ def bench_flight(speedup: float, controller: str) -> dict:
     try:
         c.wait(lambda m: m.get_type() == "HEARTBEAT", 10, "HEARTBEAT")
         upload(c, items)
+        ready = (1 << 28) | (1 << 5)  # SYS_STATUS pre-arm check and GPS healthy: the vehicle's GPS fix
+        c.wait(lambda m: m.get_type() == "SYS_STATUS" and m.onboard_control_sensors_health & ready == ready, 30,
+               "SYS_STATUS ready to arm")
         assert c.command(400, 1).result == 0, "arm refused"
         ack = c.command(300, 0, 0)
         assert ack.result == 0, "MISSION_START refused"

@@ -32,6 +32,9 @@ os.environ.setdefault("MAVLINK20", "1")
 
 ATTITUDE_ID = 30
 COMMAND_ACK_ID = 77
+SYS_STATUS_ID = 1
+#: SYS_STATUS health bits of readiness: MAV_SYS_STATUS_PREARM_CHECK | MAV_SYS_STATUS_SENSOR_GPS (the GPS fix).
+READY_BITS = (1 << 28) | (1 << 5)
 MAV_RESULT_ACCEPTED = 0
 #: Wall seconds a vehicle may take to start (a loaded machine loads numba's caches slowly).
 STARTUP_S = 60.0
@@ -61,9 +64,9 @@ def cpu_seconds(pid: int) -> float | None:
 
 
 def reader(ports: tuple[int, int], wall_s: float, queue, vehicle_pid) -> None:
-    """One process reading both links for wall_s seconds from the first GCS datagram (when it sends the arm and
-    takeoff commands back): frames per link, (wall, time_boot_ms) of ATTITUDE, the COMMAND_ACK results and
-    (wall, CPU s) samples of the vehicle process."""
+    """One process reading both links for wall_s seconds from the first GCS SYS_STATUS saying ready to arm (when
+    it sends the arm and takeoff commands back): frames per link, (wall, time_boot_ms) of ATTITUDE, the COMMAND_ACK
+    results and (wall, CPU s) samples of the vehicle process."""
     import select
 
     socks = []
@@ -96,10 +99,7 @@ def reader(ports: tuple[int, int], wall_s: float, queue, vehicle_pid) -> None:
                 except BlockingIOError:
                     break
                 now = time.monotonic()
-                if to_send and k == 0:
-                    sock.sendto(to_send, addr)
-                    to_send = b""
-                    end = now + wall_s
+                ready_to_arm = False
                 i = 0
                 while i + 12 <= len(data) and data[i] == 0xFD:
                     length = data[i + 1]
@@ -108,8 +108,15 @@ def reader(ports: tuple[int, int], wall_s: float, queue, vehicle_pid) -> None:
                         stamps[k].append((now, struct.unpack_from("<I", data, i + 10)[0]))
                     elif msgid == COMMAND_ACK_ID and length >= 3:
                         acks.append(struct.unpack_from("<HB", data + bytes(3), i + 10))
+                    elif msgid == SYS_STATUS_ID and length >= 12:
+                        health = struct.unpack_from("<I", data, i + 10 + 8)[0]  # after present, enabled
+                        ready_to_arm = health & READY_BITS == READY_BITS
                     frames[k] += 1
                     i += 12 + length + (13 if data[i + 2] & 1 else 0)
+                if to_send and k == 0 and ready_to_arm:
+                    sock.sendto(to_send, addr)
+                    to_send = b""
+                    end = now + wall_s
     for sock in socks:
         sock.close()
     queue.put((list(zip(frames, stamps, strict=True)), acks, cpu))
