@@ -18,6 +18,10 @@ from support.mavclient import (
     vehicle_and_client,
     wire_to_int32,
 )
+from support.ready import step_until_ready
+
+from flightstack.mavlink.streams import streams_for
+from flightstack.vehicle import ARM_DENIED_NOT_READY
 
 pytestmark = pytest.mark.timeout(90)
 
@@ -124,3 +128,50 @@ def test_qgc_set_up_and_sources():
         for name, msg in got.items():
             assert (msg.get_srcSystem(), msg.get_srcComponent()) == (VEHICLE_SYSID, VEHICLE_COMPID), name
         assert got["EXTENDED_SYS_STATE"].landed_state == mavlink.MAV_LANDED_STATE_ON_GROUND
+
+
+# ----- in process: the server's answer and the streams' contents, deterministic in sim time
+
+
+def test_in_process_arm_refusal_and_streams_across_the_fix():
+    """GIVEN an in-process app (vehicle + MAVLink server), just booted
+    WHEN ARM runs through the server's command path before the fix, and the streams are built before and after it
+    THEN before: TEMPORARILY_REJECTED with a CRITICAL STATUSTEXT queued, SYS_STATUS without the GPS and pre-arm
+    health bits, GPS_RAW_INT NO_FIX, no HOME_POSITION / GPS_GLOBAL_ORIGIN to send; after stepping to
+    SIM_GPS_FIX_T: all healthy, 3D fix, HOME_POSITION at home, and ARM is ACCEPTED."""
+    from flightstack.app import App, RunConfig
+
+    app = App(RunConfig(links=[("udpin:127.0.0.1:0", "normal", None)]))
+    try:
+        server, v = app.server, app.vehicle
+        ls = server.links[0]
+        mav = ls.link.mav
+        streams = streams_for("normal")
+
+        def built(name: str):
+            return streams[name].build(mav, v, server.snapshot())
+
+        v.statustexts.clear()
+        assert server.run_command(ls, ("127.0.0.1", 9), ARM, (1.0, 0, 0, 0, 0, 0, 0), None) == \
+            mavlink.MAV_RESULT_TEMPORARILY_REJECTED
+        assert [(t.text, t.severity) for t in v.statustexts] == [(ARM_DENIED_NOT_READY, mavlink.MAV_SEVERITY_CRITICAL)]
+        assert not v.armed
+        health = built("SYS_STATUS").onboard_control_sensors_health
+        assert health & READY == 0 and health & mavlink.MAV_SYS_STATUS_SENSOR_3D_GYRO
+        raw = built("GPS_RAW_INT")
+        assert (raw.fix_type, raw.satellites_visible, raw.lat, raw.lon) == (mavlink.GPS_FIX_TYPE_NO_FIX, 0, 0, 0)
+        assert built("HOME_POSITION") is None and built("GPS_GLOBAL_ORIGIN") is None
+
+        assert FIX_MS / 1000 <= step_until_ready(v) <= (FIX_MS + IO_TICK_MS) / 1000 + 1e-9
+        server._snap = None  # a new I/O tick
+        assert built("SYS_STATUS").onboard_control_sensors_health & READY == READY
+        raw = built("GPS_RAW_INT")
+        assert raw.fix_type == mavlink.GPS_FIX_TYPE_3D_FIX and raw.satellites_visible >= 6
+        home = built("HOME_POSITION")
+        assert home is not None and (home.latitude, home.longitude) == app.projection.home_int[:2]
+        assert built("GPS_GLOBAL_ORIGIN") is not None
+        assert server.run_command(ls, ("127.0.0.1", 9), ARM, (1.0, 0, 0, 0, 0, 0, 0), None) == \
+            mavlink.MAV_RESULT_ACCEPTED
+        assert v.armed
+    finally:
+        app.close()
