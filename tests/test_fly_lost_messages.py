@@ -47,8 +47,9 @@ def position_ned(t: float) -> tuple[float, float, float]:
     return float(end[0]), float(end[1]), float(end[2] * (1.0 - f))
 
 
-def script(lost: set[tuple[str, int]]) -> list[list]:
-    """Batches of messages, one per 1/RATE_HZ of sim time; `lost` = {(type, seq)} never sent."""
+def script(lost: set[tuple[str, int]], ready: bool = True) -> list[list]:
+    """Batches of messages, one per 1/RATE_HZ of sim time; `lost` = {(type, seq)} never sent; with ready False
+    no SYS_STATUS ever says ready to arm."""
     mav = D.MAVLink(None, srcSystem=1, srcComponent=1)
     first, last = mission_helix_items(POINTS)
     reach_at = {first + k: HELIX_START_S + k * HELIX.duration_s / (POINTS - 1) for k in range(POINTS)}
@@ -59,7 +60,7 @@ def script(lost: set[tuple[str, int]]) -> list[list]:
         ms = int(round(t * 1000))
         armed = t < LANDED_S
         batch = [mav.local_position_ned_encode(ms, *position_ned(t), 0.0, 0.0, 0.0)]
-        if k == 0:  # ready to arm (pre-arm checks and GPS healthy): what `groundstation fly` waits for first
+        if k == 0 and ready:  # ready to arm (pre-arm checks and GPS healthy): what `groundstation fly` waits for first
             ready = D.MAV_SYS_STATUS_PREARM_CHECK | D.MAV_SYS_STATUS_SENSOR_GPS
             batch.append(mav.sys_status_encode(ready, ready, ready, 0, 12000, 0, 100, 0, 0, 0, 0, 0, 0))
         if k % RATE_HZ == 0 or not armed:
@@ -129,8 +130,8 @@ class ScriptedLink:
         return None
 
 
-def fly_scripted(tmp_path, monkeypatch, lost: set[tuple[str, int]]) -> dict:
-    ScriptedLink.script = script(lost)
+def fly_scripted(tmp_path, monkeypatch, lost: set[tuple[str, int]], ready: bool = True) -> dict:
+    ScriptedLink.script = script(lost, ready)
     monkeypatch.setattr(fly_module, "VehicleLink", ScriptedLink)
 
     def recorder(path, helix, controller, via, rerun_url):
@@ -162,3 +163,16 @@ def test_regression_a_lost_item_reached_does_not_put_the_takeoff_into_the_helix_
     logged = summarize(live["log"])
     assert live["ok"] and logged["max_cross_track_m"] == live["max_cross_track_m"] < 1e-3
     assert logged["duration_s"] >= HELIX.duration_s * (1 - 1 / (POINTS - 1)) - 0.1
+
+
+def test_fly_waits_for_ready_to_arm_in_vehicle_time_and_says_why_it_gave_up(tmp_path, monkeypatch):
+    """GIVEN a scripted vehicle whose SYS_STATUS never says ready to arm (no GPS fix) and a 5 s readiness timeout
+    WHEN `groundstation fly` runs THEN it never arms and fails after 5 s of the vehicle's time, saying what it waited
+    for."""
+    monkeypatch.setattr(fly_module, "READY_TIMEOUT_SIM_S", 5.0)
+    commands = []
+    monkeypatch.setattr(ScriptedLink, "command", lambda self, command, params, **_: commands.append(command) or 0)
+    with pytest.raises(fly_module.FlightError) as err:
+        fly_scripted(tmp_path, monkeypatch, set(), ready=False)
+    assert "ready to arm" in str(err.value) and "5 s of vehicle time" in str(err.value), err.value
+    assert D.MAV_CMD_COMPONENT_ARM_DISARM not in commands
