@@ -145,7 +145,7 @@ PX4_PARAMS: tuple[ParamDef, ...] = (
        "Gyroscope 0 device id (1310988: DRV_IMU_DEVTYPE_SIM, bus 1, address 1, simulation)"),
     _i("CAL_MAG0_ID", 197388, -2147483648, 2147483647, "",
        "Magnetometer 0 device id (197388: DRV_MAG_DEVTYPE_MAGSIM, bus 3, address 1, simulation)"),
-    _i("SENS_BOARD_ROT", 0, -1, 40, "", "Board rotation (0 = none; -1 = unset)"),
+    _i("SENS_BOARD_ROT", 0, -1, 40, "", "Board rotation of the autopilot (PX4 rotation enum, 0 = none)"),
 )
 
 #: Our own parameters (no PX4 counterpart).
