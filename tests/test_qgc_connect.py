@@ -228,7 +228,9 @@ def test_qgroundcontrols_initial_connect_sequence_completes_without_retries():
 
             assert [q.plan_count(t) for t in (0, 1, 2)] == [0, 0, 0]
 
-            seen = client.collect(["GLOBAL_POSITION_INT", "HOME_POSITION", "EXTENDED_SYS_STATE"], 2.5, timeout_s=15)
+            client.wait_ready(timeout_s=ANSWER_S + 10)  # home is set with the simulated GPS fix
+            seen = client.collect(["GLOBAL_POSITION_INT", "HOME_POSITION", "EXTENDED_SYS_STATE"], 2.5, timeout_s=15,
+                                  head=True)
             gpi = [m for m in seen["GLOBAL_POSITION_INT"] if m.get_srcComponent() == 1]
             assert gpi and abs(gpi[-1].lat - HOME[0] * 1e7) < 100 and abs(gpi[-1].lon - HOME[1] * 1e7) < 100
             assert [m for m in seen["HOME_POSITION"] if m.get_srcComponent() == 1]

@@ -92,6 +92,7 @@ class MavlinkServer:
         self._snap: Snapshot | None = None
         self.missions = MissionProtocol(projection, time_scale, self._mission_changed)
         self._mission_current_sent: tuple | None = None
+        self._home_sent = False  # HOME_POSITION sent once at the moment home was set (then at its stream rate)
         #: signing timestamp (10 us since 2015) of boot; the vehicle's outgoing timestamps are that + its sim time
         self.signing_boot_timestamp = signing.unix_to_timestamp(boot_unix_s)
         self.signing = signing.SignatureChecker(None, self.signing_boot_timestamp)
@@ -164,6 +165,9 @@ class MavlinkServer:
         changed = current != self._mission_current_sent
         self._mission_current_sent = current
         now_us = vehicle.quad.clock.time_us
+        home_now = vehicle.home_set and not self._home_sent  # PX4 publishes HOME_POSITION when home is set
+        if home_now:
+            self._home_sent = True
         for ls in self.links:
             if texts or reached or changed:
                 link, mav = ls.link, ls.link.mav
@@ -176,6 +180,8 @@ class MavlinkServer:
             heap = ls.schedule
             if heap and heap[0][0] <= now_us:
                 self._send_due(ls, heap, now_us)
+            if home_now:  # after this tick's GPS_RAW_INT with the fix
+                self._send_stream(ls, ls.streams["HOME_POSITION"])
             if ls.param_queue:
                 for _ in range(min(PARAMS_PER_TICK, len(ls.param_queue))):
                     index, addr = ls.param_queue.popleft()
