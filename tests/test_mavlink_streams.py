@@ -1,7 +1,8 @@
 """Loopback protocol tests against a real `flightstack run`: the telemetry streams.
 
 Rates are measured against the vehicle's own time stamps (time_boot_ms, or time_usec since boot), i.e. in
-sim time, over a window of sim time; the wall-clock rate must be the sim rate times --speedup. One vehicle
+sim time, over a window of sim time. Nothing here measures the wall clock: that the wall-clock rate is the sim
+rate times --speedup is a benchmark figure (bench/bench_stream_rates.py), not a test. One vehicle
 serves the module with three links: a normal (GCS) link, an onboard (API) link, and a second normal link
 whose rates SET_MESSAGE_INTERVAL changes (a link's rates are its own, as in PX4), so no test disturbs
 another.
@@ -100,12 +101,14 @@ def test_onboard_profile_rates(links):
 
 
 def test_time_stamps_are_sim_time_and_consistent(links):
-    """ATTITUDE.time_boot_ms steps by 20 ms (50 Hz) without going back; messages sent in the same instant
-    agree on the time (GPS_RAW_INT/ALTITUDE time_usec and SYSTEM_TIME.time_boot_ms within 25 ms of the
-    ATTITUDE stamps around them); the sim time advances SPEEDUP times faster than the wall clock (+-15 %)."""
-    got = links.normal.collect(["ATTITUDE", "GPS_RAW_INT", "ALTITUDE", "SYSTEM_TIME"], 5.0)
+    """ATTITUDE.time_boot_ms steps by 20 ms (50 Hz) without going back, 250 (+-10 %) of them in 5 s of sim time;
+    messages sent in the same instant agree on the time (GPS_RAW_INT/ALTITUDE time_usec and
+    SYSTEM_TIME.time_boot_ms within 25 ms of the ATTITUDE stamps around them). (How fast the sim time runs
+    against the wall clock at --speedup is measured by bench/bench_stream_rates.py.)"""
+    window = 5.0
+    got = links.normal.collect(["ATTITUDE", "GPS_RAW_INT", "ALTITUDE", "SYSTEM_TIME"], window)
     att = got["ATTITUDE"]
-    assert len(att) > 100
+    assert count_ok(len(att), 50, window), f"{len(att)} ATTITUDE in {window} s of sim time"
     steps = {b.time_boot_ms - a.time_boot_ms for a, b in zip(att, att[1:], strict=False)}
     assert steps <= {19, 20, 21}, f"ATTITUDE time_boot_ms steps {sorted(steps)}"
     stamps = [a.time_boot_ms for a in att]
@@ -116,27 +119,26 @@ def test_time_stamps_are_sim_time_and_consistent(links):
             t = getattr(msg, field) // scale
             nearest = min(stamps, key=lambda s, t=t: abs(s - t))
             assert abs(nearest - t) <= 25, f"{name}.{field} {t} ms, nearest ATTITUDE {nearest} ms"
-    sim_span = (att[-1].time_boot_ms - att[0].time_boot_ms) / 1000.0
-    wall_span = att[-1].wall_s - att[0].wall_s
-    assert sim_span / wall_span == pytest.approx(SPEEDUP, rel=0.15), (sim_span, wall_span)
 
 
 @pytest.mark.parametrize("speedup", [20.0])
-def test_wall_clock_rate_scales_with_speedup(speedup):
-    """At --speedup X (20 here; the module's vehicle runs at 10), ATTITUDE stays at 50 Hz of sim time (+-10 %)
-    and so arrives at 50 X Hz of wall time (+-15 %): rates are sim-time rates."""
+def test_sim_time_rate_does_not_depend_on_speedup(speedup):
+    """At --speedup X (20 here; the module's vehicle runs at 10), ATTITUDE stays at 50 Hz of sim time (+-10 %,
+    time_boot_ms steps of 20 ms): rates are sim-time rates. (Its wall-clock rate, 50 X Hz, is a benchmark
+    figure: bench/bench_stream_rates.py.)"""
+    window = 2.5 * speedup / 4.0  # 12.5 s of sim time
     with running_vehicle(speedup=speedup) as (_proc, port):
         client = MavClient(port)
         try:
             client.connect()
-            window = 2.5 * speedup / 4.0  # 0.6 s of wall time
-            att = client.collect(["ATTITUDE"], window)["ATTITUDE"]
+            att = client.collect(["ATTITUDE"], window, timeout_s=30.0)["ATTITUDE"]
         finally:
             client.close()
     sim_span = (att[-1].time_boot_ms - att[0].time_boot_ms) / 1000.0
-    wall_span = att[-1].wall_s - att[0].wall_s
     assert (len(att) - 1) / sim_span == pytest.approx(50.0, rel=0.10)
-    assert (len(att) - 1) / wall_span == pytest.approx(50.0 * speedup, rel=0.15), (len(att), wall_span)
+    assert count_ok(len(att), 50, window), f"{len(att)} ATTITUDE in {window} s of sim time"
+    steps = {b.time_boot_ms - a.time_boot_ms for a, b in zip(att, att[1:], strict=False)}
+    assert steps <= {19, 20, 21}, f"ATTITUDE time_boot_ms steps {sorted(steps)}"
 
 
 def test_telemetry_of_a_vehicle_at_rest_at_home(links):
@@ -238,10 +240,15 @@ def test_highres_imu_gyro_baro_mag_at_rest(links):
 
 
 def test_system_time_is_unix_time(links):
-    """SYSTEM_TIME.time_unix_usec is a real Unix time: within 10 minutes of this machine's clock (the sim
-    runs ahead by speedup, but the module's vehicle has only run for a few minutes)."""
-    st = links.onboard.wait("SYSTEM_TIME", 5.0)
+    """SYSTEM_TIME.time_unix_usec is a real Unix time: within 10 minutes of this machine's clock (it is the boot
+    time plus the sim time, so it runs ahead of the wall clock by the sim time minus the wall time elapsed:
+    about a minute for this module, however slow the machine), and it advances with time_boot_ms (sim time)."""
+    sts = links.onboard.collect(["SYSTEM_TIME"], 2.5)["SYSTEM_TIME"]
+    assert len(sts) >= 2, sts
+    st = sts[-1]
     assert abs(st.time_unix_usec / 1e6 - time.time()) < 600, st
+    boot_us = {m.time_unix_usec - 1000 * m.time_boot_ms for m in sts}
+    assert max(boot_us) - min(boot_us) <= 1000, f"time_unix_usec - time_boot_ms not constant: {sts}"
 
 
 def test_set_message_interval(links):
