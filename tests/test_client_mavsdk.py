@@ -303,9 +303,9 @@ def test_odometry_is_streamed_on_the_onboard_link():
         async with mavsdk_session(SPEEDUP) as s:
             gen = s.telemetry.subscribe_odometry()
             try:
-                odo = await asyncio.wait_for(anext(gen), 3.0)
+                odo = await asyncio.wait_for(anext(gen), 10.0)  # a hang guard: ODOMETRY is 30 Hz of vehicle time
             except TimeoutError:
-                raise AssertionError("no odometry sample in 3 s of wall time (9 s of vehicle time)") from None
+                raise AssertionError("no odometry sample in 10 s of wall time (30 s of vehicle time)") from None
             finally:
                 await gen.aclose()
             assert odo.time_usec > 0

@@ -1,14 +1,15 @@
 """A malformed-datagram flood at the vehicle's GCS link during a mission flight (issue 6).
 
-1,000 datagrams per wall second, from their own socket, to the same udpin port the real ground station uses:
-random bytes, truncated frames, bit-flipped frames, frames with a wrong CRC, 0-byte datagrams and 65,507-byte
-datagrams (the largest UDP payload; random bytes, or wrong-CRC frames back to back). The frames are copies of
-what would change the vehicle if it ever acted on one (DISARM, RTL, LAND, a PARAM_SET, MISSION_CLEAR_ALL, a
-new MISSION_COUNT, SET_MODE, MISSION_SET_CURRENT, an offboard setpoint), sent with the ground station's own
-system and component ids. The pool is seeded, and every datagram in it was checked with a fresh pymavlink
-parser to hold no valid frame at all, so "nothing from the junk is executed" is exact. HEARTBEAT carries no
-time: each one is stamped (MavClient) with the vehicle's time_boot_ms of the message just before it, which is
-how the gaps are measured in sim time.
+1,000 datagrams per second of the vehicle's clock (its time_boot_ms as the test's client last saw it; at
+--speedup 1 that is a wall second while the vehicle keeps up), from their own socket, to the same udpin port
+the real ground station uses: random bytes, truncated frames, bit-flipped frames, frames with a wrong CRC,
+0-byte datagrams and 65,507-byte datagrams (the largest UDP payload; random bytes, or wrong-CRC frames back to
+back). The frames are copies of what would change the vehicle if it ever acted on one (DISARM, RTL, LAND, a
+PARAM_SET, MISSION_CLEAR_ALL, a new MISSION_COUNT, SET_MODE, MISSION_SET_CURRENT, an offboard setpoint), sent
+with the ground station's own system and component ids. The pool is seeded, and every datagram in it was
+checked with a fresh pymavlink parser to hold no valid frame at all, so "nothing from the junk is executed" is
+exact. HEARTBEAT carries no time: each one is stamped (MavClient) with the vehicle's time_boot_ms of the
+message just before it, which is how the gaps are measured in sim time.
 """
 
 from __future__ import annotations
@@ -101,21 +102,33 @@ def junk_pool(seed: int = 6, size: int = POOL) -> list[bytes]:
 
 
 class Flood:
-    """Sends the pool round and round to a port at RATE_HZ (wall) from a thread, until stopped."""
+    """Sends the pool round and round to a port at RATE_HZ of the vehicle's clock from a thread, until stopped.
+    `clock()` is the vehicle's newest time stamp (ms) the test has seen, or None (e.g. right after a drain): the
+    flood is paced by the vehicle's time, so a machine that slows the vehicle down slows the flood too, and a
+    thread that was starved of CPU catches up (at most RATE_HZ datagrams at once)."""
 
-    def __init__(self, port: int, pool: list[bytes]) -> None:
+    def __init__(self, port: int, pool: list[bytes], clock) -> None:
         self.addr = ("127.0.0.1", port)
         self.pool = pool
+        self.clock = clock
         self.sent = 0
+        self.sim_span_s = 0.0  # the vehicle time the flood has covered so far
         self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         self.sock.setsockopt(socket.SOL_SOCKET, socket.SO_SNDBUF, 1 << 22)
         self._stop = threading.Event()
         self._thread = threading.Thread(target=self._run, daemon=True)
 
     def _run(self) -> None:
-        start = time.monotonic()
+        start_ms = None
         while not self._stop.is_set():
-            due = int((time.monotonic() - start) * RATE_HZ)
+            now_ms = self.clock()
+            if now_ms is None:
+                self._stop.wait(0.001)
+                continue
+            if start_ms is None:
+                start_ms = now_ms
+            self.sim_span_s = max(self.sim_span_s, (now_ms - start_ms) / 1000.0)
+            due = int(self.sim_span_s * RATE_HZ)
             for _ in range(min(due - self.sent, RATE_HZ)):  # at most a second's worth at once
                 try:
                     self.sock.sendto(self.pool[self.sent % len(self.pool)], self.addr)
@@ -125,7 +138,7 @@ class Flood:
             self._stop.wait(0.001)  # pacing to the rate, not synchronisation
 
     def __enter__(self) -> Flood:
-        self.started_s = time.monotonic()
+        self.started_s = time.monotonic()  # the wall duration is only printed
         self._thread.start()
         return self
 
@@ -147,10 +160,11 @@ def test_the_pool_is_malformed_and_covers_every_kind():
 
 def test_a_malformed_flood_during_a_mission_changes_nothing():
     """GIVEN a vehicle with an accepted 6-item mission WHEN it flies it at --speedup 1 while 1,000 malformed
-    datagrams per second hit its GCS link THEN the process stays up, every item is reached and the flight ends
-    landed and disarmed, no HEARTBEAT gap exceeds 1.5 s of sim time, the modes and arming are only those the
-    real ground station asked for, the parameters and the mission are unchanged, no handler raised, and the
-    link's drop counters (bad and incomplete frames) rose by about what was sent."""
+    datagrams per second of its clock hit its GCS link THEN the process stays up, every item is reached and the
+    flight ends landed and disarmed, no HEARTBEAT gap exceeds 1.5 s of sim time, the modes and arming are only
+    those the real ground station asked for, the parameters and the mission are unchanged, no handler raised,
+    at least 90 % of 1,000 datagrams per sim second of the flight were sent, and the link's drop counters (bad
+    and incomplete frames) rose by about what was sent."""
     pool = junk_pool()
     with running_vehicle(speedup=1) as (proc, port):
         client = MavClient(port)
@@ -163,7 +177,7 @@ def test_a_malformed_flood_during_a_mission_changes_nothing():
             ack = client.command(mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 1)
             assert ack.result == mavlink.MAV_RESULT_ACCEPTED
             heartbeats, modes, reached = [], [], set()
-            with Flood(port, pool) as flood:
+            with Flood(port, pool, lambda: client.sim_ms) as flood:
                 ack = client.command(mavlink.MAV_CMD_MISSION_START, 0, 0)
                 assert ack.result == mavlink.MAV_RESULT_ACCEPTED
                 for msg in client.messages(120.0):
@@ -195,11 +209,15 @@ def test_a_malformed_flood_during_a_mission_changes_nothing():
     link, = after["links"].values()
     old, = before.values()
     delivered = link["datagrams"] - old["datagrams"]
-    # the flood ran at its rate and most of it reached the vehicle (the kernel drops what overflows its buffer)
-    assert flood.sent >= 0.9 * RATE_HZ * flood.duration_s and delivered >= 0.5 * flood.sent, (flood.sent, delivered)
+    # the flood ran at its rate over the whole flight, in the vehicle's time (the HEARTBEATs' stamps), and most
+    # of it reached the vehicle (the kernel drops what overflows its buffer)
+    flight_s = (heartbeats[-1] - heartbeats[0]) / 1000.0
+    assert flood.sent >= 0.9 * RATE_HZ * flight_s, (flood.sent, flight_s, flood.sim_span_s)
+    assert delivered >= 0.5 * flood.sent, (flood.sent, delivered)
     assert link["dropped_bad"] - old["dropped_bad"] >= delivered / 2
     assert link["dropped_oversize"] - old["dropped_oversize"] >= delivered / len(KINDS) / 2
     assert link["dropped_incomplete"] - old["dropped_incomplete"] >= delivered / len(KINDS) / 2
     assert link["dropped_peer_limit"] == old["dropped_peer_limit"]
-    print(f"\nflood: {flood.sent} datagrams in {flood.duration_s:.1f} s wall ({delivered} read by the vehicle), "
+    print(f"\nflood: {flood.sent} datagrams in {flood.sim_span_s:.1f} s of vehicle time, {flood.duration_s:.1f} s "
+          f"wall ({delivered} read by the vehicle), "
           f"max heartbeat gap {max(gaps):.3f} s sim; link {link}")

@@ -144,11 +144,21 @@ def test_regression_download_asks_for_a_lost_item_more_often_than_the_spec_retri
     """Regression (bug: the download gave up an item after 6 requests, so over a link losing 10% each way about
     one 100-item download in 200 failed; the first retry also waited 1 s instead of the spec's 0.25 s).
     GIVEN a vehicle that ignores the first 8 requests for item 1 WHEN the ground station downloads THEN it keeps
-    asking every ~0.25 s and gets the whole mission."""
+    asking, each request followed by a wait of the spec's 0.25 s (MISSION_ITEM_TIMEOUT_S, the timeout it hands
+    its wait; the wall-clock gaps between requests are not asserted: a loaded machine stretches them), and gets
+    the whole mission."""
     ignore = MISSION_RETRIES + 3
     fake = FakeVehicle()
     link = VehicleLink(f"udpout:127.0.0.1:{fake.port}")
     asked: list[tuple[int, float]] = []
+    waits: list[tuple[str, float]] = []  # (what, timeout_s) of every wait of the ground station
+    real_wait_for = link.wait_for
+
+    def spy_wait_for(predicate, timeout_s, what):
+        waits.append((what, timeout_s))
+        return real_wait_for(predicate, timeout_s, what)
+
+    link.wait_for = spy_wait_for
     try:
         job = in_thread(lambda: (link.wait_heartbeat(5.0), link.download_mission())[1])
         for msg in fake.messages(20.0):
@@ -171,8 +181,11 @@ def test_regression_download_asks_for_a_lost_item_more_often_than_the_spec_retri
     assert [m.seq for m in job["result"]] == list(range(len(ITEMS)))
     times = [t for s, t in asked if s == 1]
     assert len(times) == ignore + 1
-    gaps = [b - a for a, b in zip(times, times[1:], strict=False)]
-    assert max(gaps) < 0.6, f"re-request gaps {gaps} s: should be ~{link_module.MISSION_ITEM_TIMEOUT_S} s"
+    gaps = [round(b - a, 3) for a, b in zip(times, times[1:], strict=False)]  # wall s: only for the messages
+    assert link_module.MISSION_ITEM_TIMEOUT_S == 0.25
+    item_waits = [t for what, t in waits if what == "mission item 1"]
+    assert item_waits == [link_module.MISSION_ITEM_TIMEOUT_S] * (ignore + 1), \
+        f"waits after the requests for item 1: {item_waits} s (wall gaps {gaps} s)"
 
 
 def test_regression_link_loss_means_silence_not_three_lost_heartbeats(monkeypatch):

@@ -38,13 +38,15 @@ def target():
 
 
 def assert_still_serving(t: Target) -> None:
-    """The process runs, a fresh HEARTBEAT arrives, a PARAM_REQUEST_READ is answered, nothing changed."""
+    """The process runs, a fresh HEARTBEAT arrives, a PARAM_REQUEST_READ is answered, nothing changed. (The
+    waits are bounded in wall time only so that a dead vehicle cannot hang the test: 10 s, ~100 HEARTBEATs at
+    the module's speedup.)"""
     assert t.proc.alive(), "the vehicle process died"
     c = t.client
     c.drain()
-    hb = c.heartbeat_msg(3.0)
+    hb = c.heartbeat_msg(10.0)
     assert not hb.base_mode & ARMED_FLAG and hb.custom_mode == MODES["AUTO.LOITER"], "bad input changed the state"
-    value = c.param_read("MIS_TAKEOFF_ALT", timeout_s=3.0)
+    value = c.param_read("MIS_TAKEOFF_ALT", timeout_s=10.0)
     assert value.param_value == 2.5, f"MIS_TAKEOFF_ALT is {value.param_value}"
 
 
@@ -197,8 +199,9 @@ def test_garbage_senders_are_not_adopted_as_peers(target):
 
 
 def test_flood_of_garbage(target):
-    """20000 garbage datagrams sent as fast as possible from another socket (bounded to 5 s of wall time) do
-    not stop the vehicle: HEARTBEAT keeps coming (one within 3 s after the flood) and requests are answered."""
+    """20000 garbage datagrams sent as fast as possible from another socket (the sending bounded to 5 s of wall
+    time, so it cannot hang) do not stop the vehicle: HEARTBEAT keeps coming at its rate in sim time (1 Hz: 3
+    +-1 in the 3 s of vehicle time after the flood) and requests are answered."""
     rng = random.Random(11)
     blobs = [rng.randbytes(rng.randint(8, 280)) for _ in range(64)]
     deadline = time.monotonic() + 5.0
@@ -207,6 +210,8 @@ def test_flood_of_garbage(target):
             s.sendto(blobs[i % len(blobs)], ("127.0.0.1", target.port))
             if time.monotonic() > deadline:
                 break
+    heartbeats = target.client.collect(["HEARTBEAT"], 3.0, timeout_s=20.0)["HEARTBEAT"]
+    assert 2 <= len(heartbeats) <= 4, f"{len(heartbeats)} HEARTBEATs in 3 s of sim time after the flood"
     assert_still_serving(target)
 
 

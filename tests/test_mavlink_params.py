@@ -56,7 +56,7 @@ def param_list(gcs):
     gcs.mav.param_request_list_send(1, 1)
     by_index: dict[int, object] = {}
     count = None
-    for msg in gcs.messages(10.0):
+    for msg in gcs.messages(30.0):  # a hang guard: the loop ends at the last PARAM_VALUE
         if msg.get_type() != "PARAM_VALUE":
             continue
         count = msg.param_count if count is None else count
@@ -68,9 +68,9 @@ def param_list(gcs):
 
 
 def test_param_request_list_is_complete(param_list):
-    """PARAM_REQUEST_LIST brings param_count PARAM_VALUEs within 10 s wall, every index 0..count-1 exactly
-    once, with distinct names, including the PX4 parameters clients need with PX4's types and defaults
-    (INT32 decoded bit for bit) and a non-zero SYS_AUTOSTART (QGroundControl insists)."""
+    """PARAM_REQUEST_LIST brings param_count PARAM_VALUEs (read for at most 30 s wall, a hang guard), every
+    index 0..count-1 exactly once, with distinct names, including the PX4 parameters clients need with PX4's
+    types and defaults (INT32 decoded bit for bit) and a non-zero SYS_AUTOSTART (QGroundControl insists)."""
     count, by_index = param_list
     assert count and count > 20, count
     assert sorted(by_index) == list(range(count)), f"missing indices {set(range(count)) - set(by_index)}"
@@ -203,18 +203,31 @@ def test_ctrl_type_switch_in_flight_does_not_jump_the_commands():
                     cl.mav.param_set_send(1, 1, b"CTRL_TYPE", int32_to_wire(target), PARAM_INT32)
                     state["sent"] = True
 
+            # recorded until 1 s of sim time after the echo (not over a fixed window: when the PARAM_SET reaches
+            # the vehicle depends on how fast this process reads, i.e. on the wall clock)
+            got = {"ACTUATOR_CONTROL_TARGET": [], "LOCAL_POSITION_NED": [], "PARAM_VALUE": []}
+            echo = None
+            c.drain()
             c.hooks.append(switch_after_0_6_s)
             try:
-                got = c.collect(["ACTUATOR_CONTROL_TARGET", "LOCAL_POSITION_NED", "PARAM_VALUE"], 1.7)
+                for msg in c.messages(30.0):  # a hang guard; the loop ends in sim time
+                    if msg.sim_ms is None:
+                        continue
+                    if msg.get_type() in got:
+                        got[msg.get_type()].append(msg)
+                    if echo is None and msg.get_type() == "PARAM_VALUE" and msg.param_id == "CTRL_TYPE":
+                        echo = msg
+                    if echo is not None and msg.sim_ms >= echo.sim_ms + 1000:
+                        break
+                else:
+                    raise AssertionError(f"no PARAM_VALUE echo of CTRL_TYPE, or not 1 s of sim time after it: {echo}")
             finally:
                 c.hooks.remove(switch_after_0_6_s)
-            echoes = [m for m in got["PARAM_VALUE"] if m.param_id == "CTRL_TYPE"]
-            assert echoes, "no PARAM_VALUE echo of CTRL_TYPE"
-            assert echoes[0].param_type == PARAM_INT32 and wire_to_int32(echoes[0].param_value) == target
-            switched_ms = echoes[0].sim_ms
+            assert echo.param_type == PARAM_INT32 and wire_to_int32(echo.param_value) == target
+            switched_ms = echo.sim_ms
             act = got["ACTUATOR_CONTROL_TARGET"]
             pre = [m.controls[:4] for m in act if m.time_usec // 1000 < switched_ms - 20]
-            post = [m.controls[:4] for m in act if m.time_usec // 1000 >= switched_ms - 20]
+            post = [m.controls[:4] for m in act if switched_ms - 20 <= m.time_usec // 1000 < switched_ms + 1000]
             assert len(pre) > 20 and len(post) > 40, (len(pre), len(post))
             for axis, floor in ((0, 1.5e-4), (1, 1.5e-4), (2, 1.5e-4), (3, 0.02)):
                 pre_step = max(abs(b[axis] - a[axis]) for a, b in zip(pre, pre[1:], strict=False))
