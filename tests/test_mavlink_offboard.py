@@ -159,7 +159,9 @@ def test_setpoint_loss_triggers_com_obl_rc_act(action, loss_s, expected):
     """In OFFBOARD, when setpoints stop, the vehicle switches to the COM_OBL_RC_ACT mode COM_OF_LOSS_T after
     the last setpoint (sim time: seen in HEARTBEAT at 10 Hz within +0 .. +0.3 s of COM_OF_LOSS_T) and warns
     with a STATUSTEXT; OFFBOARD is then refused until setpoints arrive again. (Speedup 5, so the streaming
-    phase tolerates a 0.2 s stall of this process.)"""
+    phase tolerates a 0.2 s stall of this process.) The last setpoint's time is bounded on both sides in the
+    vehicle's own time: not before this client's newest stamp when it sent it, not after the vehicle's receipt
+    time (TIMESYNC tc1) of a TIMESYNC sent right after it, so a slow reader cannot shift the measured delay."""
     with vehicle_and_client(speedup=5) as (_proc, c):
         c.set_param_int("COM_OBL_RC_ACT", action)
         c.set_param_real("COM_OF_LOSS_T", loss_s)
@@ -171,17 +173,25 @@ def test_setpoint_loss_triggers_com_obl_rc_act(action, loss_s, expected):
         c.wait_sim(1.0)
         sp.stop()
         last_ms = sp.last_sent_ms
+        c.mav.timesync_send(0, 4343)  # answered with the vehicle's time of receipt, after the last setpoint's
         warned = False
-        for msg in c.messages(5.0):
+        sync = None
+        for msg in c.messages(20.0):  # a hang guard (the failsafe is due after loss_s / 5 s of wall time)
             warned = warned or (msg.get_type() == "STATUSTEXT" and msg.severity <= mavlink.MAV_SEVERITY_WARNING)
+            if msg.get_type() == "TIMESYNC" and msg.ts1 == 4343:
+                sync = msg
             if msg.get_type() == "HEARTBEAT" and msg.custom_mode != MODES["OFFBOARD"]:
                 switched = msg
                 break
         else:
-            raise AssertionError("still OFFBOARD 5 s (wall) after the setpoints stopped")
+            raise AssertionError("still OFFBOARD 20 s (wall) after the setpoints stopped")
+        assert sync is not None, "no TIMESYNC answer before the failsafe"
         assert switched.custom_mode == MODES[expected], f"failsafe went to {switched.custom_mode:#x}"
-        delay = (switched.sim_ms - last_ms) / 1000.0
-        assert loss_s <= delay <= loss_s + 0.3, f"failsafe {delay:.2f} s after the last setpoint"
+        received_by_ms = sync.tc1 / 1e6
+        delay = (switched.sim_ms - last_ms) / 1000.0  # >= the delay from the setpoint's receipt
+        delay_from_receipt = (switched.sim_ms - received_by_ms) / 1000.0  # <= it
+        assert delay >= loss_s, f"failsafe {delay:.2f} s after the last setpoint was sent"
+        assert delay_from_receipt <= loss_s + 0.3, f"failsafe {delay_from_receipt:.2f} s after it was received"
         warned = warned or any(m.severity <= mavlink.MAV_SEVERITY_WARNING
                                for m in c.collect(["STATUSTEXT"], 0.5, drain=False)["STATUSTEXT"])
         assert warned, "no warning STATUSTEXT about the lost setpoints"
