@@ -163,7 +163,7 @@ def cmd_run(args: argparse.Namespace) -> int:
 
 def cmd_compare(args: argparse.Namespace) -> int:
     """Run the comparison and print it."""
-    from flightstack.compare import CompareConfig, format_table, run_compare
+    from flightstack.compare import CompareConfig, compare, format_table
 
     start = time.perf_counter()
     helix = helix_from_args(args)
@@ -179,7 +179,7 @@ def cmd_compare(args: argparse.Namespace) -> int:
         config = CompareConfig(controllers=controllers, helix=helix,
                                wind=WindField.step(args.wind, args.wind_at), params=params, rate_hz=args.rate)
         kept: list | None = [] if args.rerun else None
-        rows = run_compare(config, kept)
+        outcome = compare(config, kept)
     except ValueError as exc:
         raise CliError(str(exc)) from None
     if args.rerun:
@@ -189,11 +189,16 @@ def cmd_compare(args: argparse.Namespace) -> int:
             write_all(args.rerun, kept)
         except OSError as exc:
             raise CliError(f"cannot write {args.rerun}: {exc}") from None
+    rows = outcome.rows
+    runs_s = sum(r["wall_seconds"] for r in rows)
     if args.json:
-        print(json.dumps({"rows": rows, "total_wall_seconds": time.perf_counter() - start}))
+        print(json.dumps({"rows": rows, "load_s": outcome.load_s, "load_s_by_controller": outcome.load_s_by_controller,
+                          "runs_wall_seconds": runs_s, "total_wall_seconds": time.perf_counter() - start}))
     else:
         print(format_table(rows, config))
-        print(f"\n{len(rows)} runs in {time.perf_counter() - start:.2f} s wall")
+        print(f"\nkernel load (numba compile or cache load, once per controller, not in the runs' times): "
+              f"{outcome.load_s:.2f} s")
+        print(f"{len(rows)} runs in {runs_s:.2f} s wall ({time.perf_counter() - start:.2f} s in all)")
         if args.rerun:
             print(f"runs written to {args.rerun} (one recording each): .venv/bin/rerun {args.rerun}")
     return 0

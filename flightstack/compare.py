@@ -3,12 +3,13 @@
 from __future__ import annotations
 
 import time
-from dataclasses import dataclass
+from collections.abc import Callable
+from dataclasses import dataclass, field
 
 from flightstack.control import GAIN_SETS, controller_modules
 from flightstack.metrics import run_metrics
 from flightstack.reference.helix import Helix
-from flightstack.simulate import simulate
+from flightstack.simulate import load_kernel, simulate
 from sitl.params import QuadrotorParams
 from sitl.wind import WindField
 
@@ -36,32 +37,54 @@ class CompareConfig:
     rate_hz: float = 1000.0
 
 
-def run_compare(config: CompareConfig, keep_results: list | None = None) -> list[dict]:
-    """One row per run (controller x gains x {no wind, wind}), JSON-ready; the SimResults go to keep_results."""
+@dataclass
+class CompareOutcome:
+    """The rows of a comparison and the one-time kernel load that came before them (wall s)."""
+
+    rows: list[dict]
+    load_s: float
+    load_s_by_controller: dict[str, float] = field(default_factory=dict)
+
+
+def compare(config: CompareConfig, keep_results: list | None = None,
+            clock: Callable[[], float] = time.perf_counter) -> CompareOutcome:
+    """Load every controller's compiled loop first (numba compile or cache load, timed as load_s), then one row
+    per run (controller x gains x {no wind, wind}), JSON-ready, whose wall_seconds (simulate + metrics) holds
+    no load; the SimResults go to keep_results."""
     known = controller_modules()
     for name in config.controllers:
         if name not in known:
             raise ValueError(f"unknown controller {name!r} (choose from {', '.join(known)})")
+    loads = {}
+    for name in config.controllers:
+        start = clock()
+        load_kernel(name)
+        loads[name] = clock() - start
     rows = []
     for name in config.controllers:
         for gains in config.gain_sets:
             for windy in (False, True):
                 wind = config.wind if windy else WindField.none()
-                start = time.perf_counter()
+                start = clock()
                 result = simulate(name, gains, helix=config.helix, wind=wind, params=config.params,
                                   rate_hz=config.rate_hz)
                 metrics = run_metrics(result, config.wind.step_time_s if windy else None)
-                if keep_results is not None:
-                    keep_results.append((result, windy))
                 row = {"controller": name, "gains": gains, "wind": windy}
                 row.update(metrics.as_dict())
-                row["wall_seconds"] = time.perf_counter() - start  # includes compiling the loop once
+                row["wall_seconds"] = clock() - start  # the run and its metrics; the kernel was loaded before
+                if keep_results is not None:
+                    keep_results.append((result, windy))
                 published = PUBLISHED.get((name, windy))
                 if published is not None:
                     row["published"] = {"max_abs_error_m": list(published[:3]),
                                         "max_abs_yaw_error_rad": published[3], "control": published[4]}
                 rows.append(row)
-    return rows
+    return CompareOutcome(rows, sum(loads.values()), loads)
+
+
+def run_compare(config: CompareConfig, keep_results: list | None = None) -> list[dict]:
+    """compare()'s rows only."""
+    return compare(config, keep_results).rows
 
 
 def _fmt(v, width: int = 9, missing: str = "diverges") -> str:

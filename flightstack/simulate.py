@@ -90,4 +90,16 @@ def simulate(controller: str, gains: str | dict[str, float] = "tuned", helix: He
                      logs["eul"][s], logs["yref"][s], logs["cmd"][s], logs["clip"][s], wall)
 
 
-__all__ = ["ExitStatus", "SimResult", "simulate"]
+#: The helix of load_kernel()'s flight: three ticks at 1 kHz (any valid helix compiles the same loop).
+_LOAD_HELIX = Helix(duration_s=0.002, ramp_s=0.001)
+
+
+def load_kernel(controller: str) -> None:
+    """Compile the controller's batch loop, or load it from numba's on-disk cache, by flying it for three ticks:
+    numba does that at the first call in a process, so without this the first simulate() of each controller
+    would carry the one-time load (seconds when the cache is cold) in its wall_seconds. The arguments have the
+    types simulate() passes, so the loop loaded is the one simulate() then runs."""
+    simulate(controller, "tuned", helix=_LOAD_HELIX)
+
+
+__all__ = ["ExitStatus", "SimResult", "load_kernel", "simulate"]
