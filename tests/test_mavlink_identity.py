@@ -134,11 +134,21 @@ def test_request_message_protocol_version(gcs):
 
 def test_request_message_for_a_stream_sends_it_at_once(gcs):
     """REQUEST_MESSAGE(HOME_POSITION) is ACCEPTED and a HOME_POSITION follows well before its 0.5 Hz stream
-    would bring one (within 0.5 s of sim time)."""
+    would bring one (within 0.5 s of sim time of the request's arrival, bounded by the vehicle's receipt time of
+    a TIMESYNC sent just before it: how late this process reads its socket does not count)."""
     gcs.drain()
-    start = gcs.wait(lambda m: m.sim_ms is not None, 3.0).sim_ms
+    gcs.wait(lambda m: m.sim_ms is not None, 3.0)
+    gcs.mav.timesync_send(0, 5151)
     gcs.command_long(mavlink.MAV_CMD_REQUEST_MESSAGE, mavlink.MAVLINK_MSG_ID_HOME_POSITION)
-    home = gcs.wait("HOME_POSITION", 3.0)
+    sync = home = None
+    for msg in gcs.messages(10.0):  # a hang guard
+        if msg.get_type() == "TIMESYNC" and msg.ts1 == 5151:
+            sync = msg
+        elif msg.get_type() == "HOME_POSITION" and sync is not None:
+            home = msg
+            break
+    assert sync is not None and home is not None, (sync, home)
+    start = sync.tc1 / 1e6  # <= the request's receipt (sent after the TIMESYNC, from the same socket)
     assert home.sim_ms - start <= 500, f"HOME_POSITION {home.sim_ms - start} ms of sim time after the request"
     assert gcs.ack(mavlink.MAV_CMD_REQUEST_MESSAGE).result == mavlink.MAV_RESULT_ACCEPTED
 
