@@ -1,9 +1,11 @@
 """A small pymavlink ground-station client for loopback tests against a real `flightstack run` process.
 
-Every wait is bounded in wall time and in the number of messages read, and synchronises on something the
-vehicle sends (a message, a mode in HEARTBEAT, its own time stamps), never on a sleep. The client sends a
-GCS HEARTBEAT first and then keeps sending one every `keepalive_s` wall seconds from inside its receive
-loop, so the vehicle (which forgets a silent peer after 10 s) keeps it as a peer at any speedup.
+Every wait is bounded in wall time (generously: the bounds only keep a dead vehicle from hanging a test; a
+reply normally takes milliseconds, and what the tests assert is measured in the vehicle's time) and in the
+number of messages read, and synchronises on something the vehicle sends (a message, a mode in HEARTBEAT, its
+own time stamps), never on a sleep. The client sends a GCS HEARTBEAT first and then keeps sending one every
+`keepalive_s` wall seconds from inside its receive loop, so the vehicle (which forgets a silent peer after 10
+s) keeps it as a peer at any speedup.
 """
 
 from __future__ import annotations
@@ -217,7 +219,7 @@ class MavClient:
             if msg is not None:
                 yield msg
 
-    def wait(self, match: str | Iterable[str] | Callable[[object], bool], timeout_s: float = 5.0,
+    def wait(self, match: str | Iterable[str] | Callable[[object], bool], timeout_s: float = 10.0,
              what: str = "", max_messages: int = 200_000):
         """The first message matching a type name, a set of names or a predicate; AssertionError on timeout."""
         if isinstance(match, str):
@@ -266,18 +268,18 @@ class MavClient:
         return self.wait("HEARTBEAT", timeout_s, "HEARTBEAT (is the vehicle talking to us?)")
 
     # ----- requests
-    def ack(self, command: int, timeout_s: float = 3.0):
+    def ack(self, command: int, timeout_s: float = 10.0):
         """The next COMMAND_ACK for `command`."""
         return self.wait(lambda m: m.get_type() == "COMMAND_ACK" and m.command == command, timeout_s,
                          f"COMMAND_ACK for command {command}")
 
-    def command(self, command: int, *params: float, confirmation: int = 0, timeout_s: float = 3.0):
+    def command(self, command: int, *params: float, confirmation: int = 0, timeout_s: float = 10.0):
         """COMMAND_LONG and its COMMAND_ACK (queued input is dropped first, so a stale ACK cannot match)."""
         self.drain()
         self.command_long(command, *params, confirmation=confirmation)
         return self.ack(command, timeout_s)
 
-    def heartbeat_msg(self, timeout_s: float = 5.0):
+    def heartbeat_msg(self, timeout_s: float = 10.0):
         """The next vehicle HEARTBEAT."""
         return self.wait("HEARTBEAT", timeout_s, "HEARTBEAT")
 
@@ -293,7 +295,7 @@ class MavClient:
         return self.wait(lambda m: m.get_type() == "HEARTBEAT" and bool(m.base_mode & flag) == armed, timeout_s,
                          "armed HEARTBEAT" if armed else "disarmed HEARTBEAT")
 
-    def param_read(self, name: str | None = None, index: int = -1, timeout_s: float = 3.0):
+    def param_read(self, name: str | None = None, index: int = -1, timeout_s: float = 10.0):
         """PARAM_REQUEST_READ by name (index -1) or by index; the PARAM_VALUE answering it."""
         pid = (name or "").encode()
         self.drain()
@@ -304,7 +306,7 @@ class MavClient:
             pred = lambda m: m.get_type() == "PARAM_VALUE" and m.param_index == index  # noqa: E731
         return self.wait(pred, timeout_s, f"PARAM_VALUE for {name or index}")
 
-    def param_set(self, name: str, value: float, ptype: int, timeout_s: float = 3.0):
+    def param_set(self, name: str, value: float, ptype: int, timeout_s: float = 10.0):
         """PARAM_SET (value already in wire form) and the PARAM_VALUE echo for that name."""
         self.drain()
         self.mav.param_set_send(VEHICLE_SYSID, VEHICLE_COMPID, name.encode(), value, ptype)
