@@ -38,7 +38,7 @@ def test_fly_the_helix_and_the_log_holds_the_flight(tmp_path, via):
     with rerun's reader, holds positions on sim_time, the reference, the inner-loop outputs and the mode changes;
     `groundstation summary` recomputes exactly the figures printed live; the helix is held within 5 cm."""
     port = free_udp_port()
-    with VehicleProcess("--mavlink", f"udpout:127.0.0.1:{port}", "--speedup", "10", "--duration", "400"):
+    with VehicleProcess("--mavlink", f"udpout:127.0.0.1:{port}", "--speedup", "10", "--duration", "1800"):
         done = fly(port, tmp_path, "--via", via, *HELIX_ARGS)
     assert done.returncode == 0, done.stderr
     live = json.loads(done.stdout)
@@ -79,7 +79,7 @@ def test_no_vehicle_is_a_clear_error_and_a_readable_log(tmp_path):
 def test_a_rejected_mission_is_a_clear_error_and_a_readable_log(tmp_path):
     """A helix 20 km up is refused by the vehicle (INVALID_PARAM7): nonzero exit naming the refusal."""
     port = free_udp_port()
-    with VehicleProcess("--mavlink", f"udpout:127.0.0.1:{port}", "--speedup", "10", "--duration", "400"):
+    with VehicleProcess("--mavlink", f"udpout:127.0.0.1:{port}", "--speedup", "10", "--duration", "1200"):
         done = fly(port, tmp_path, "--altitude", "20000", "--duration", "10")
     assert done.returncode != 0
     out = json.loads(done.stdout)
@@ -95,7 +95,7 @@ class FlightInProgress:
 
         port, observer_port = free_udp_port(), free_udp_port()
         self.vehicle = VehicleProcess("--mavlink", f"udpout:127.0.0.1:{port}", "--mavlink",
-                                      f"udpin:127.0.0.1:{observer_port}", "--speedup", "5", "--duration", "400")
+                                      f"udpin:127.0.0.1:{observer_port}", "--speedup", "5", "--duration", "600")
         self.observer = mavutil.mavlink_connection(f"udpout:127.0.0.1:{observer_port}", source_system=254,
                                                    source_component=190)
         self.gs = subprocess.Popen([sys.executable, "-m", "groundstation", "fly", "--connect",
@@ -170,7 +170,7 @@ def test_a_faulty_link_slows_the_whole_helix_flight_but_does_not_fail_it(tmp_pat
     faults = Faults(loss=0.10, duplicate=0.05, delay_min_s=0.0, delay_max_s=0.050)
     gs_port = free_udp_port()
     with FaultProxy(gs_port, vehicle_side="client", to_vehicle=faults, to_gs=faults, seed=7) as proxy:
-        with VehicleProcess("--mavlink", f"udpout:127.0.0.1:{proxy.port}", "--speedup", "10", "--duration", "900"):
+        with VehicleProcess("--mavlink", f"udpout:127.0.0.1:{proxy.port}", "--speedup", "10", "--duration", "2400"):
             done = fly(gs_port, tmp_path, "--points", "60", timeout_s=220)
         counters = proxy.counters()
     assert done.returncode == 0, done.stdout + done.stderr

@@ -56,7 +56,8 @@ HELIX = Helix(duration_s=15.0)
 HELIX_POINTS = 60
 SPEEDUP = 5.0
 CALL_S = 15.0
-VEHICLE_MAX_SIM_S = 400.0
+#: A safety net for an orphaned vehicle, never the end of a flight: the module's 90 s timeout at SPEEDUP.
+VEHICLE_MAX_SIM_S = 450.0
 BUG_FRAMES = ("BUG: flightstack/mission/items.py:validate refuses MISSION_ITEM_INT in frames MAV_FRAME_GLOBAL (0) and "
               "MAV_FRAME_GLOBAL_RELATIVE_ALT (3) with UNSUPPORTED_FRAME; MAVLink made the *_INT frames 5/6 "
               "'superseded by' 0/3 (synonymous, degE7 in MISSION_ITEM_INT), PX4 accepts them, and MAVProxy (and "

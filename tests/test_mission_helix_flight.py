@@ -86,7 +86,7 @@ def helix_start_offset_s(controller: str) -> float:
 def fly(controller: str, wind_at: float | None):
     """Upload, arm, start at GO_SIM_S, fly to COMPLETE; (LOCAL_POSITION_NED array [t s, n, e, d], reached
     {seq: sim s}, mission start sim s, wall s of the flight)."""
-    extra = ["--controller", controller, "--duration", "400"]
+    extra = ["--controller", controller, "--duration", "1800"]  # a safety net: the 90 s timeout at 20x
     if wind_at is not None:
         extra += ["--wind", ",".join(f"{w:g}" for w in WIND), "--wind-at", f"{wind_at:.3f}"]
     items = mission_items()

@@ -340,7 +340,10 @@ def test_signed_ground_station_flies_the_helix_after_forged_future_frames(tmp_pa
     wrong-key frames with far-future timestamps were sent to both sides (with the ground station's and the
     vehicle's ids); an unsigned ground station against the same vehicle fails with a clear error instead."""
     gs_port = free_udp_port()
-    with VehicleProcess("--mavlink", f"udpout:127.0.0.1:{gs_port}", "--speedup", "20", "--duration", "600",
+    # --duration is only a safety net for an orphaned vehicle: 3600 sim s is the test's 180 s timeout at 20x (600
+    # was 30 s of wall time, which two ground-station start-ups and the unsigned run's 5 s used up on a loaded
+    # machine: the vehicle stopped mid-flight and the flight read 2.2 m off)
+    with VehicleProcess("--mavlink", f"udpout:127.0.0.1:{gs_port}", "--speedup", "20", "--duration", "3600",
                         "--signing-key-file", str(key_file)) as proc:
         vehicle_port = vehicle_local_port(proc.ready)
         forger = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
