@@ -209,13 +209,13 @@ class App:
         last_cpu = time.process_time()
         while not self._stop:
             now_wall = time.monotonic()
+            cpu = time.process_time()
             gap_s = now_wall - last_iteration
             if gap_s > self.max_loop_gap_s:
-                cpu = time.process_time()
                 self.max_loop_gap_s = gap_s
                 self.max_loop_gap_cpu_s = cpu - last_cpu
             last_iteration = now_wall
-            last_cpu = time.process_time()
+            last_cpu = cpu
             now_s = vehicle.now_s
             if duration_s is not None and now_s >= duration_s:
                 return ExitReason.DURATION
