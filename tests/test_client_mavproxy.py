@@ -189,9 +189,12 @@ def test_mavproxy_signing_setup_turns_signing_on_and_keeps_working(tmp_path):
         command(mp, obs, "param set MIS_TAKEOFF_ALT 3.5")
         obs.enable_signing(key)
         reads = [obs.read_param("MIS_TAKEOFF_ALT")]
-        for _ in range(10):  # MAVProxy's set may still be on its way: read again (bounded)
+        for _ in range(30):  # MAVProxy's set may still be on its way: read again, once per vehicle HEARTBEAT
+            # regression: ten reads back to back took 5 ms once the vehicle answered as requests arrive, less than
+            # MAVProxy takes to read its command, so the check ran before the set was even sent
             if reads[-1].param_value == pytest.approx(3.5):
                 break
+            obs.wait(is_heartbeat, 10, "the next HEARTBEAT")
             reads.append(obs.read_param("MIS_TAKEOFF_ALT"))
         assert reads[-1].param_value == pytest.approx(3.5), mp.tail()
         links = vehicle.counters()["links"].values()
