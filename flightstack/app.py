@@ -251,6 +251,8 @@ def run_main(config: RunConfig) -> int:
         signal.signal(signal.SIGUSR1, app.request_counters)
     try:
         app.warm_up()
+        if app.state is not None:
+            app.state.flush()  # a save the start itself needs happens before ready, not in the loop's first tick
     except BaseException:
         app.close(save=False)
         raise
