@@ -22,14 +22,13 @@ import socket
 import statistics
 import sys
 import time
-from collections import deque
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 os.environ.setdefault("MAVLINK20", "1")
 
-from bench.bench_mission import mission_items  # noqa: E402
+from bench.bench_mission import LeanClient, download, mission_items, upload  # noqa: E402
 from flightstack.mavlink import dialect as dialect_module  # noqa: E402
 from tests.support.vehicle import VehicleProcess, free_udp_port  # noqa: E402
 
@@ -38,63 +37,19 @@ MAV_CMD_REQUEST_MESSAGE = 512
 AUTOPILOT_VERSION_ID = 148
 
 
-class FullClient:
+class EveryId:
+    """A set that holds every message id."""
+
+    def __contains__(self, _msgid: object) -> bool:
+        return True
+
+
+class FullClient(LeanClient):
     """A GCS (255, 190) on its own socket that parses every frame of every datagram with pymavlink."""
 
     def __init__(self, port: int) -> None:
-        self.addr = ("127.0.0.1", port)
-        self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-        self.sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 1 << 22)
-        self.sock.bind(("127.0.0.1", 0))
-        self.sock.settimeout(0.05)
-        self.mav = D.MAVLink(None, srcSystem=255, srcComponent=190)
-        self.parser = D.MAVLink(None)
-        self.parser.robust_parsing = True
-        self.frames = 0
-        self.queue: deque = deque()
-        self._hb = -1e9
-        self.heartbeat()
-
-    def send(self, msg) -> None:
-        """Pack and send one message to the vehicle."""
-        self.sock.sendto(msg.pack(self.mav), self.addr)
-
-    def heartbeat(self) -> None:
-        """A GCS HEARTBEAT (keeps the client a peer)."""
-        self.send(self.mav.heartbeat_encode(6, 8, 0, 0, 4))
-        self._hb = time.monotonic()
-
-    def wait(self, pred, timeout_s: float, what: str):
-        """The first message with pred(m) within timeout_s wall seconds; every frame on the way is parsed."""
-        while self.queue:  # what an earlier datagram carried after the message an earlier wait returned
-            m = self.queue.popleft()
-            if pred(m):
-                return m
-        deadline = time.monotonic() + timeout_s
-        for _ in range(10_000_000):
-            now = time.monotonic()
-            if now > deadline:
-                break
-            if now - self._hb > 0.5:
-                self.heartbeat()
-            try:
-                data = self.sock.recv(65535)
-            except (TimeoutError, BlockingIOError):
-                continue
-            p = self.parser
-            p.buf, p.buf_index, p.expected_length, p.have_prefix_error = bytearray(), 0, D.HEADER_LEN_V1 + 2, False
-            msgs = p.parse_buffer(data) or []
-            self.frames += len(msgs)
-            self.queue.extend(msgs)
-            while self.queue:
-                m = self.queue.popleft()
-                if pred(m):
-                    return m
-        raise RuntimeError(f"no {what} within {timeout_s} s")
-
-    def close(self) -> None:
-        """Close the socket."""
-        self.sock.close()
+        super().__init__(port)
+        self.parsed = EveryId()
 
 
 def percentiles_ms(samples: list[float]) -> tuple[float, float, float]:
@@ -126,34 +81,6 @@ def command_round_trips(c: FullClient, n: int) -> list[float]:
         if ack.result != 0:
             raise RuntimeError(f"REQUEST_MESSAGE refused: {ack.result}")
     return out
-
-
-def upload(c: FullClient, items: list[tuple]) -> float:
-    """Lock-step upload; wall seconds from MISSION_COUNT to the MISSION_ACK."""
-    t0 = time.perf_counter()
-    c.send(c.mav.mission_count_encode(1, 1, len(items), 0, 0))
-    for _ in range(10 * len(items) + 10):
-        m = c.wait(lambda m: m.get_type() in ("MISSION_REQUEST_INT", "MISSION_ACK"), 10, "request")
-        if m.get_type() == "MISSION_ACK":
-            if m.type != 0:
-                raise RuntimeError(f"upload refused: MISSION_ACK {m.type}")
-            return time.perf_counter() - t0
-        c.send(c.mav.mission_item_int_encode(1, 1, *items[m.seq]))
-    raise RuntimeError("upload did not end")
-
-
-def download(c: FullClient) -> tuple[float, list]:
-    """Lock-step download; (wall seconds from MISSION_REQUEST_LIST to the last item, the items)."""
-    t0 = time.perf_counter()
-    c.send(c.mav.mission_request_list_encode(1, 1, 0))
-    count = c.wait(lambda m: m.get_type() == "MISSION_COUNT", 5, "MISSION_COUNT").count
-    got = []
-    for seq in range(count):
-        c.send(c.mav.mission_request_int_encode(1, 1, seq, 0))
-        got.append(c.wait(lambda m, s=seq: m.get_type() == "MISSION_ITEM_INT" and m.seq == s, 5, f"item {seq}"))
-    elapsed = time.perf_counter() - t0
-    c.send(c.mav.mission_ack_encode(1, 1, 0, 0, 0))
-    return elapsed, got
 
 
 def yardstick_s() -> float:

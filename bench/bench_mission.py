@@ -29,6 +29,7 @@ import statistics
 import struct
 import sys
 import time
+from collections import deque
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -72,6 +73,8 @@ class LeanClient:
         self.parser.robust_parsing = True
         self.sim_ms: int | None = None
         self.parsed = PARSED  # message ids parsed (a user of the client may add to it)
+        self.frames = 0  # frames parsed
+        self.queue: deque = deque()  # parsed, not yet returned by wait()
         self._hb = -math.inf
         self.heartbeat()
 
@@ -82,7 +85,9 @@ class LeanClient:
         self.send(self.mav.heartbeat_encode(6, 8, 0, 0, 4))
         self._hb = time.monotonic()
 
-    def _frames(self, data: bytes):
+    def _frames(self, data: bytes) -> list:
+        """The parsed messages of one datagram (ids in self.parsed); the time stamp of STAMPED frames noted."""
+        out = []
         i, n = 0, len(data)
         while i + 12 <= n and data[i] == 0xFD:
             length = data[i + 1]
@@ -90,18 +95,26 @@ class LeanClient:
             msgid = data[i + 7] | data[i + 8] << 8 | data[i + 9] << 16
             if msgid in STAMPED:
                 self.sim_ms = struct.unpack_from("<I", data[i + 10:i + 10 + length] + bytes(4))[0]
-            elif msgid in self.parsed:
+            if msgid in self.parsed:
                 self.parser.buf = bytearray()
                 self.parser.buf_index = 0
                 self.parser.expected_length = D.HEADER_LEN_V1 + 2
                 self.parser.have_prefix_error = False
                 for m in self.parser.parse_buffer(data[i:end]) or []:
+                    self.frames += 1
                     if not m.get_type().startswith(("BAD", "UNKNOWN")):
-                        yield m
+                        out.append(m)
             i = end
+        return out
 
     def wait(self, pred, timeout_s: float, what: str):
-        """The first parsed message with pred(m), within timeout_s wall seconds."""
+        """The first parsed message with pred(m), within timeout_s wall seconds (messages of a datagram that come
+        after it stay queued for the next wait)."""
+        queue = self.queue
+        while queue:
+            m = queue.popleft()
+            if pred(m):
+                return m
         deadline = time.monotonic() + timeout_s
         for _ in range(10_000_000):
             now = time.monotonic()
@@ -113,7 +126,9 @@ class LeanClient:
                 data = self.sock.recv(65535)
             except (TimeoutError, BlockingIOError):
                 continue
-            for m in self._frames(data):
+            queue.extend(self._frames(data))
+            while queue:
+                m = queue.popleft()
                 if pred(m):
                     return m
         raise RuntimeError(f"no {what} within {timeout_s} s")
