@@ -220,14 +220,17 @@ def mavproxy_fly(tmp_path: Path, rows: list[list[str]]) -> dict:
     port = free_udp_port()
     with Observer() as obs, VehicleProcess("--speedup", f"{SPEEDUP:g}", "--duration", f"{VEHICLE_MAX_SIM_S:g}",
                                            "--mavlink", f"udpout:127.0.0.1:{port}",
-                                           "--mavlink", f"udpout:127.0.0.1:{obs.port}"):
+                                           "--mavlink", f"udpout:127.0.0.1:{obs.port}") as vehicle:
         obs.wait(lambda m: m.get_type() == "HEARTBEAT", 10, "first HEARTBEAT")
         with MavproxyProcess(port, tmp_path) as mp:
             mp.expect(r"Received \d+ parameters", 30, "parameter download")
             mp.send(f"wp load {wpl}")
             loaded = int(mp.expect(r"Loaded (\d+) waypoints from", 10, "wp load").group(1))
             assert loaded == len(rows), "MAVProxy did not read every row"
-            result = mp.expect(r"Got MISSION_ACK: TYPE_MISSION: (\w+)", 20, "MISSION_ACK of the upload").group(1)
+            try:
+                result = mp.expect(r"Got MISSION_ACK: TYPE_MISSION: (\w+)", 20, "MISSION_ACK of the upload").group(1)
+            except AssertionError as exc:  # what the vehicle saw of the upload, for the report
+                raise AssertionError(f"{exc}; vehicle counters: {vehicle.counters()}") from None
             assert result == "ACCEPTED", f"the vehicle refused MAVProxy's upload: {result}; {mp.tail()}"
             held = observer_download(obs)
             assert len(held) == len(rows), f"vehicle holds {len(held)} items, the file has {len(rows)} rows"
