@@ -36,7 +36,7 @@ from mavsdk.asyncio.plugins.mission_raw import MissionItem, MissionRawAsync
 from flightstack.reference.helix import Helix
 from groundstation.mission import helix_mission
 from tests.support.mavclient import HOME
-from tests.support.mavproxy_process import MavproxyProcess, Observer
+from tests.support.mavproxy_process import MavproxyProcess, Observer, tlog_summary
 from tests.support.mavsdk_session import Session, await_bounded, mavsdk_session, run
 from tests.support.mission_gcs import (
     ACCEPTED,
@@ -230,7 +230,8 @@ def mavproxy_fly(tmp_path: Path, rows: list[list[str]]) -> dict:
             try:
                 result = mp.expect(r"Got MISSION_ACK: TYPE_MISSION: (\w+)", 20, "MISSION_ACK of the upload").group(1)
             except AssertionError as exc:  # what the vehicle saw of the upload, for the report
-                raise AssertionError(f"{exc}; vehicle counters: {vehicle.counters()}") from None
+                raise AssertionError(f"{exc}; vehicle counters: {vehicle.counters()}; MAVProxy's tlog: "
+                                     f"{tlog_summary(tmp_path / 'mav.tlog')}") from None
             assert result == "ACCEPTED", f"the vehicle refused MAVProxy's upload: {result}; {mp.tail()}"
             held = observer_download(obs)
             assert len(held) == len(rows), f"vehicle holds {len(held)} items, the file has {len(rows)} rows"

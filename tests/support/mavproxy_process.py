@@ -116,6 +116,28 @@ class MavproxyProcess:
         self.close()
 
 
+#: The messages of a mission upload, as `tlog_summary` reports them.
+UPLOAD_TYPES = frozenset({"MISSION_COUNT", "MISSION_REQUEST", "MISSION_REQUEST_INT", "MISSION_ITEM", "MISSION_ITEM_INT",
+                          "MISSION_ACK", "MISSION_CLEAR_ALL", "MISSION_REQUEST_LIST", "STATUSTEXT"})
+
+
+def tlog_summary(path: Path, types: frozenset[str] = UPLOAD_TYPES, n: int = 40) -> str:
+    """The first n messages of the given types in MAVProxy's telemetry log (both directions), for reports."""
+    from pymavlink import mavutil
+    if not path.exists():
+        return f"(no {path.name})"
+    rows = []
+    log = mavutil.mavlink_connection(str(path), dialect="common")
+    for _ in range(1_000_000):
+        m = log.recv_match()
+        if m is None:
+            break
+        if m.get_type() in types and len(rows) < n:
+            rows.append(f"{getattr(m, '_timestamp', 0.0):.3f} {m.get_srcSystem()}:{m.get_srcComponent()} {m}")
+    log.close()
+    return " || ".join(rows) or f"(none of {sorted(types)} in {path.name})"
+
+
 class Observer:
     """A passive MAVLink 2 endpoint on 127.0.0.1:port (0: any free port, see `.port`); keeps the latest of each type."""
 
