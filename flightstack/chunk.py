@@ -47,7 +47,18 @@ def chunk_runner(module):
     return specialized(_chunk_loop, module).run
 
 
+@functools.cache
+def attitude_chunk_runner(module):
+    """The compiled n-tick loop of one controller's attitude path (a cached specialisation of
+    _attitude_chunk_loop with the module's `attitude_law`)."""
+    from flightstack import _attitude_chunk_loop
+    from flightstack.control.specialize import specialized
+
+    return specialized(_attitude_chunk_loop, module, "attitude_law").run
+
+
 def compile_all(modules) -> None:
-    """Load (compile or read from the cache) every controller's loop now, so a switch in flight never stalls."""
+    """Load (compile or read from the cache) every controller's loops now, so a switch in flight never stalls."""
     for module in modules:
         chunk_runner(module)
+        attitude_chunk_runner(module)

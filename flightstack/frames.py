@@ -43,7 +43,12 @@ __all__ = [
     "CONSTANTS_RADIUS_OF_EARTH",
     "LocalProjection",
     "enu_to_ned",
+    "body_rates_frd_to_flu",
     "enu_to_ned_xyz",
+    "euler_zxy_from_euler_ned",
+    "euler_zxy_from_quat_ned_frd",
+    "sticks_to_world_xy",
+    "yaw_rate_ned_to_enu",
     "euler_ned_from_quat",
     "euler_ned_from_quat_wxyz",
     "flu_to_frd",
@@ -287,6 +292,43 @@ def yaw_enu_to_ned(yaw_enu_rad: float | np.ndarray) -> float | np.ndarray:
 def yaw_ned_to_enu(yaw_ned_rad: float | np.ndarray) -> float | np.ndarray:
     """ENU heading in rad (counter-clockwise from east) of a NED heading (clockwise from north), in [-pi, pi)."""
     return wrap_pi(0.5 * math.pi - np.asarray(yaw_ned_rad, dtype=float))
+
+
+def yaw_rate_ned_to_enu(yaw_rate_ned_rad_s: float) -> float:
+    """ENU yaw rate (counter-clockwise seen from above, rad/s) of a NED one (clockwise): its negative."""
+    return -float(yaw_rate_ned_rad_s)
+
+
+def body_rates_frd_to_flu(p_rad_s: float, q_rad_s: float, r_rad_s: float) -> tuple[float, float, float]:
+    """Body rates (rad/s) of the FRD body (MAVLink) in the simulator's FLU body: F = diag(1, -1, -1)."""
+    return float(p_rad_s), -float(q_rad_s), -float(r_rad_s)
+
+
+def euler_zxy_from_quat_ned_frd(w: float, x: float, y: float, z: float) -> tuple[float, float, float]:
+    """The simulator's ZXY angles (phi, theta, psi; rad, ENU/FLU, ``sitl.rotation``) of an FRD-to-NED quaternion
+    (w, x, y, z) as MAVLink sends it (SET_ATTITUDE_TARGET.q); ValueError if it is not finite or zero."""
+    from sitl.rotation import quat_to_euler_zxy
+
+    n = math.sqrt(w * w + x * x + y * y + z * z)
+    if not math.isfinite(n) or n < 1.0e-12:
+        raise ValueError("quaternion must be finite and non-zero")
+    q = quat_ned_frd_to_enu_flu(np.array([w, x, y, z]) / n)
+    phi, theta, psi = quat_to_euler_zxy(float(q[0]), float(q[1]), float(q[2]), float(q[3]))
+    return float(phi), float(theta), float(psi)
+
+
+def euler_zxy_from_euler_ned(roll_rad: float, pitch_rad: float, yaw_rad: float) -> tuple[float, float, float]:
+    """The simulator's ZXY angles (rad) of MAVLink aerospace ZYX angles (roll, pitch, yaw; rad, NED/FRD)."""
+    q = quat_from_euler_ned(roll_rad, pitch_rad, yaw_rad)
+    return euler_zxy_from_quat_ned_frd(float(q[0]), float(q[1]), float(q[2]), float(q[3]))
+
+
+def sticks_to_world_xy(forward: float, right: float, yaw_enu_rad: float) -> tuple[float, float]:
+    """World ENU (east, north) components of a horizontal vector given along the heading (forward, to the right;
+    any unit) of a vehicle with ENU heading yaw_enu_rad (the stick frame of PX4's Position mode)."""
+    c, s = math.cos(yaw_enu_rad), math.sin(yaw_enu_rad)
+    # forward = (c, s), right = (s, -c) in ENU
+    return forward * c + right * s, forward * s - right * c
 
 
 # ---------------------------------------------------------------------------------------------------------------

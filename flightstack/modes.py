@@ -12,7 +12,18 @@ from typing import Protocol
 
 import numpy as np
 
-from flightstack.reference.layout import R_POS, R_VEL, R_YAW, R_YAW_RATE
+from flightstack.reference.layout import (
+    A_BODY_RATE,
+    A_EULER,
+    A_EULER_RATE,
+    A_RATE_ONLY,
+    A_SIZE,
+    A_THRUST,
+    R_POS,
+    R_VEL,
+    R_YAW,
+    R_YAW_RATE,
+)
 from flightstack.trajectory import MinJerkSegment, QuinticSegment, hold_reference, stop_segment
 
 # PX4 custom_mode main and sub modes (px4_custom_mode.h).
@@ -89,6 +100,11 @@ class FlightMode:
 
     def on_deactivation(self) -> None:
         """Called once when another mode takes over."""
+
+    def attitude_target(self, ctx: ModeContext) -> np.ndarray | None:
+        """Called every tick after on_active: an attitude reference (A_*) when this tick flies the inner loop
+        directly (bypassing the position loop), else None (the default: the position reference is flown)."""
+        return None
 
 
 class HoldMode(FlightMode):
@@ -257,8 +273,9 @@ class OffboardMode(FlightMode):
 
     def __init__(self) -> None:
         super().__init__()
-        self.setpoint: OffboardSetpoint | None = None
+        self.setpoint: OffboardSetpoint | AttitudeSetpoint | None = None
         self._integrated: np.ndarray | None = None
+        self._aref = np.zeros(A_SIZE)
 
     def can_activate(self, ctx: ModeContext) -> str | None:
         sp = self.setpoint
@@ -271,14 +288,27 @@ class OffboardMode(FlightMode):
         self._integrated = np.array(ctx.position_m, dtype=float)
         self._hold_yaw = ctx.yaw_rad
 
-    def accept(self, sp: OffboardSetpoint) -> None:
+    def accept(self, sp: OffboardSetpoint | AttitudeSetpoint) -> None:
         """Take a new setpoint (already in the z-up world)."""
         self.setpoint = sp
 
+    def attitude_target(self, ctx: ModeContext) -> np.ndarray | None:
+        """The attitude / rate setpoint's reference (A_*) while the latest setpoint is one, else None."""
+        sp = self.setpoint
+        if not isinstance(sp, AttitudeSetpoint):
+            return None
+        sp.fill(self._aref)
+        return self._aref
+
     def on_active(self, ctx: ModeContext, ref: np.ndarray) -> None:
         sp = self.setpoint
-        if sp is None:  # cannot happen (can_activate); the loss failsafe (flightstack.failsafe) switches away
+        if sp is None or isinstance(sp, AttitudeSetpoint):
+            # no setpoint cannot happen (can_activate; the loss failsafe switches away); an attitude setpoint flies
+            # the inner loop directly, and the position reference follows the vehicle for the next position one
             hold_reference(ctx.position_m, ctx.yaw_rad, ref)
+            self._integrated = np.array(ctx.position_m, dtype=float)
+            self._hold_yaw = ctx.yaw_rad
+            self._last_s = ctx.now_s
             return
         tau = min(max(ctx.now_s - sp.valid_from_s, 0.0), self.EXTRAPOLATE_MAX_S)
         dt = ctx.now_s - getattr(self, "_last_s", ctx.now_s)
@@ -323,6 +353,32 @@ class OffboardSetpoint:
         self.yaw_rate_rad_s = yaw_rate_rad_s
         self.received_s = received_s
         self.valid_from_s = received_s if valid_from_s is None else valid_from_s
+
+
+class AttitudeSetpoint:
+    """One attitude or body-rate setpoint (SET_ATTITUDE_TARGET) in the simulator's frames: ZXY angles (rad) with
+    Euler-rate feed-forward (rad/s), or body rates (rad/s, FLU) when rate_only; collective thrust in N."""
+
+    __slots__ = ("euler_zxy_rad", "euler_rate_rad_s", "body_rate_rad_s", "thrust_n", "rate_only", "received_s")
+
+    def __init__(self, euler_zxy_rad=(0.0, 0.0, 0.0), euler_rate_rad_s=(0.0, 0.0, 0.0),
+                 body_rate_rad_s=(0.0, 0.0, 0.0), thrust_n: float = 0.0, rate_only: bool = False,
+                 received_s: float = 0.0) -> None:
+        self.euler_zxy_rad = tuple(float(a) for a in euler_zxy_rad)
+        self.euler_rate_rad_s = tuple(float(a) for a in euler_rate_rad_s)
+        self.body_rate_rad_s = tuple(float(a) for a in body_rate_rad_s)
+        self.thrust_n = float(thrust_n)
+        self.rate_only = bool(rate_only)
+        self.received_s = float(received_s)
+
+    def fill(self, aref: np.ndarray) -> None:
+        """Write this setpoint into an attitude reference (layout A_*; no angular-acceleration feed-forward)."""
+        aref[:] = 0.0
+        aref[A_EULER:A_EULER + 3] = self.euler_zxy_rad
+        aref[A_EULER_RATE:A_EULER_RATE + 3] = self.euler_rate_rad_s
+        aref[A_BODY_RATE:A_BODY_RATE + 3] = self.body_rate_rad_s
+        aref[A_THRUST] = self.thrust_n
+        aref[A_RATE_ONLY] = 1.0 if self.rate_only else 0.0
 
 
 def all_modes() -> dict[str, FlightMode]:

@@ -12,7 +12,7 @@ from collections import deque
 
 import numpy as np
 
-from flightstack.chunk import chunk_runner, compile_all, taylor_reference
+from flightstack.chunk import attitude_chunk_runner, chunk_runner, compile_all, taylor_reference
 from flightstack.control import Controller, controller_module, controller_modules
 from flightstack.control.common import M_COMMON
 from flightstack.failsafe import FailsafeManager
@@ -76,6 +76,17 @@ class ControllerBank:
         cmd = self.controllers[self.active].update(obs, ref, dt_s)
         if self.blend_left_s > 0.0 and self.previous is not None:
             old = self.controllers[self.previous].update(obs, ref, dt_s)
+            w = self.blend_left_s / CONTROLLER_BLEND_S
+            cmd = w * old + (1.0 - w) * cmd
+            self.blend_left_s = max(0.0, self.blend_left_s - dt_s)
+        self.command = cmd
+        return cmd
+
+    def update_attitude(self, obs: np.ndarray, aref: np.ndarray, dt_s: float) -> np.ndarray:
+        """The command of the active loop's attitude path for attitude reference aref (A_*), blended as update."""
+        cmd = self.controllers[self.active].update_attitude(obs, aref, dt_s)
+        if self.blend_left_s > 0.0 and self.previous is not None:
+            old = self.controllers[self.previous].update_attitude(obs, aref, dt_s)
             w = self.blend_left_s / CONTROLLER_BLEND_S
             cmd = w * old + (1.0 - w) * cmd
             self.blend_left_s = max(0.0, self.blend_left_s - dt_s)
@@ -163,6 +174,7 @@ class Vehicle:
         compile_all(m.module for m in self.bank.controllers.values())
         #: each controller's compiled n-tick loop, looked up once (chunk_runner costs imports per call)
         self._runners = {name: chunk_runner(c.module) for name, c in self.bank.controllers.items()}
+        self._attitude_runners = {name: attitude_chunk_runner(c.module) for name, c in self.bank.controllers.items()}
 
     # ----- ModeContext -----
     @property
@@ -336,6 +348,7 @@ class Vehicle:
         dt = self.quad.dt_s
         observe(self.quad.x, self.obs)
         self.mode.on_active(self, self.ref)
+        aref = self.mode.attitude_target(self)
         idle = (not self.armed) or (self.landed and not self.mode.flies_from_ground)
         thrust_sum = 0.0
         if idle:
@@ -343,6 +356,8 @@ class Vehicle:
             self.command[:] = 0.0
             for _ in range(n):
                 self.quad.step(0.0, self._zero3)
+        elif aref is not None:
+            thrust_sum = self._step_attitude(aref, n, dt)
         elif self.bank.blend_left_s > 0.0:
             for k in range(n):
                 if k:
@@ -386,6 +401,35 @@ class Vehicle:
         if not self.gps_fixed:
             self._update_gps()
         self.failsafes.update(self.now_s)
+
+    def _step_attitude(self, aref: np.ndarray, n: int, dt: float) -> float:
+        """n ticks of the active loop's attitude path on aref (A_*, held over the chunk); the sum of u1 (N)."""
+        thrust_sum = 0.0
+        if self.bank.blend_left_s > 0.0:
+            for k in range(n):
+                if k:
+                    observe(self.quad.x, self.obs)
+                self.command[:] = self.bank.update_attitude(self.obs, aref, dt)
+                if not np.all(np.isfinite(self.command)):
+                    self._nonfinite()
+                    break
+                self.quad.step(self.command[0], self.command[1:4])
+                thrust_sum += self.command[0]
+            return thrust_sum
+        active = self.bank.active
+        ctrl = self.bank.controllers[active]
+        q = self.quad
+        done, _clipped, thrust_sum, ok = self._attitude_runners[active](
+            q.x, aref, n, q.time_s, dt, ctrl.gains, ctrl.model, q._p, ctrl.mem, q._w, self.obs, self._out,
+            self.command, q._work)
+        q.clock.ticks += done
+        if not ok:
+            self._nonfinite()
+        return thrust_sum
+
+    def thrust_n_from_normalised(self, thrust: float) -> float:
+        """Collective thrust (N) of a normalised thrust 0..1 as PX4 reads it: MPC_THR_HOVER hovers (linear)."""
+        return float(thrust) * self.plant.hover_thrust_n / self.param("MPC_THR_HOVER")
 
     def _nonfinite(self) -> None:
         """The inner loop produced NaN / inf: motors off now; the numerical guard terminates at the end of the step."""

@@ -29,12 +29,13 @@ from flightstack.control.common import (
     M_INT,
     M_U1,
     attitude_reference,
+    direct_thrust,
     position_gains,
     position_loop,
     thrust_envelope,
     wrap_pi,
 )
-from flightstack.reference.layout import R_ACC, R_POS, R_VEL
+from flightstack.reference.layout import A_BODY_RATE, A_EULER, A_RATE_ONLY, R_ACC, R_POS, R_VEL
 from sitl.dynamics import O_EULER, O_EULER_RATE, O_OMEGA, O_POS, O_VEL
 from sitl.params import P_GRAVITY, P_INERTIA, P_MASS
 from sitl.rotation import body_acc_from_euler
@@ -67,7 +68,6 @@ def law(obs: np.ndarray, ref: np.ndarray, gains: np.ndarray, model: np.ndarray, 
     g = model[P_GRAVITY]
     acc = np.empty(3)
     att = np.empty(9)
-    v = np.empty(3)
     position_loop(obs, ref, gains, model, mem, dt, acc)
     # altitude backstepping: z7 = z_c - z, z8 = z' - z_c' - c7 z7
     c7 = gains[G_C + 6]
@@ -81,6 +81,30 @@ def law(obs: np.ndarray, ref: np.ndarray, gains: np.ndarray, model: np.ndarray, 
     attitude_reference(acc, ref, g, exact, att)
     phi, theta = obs[O_EULER], obs[O_EULER + 1]
     u1 = m * (g + acc[2]) / (math.cos(phi) * math.cos(theta))
+    attitude_torques(obs, att, gains, model, exact, out)
+    out[0] = u1
+    mem[M_U1] = u1
+
+
+@njit(cache=True)
+def _body_torques(obs: np.ndarray, model: np.ndarray, v0: float, v1: float, v2: float, out: np.ndarray) -> None:
+    """u = I_diag v - a_i x_j x_k of eq. 4.1 (diagonal inertia, body rates): torques (N m, FLU) into out[1:4]."""
+    ixx = model[P_INERTIA]
+    iyy = model[P_INERTIA + 4]
+    izz = model[P_INERTIA + 8]
+    p, q, r = obs[O_OMEGA], obs[O_OMEGA + 1], obs[O_OMEGA + 2]
+    out[1] = ixx * v0 - (iyy - izz) * q * r
+    out[2] = iyy * v1 - (izz - ixx) * p * r
+    out[3] = izz * v2 - (ixx - iyy) * p * q
+
+
+@njit(cache=True)
+def attitude_torques(obs: np.ndarray, att: np.ndarray, gains: np.ndarray, model: np.ndarray, exact: bool,
+                     out: np.ndarray) -> None:
+    """Eqs. 4.11, 4.21, 4.31 for a commanded attitude att (A_EULER.. layout: ZXY angles, Euler rates, Euler
+    accelerations; rad, rad/s, rad/s^2): body torques (N m, FLU) into out[1:4]."""
+    v = np.empty(3)
+    phi, theta = obs[O_EULER], obs[O_EULER + 1]
     for i in range(3):
         c_a = gains[G_C + 2 * i]
         c_b = gains[G_C + 2 * i + 1]
@@ -95,13 +119,27 @@ def law(obs: np.ndarray, ref: np.ndarray, gains: np.ndarray, model: np.ndarray, 
                                          obs[O_EULER_RATE + 2], v[0], v[1], v[2])
     else:
         v0, v1, v2 = v[0], v[1], v[2]
-    ixx = model[P_INERTIA]
-    iyy = model[P_INERTIA + 4]
-    izz = model[P_INERTIA + 8]
-    p, q, r = obs[O_OMEGA], obs[O_OMEGA + 1], obs[O_OMEGA + 2]
-    # a_i x_j x_k of eq. 4.1 (diagonal inertia), taken with the body rates the Euler equation is written in
-    out[0] = u1
-    out[1] = ixx * v0 - (iyy - izz) * q * r
-    out[2] = iyy * v1 - (izz - ixx) * p * r
-    out[3] = izz * v2 - (ixx - iyy) * p * q
-    mem[M_U1] = u1
+    _body_torques(obs, model, v0, v1, v2, out)
+
+
+@njit(cache=True)
+def rate_torques(obs: np.ndarray, rate_c: np.ndarray, gains: np.ndarray, model: np.ndarray, exact: bool,
+                 out: np.ndarray) -> None:
+    """The rate stage of the backstepping pair alone: z = w - w_c, V = z^2 / 2 and z' = -c_b z (c2, c4, c6) give
+    V' = -c_b z^2; rate_c in rad/s (FLU), body torques (N m) into out[1:4]."""
+    v = np.empty(3)
+    for i in range(3):
+        v[i] = -gains[G_C + 2 * i + 1] * (obs[O_OMEGA + i] - rate_c[i])
+    _body_torques(obs, model, v[0], v[1], v[2], out)
+
+
+@njit(cache=True)
+def attitude_law(obs: np.ndarray, aref: np.ndarray, gains: np.ndarray, model: np.ndarray, mem: np.ndarray,
+                 dt: float, out: np.ndarray) -> None:
+    """Backstepping inner loop on an attitude or body-rate reference (layout A_*): [u1 N, tau body N m] into out."""
+    exact = gains[G_EXACT] > 0.5
+    if aref[A_RATE_ONLY] > 0.5:
+        rate_torques(obs, aref[A_BODY_RATE:A_BODY_RATE + 3], gains, model, exact, out)
+    else:
+        attitude_torques(obs, aref[A_EULER:A_EULER + 9], gains, model, exact, out)
+    direct_thrust(aref, mem, out)

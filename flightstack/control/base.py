@@ -10,6 +10,13 @@ A controller module (one file in this package, see `template.py`) declares:
   ``gains`` the packed gain vector, ``model`` the controller's nominal vehicle model (``sitl.params.P_*``),
   ``mem`` its memory, ``dt`` the control period in s. It writes ``out = [u1 (N), tau_x, tau_y, tau_z
   (N m, body)]`` and touches nothing else. World frame z-up.
+- ``attitude_law(obs, aref, gains, model, mem, dt, out)``: the same inner loop, its own law and gains, on an
+  attitude reference instead of a position one (``flightstack.reference.layout.A_*``: commanded ZXY angles with
+  their rate / acceleration feed-forward, or body rates when ``A_RATE_ONLY`` is 1, and the collective thrust
+  ``A_THRUST`` in N), bypassing the position loop (SET_ATTITUDE_TARGET in OFFBOARD, the stick modes). Same
+  output, same purity (no I/O, no clock).
+- ``attitude_torques(obs, att, gains, model, exact, out)`` and ``rate_torques(obs, rate_c, gains, model, exact,
+  out)``: the compiled pieces both laws share, writing body torques into ``out[1:4]``.
 """
 
 from __future__ import annotations
@@ -20,7 +27,7 @@ from types import ModuleType
 
 import numpy as np
 
-from flightstack.reference.layout import R_SIZE
+from flightstack.reference.layout import A_SIZE, R_SIZE
 from sitl.dynamics import O_SIZE
 from sitl.params import QuadrotorParams
 
@@ -105,4 +112,11 @@ class Controller:
         if obs.shape != (O_SIZE,) or ref.shape != (R_SIZE,):
             raise ValueError("observation or reference has the wrong shape")
         self.module.law(obs, ref, self.gains, self.model, self.mem, float(dt_s), self._out)
+        return self._out.copy()
+
+    def update_attitude(self, obs: np.ndarray, aref: np.ndarray, dt_s: float) -> np.ndarray:
+        """Command [u1 N, tau_x, tau_y, tau_z N m] for observation obs (O_*) and attitude reference aref (A_*)."""
+        if obs.shape != (O_SIZE,) or aref.shape != (A_SIZE,):
+            raise ValueError("observation or attitude reference has the wrong shape")
+        self.module.attitude_law(obs, aref, self.gains, self.model, self.mem, float(dt_s), self._out)
         return self._out.copy()

@@ -12,7 +12,7 @@ import math
 import numpy as np
 from numba import njit
 
-from flightstack.reference.layout import R_ACC, R_JERK, R_POS, R_SNAP, R_VEL, R_YAW, R_YAW_ACC, R_YAW_RATE
+from flightstack.reference.layout import A_THRUST, R_ACC, R_JERK, R_POS, R_SNAP, R_VEL, R_YAW, R_YAW_ACC, R_YAW_RATE
 from sitl.dynamics import O_EULER, O_OMEGA, O_POS, O_VEL
 from sitl.params import P_GRAVITY, P_INERTIA, P_MASS
 
@@ -31,6 +31,15 @@ ATT_DIFF_EPS_S = 1e-3
 def wrap_pi(a: float) -> float:
     """Angle wrapped to [-pi, pi), rad."""
     return (a + math.pi) % (2.0 * math.pi) - math.pi
+
+
+@njit(cache=True)
+def direct_thrust(aref: np.ndarray, mem: np.ndarray, out: np.ndarray) -> None:
+    """The attitude path's thrust: u1 (N) = the reference's A_THRUST into out[0]; the observer is re-initialised
+    when the position loop takes over again (its model input was not this loop's)."""
+    out[0] = aref[A_THRUST]
+    mem[M_U1] = aref[A_THRUST]
+    mem[M_READY] = 0.0
 
 
 @njit(cache=True)

@@ -20,6 +20,7 @@ from flightstack.control.common import (
     M_COMMON,
     M_U1,
     attitude_reference,
+    direct_thrust,
     gyroscopic,
     inertia_times,
     position_gains,
@@ -28,6 +29,7 @@ from flightstack.control.common import (
     thrust_envelope,
     wrap_pi,
 )
+from flightstack.reference.layout import A_BODY_RATE, A_EULER, A_RATE_ONLY
 from sitl.dynamics import O_EULER, O_OMEGA
 from sitl.params import P_GRAVITY
 from sitl.rotation import body_acc_from_euler, body_from_euler_rates
@@ -60,6 +62,16 @@ def law(obs: np.ndarray, ref: np.ndarray, gains: np.ndarray, model: np.ndarray, 
     thrust_envelope(acc, gains, model[P_GRAVITY])
     attitude_reference(acc, ref, model[P_GRAVITY], exact, att)
     u1 = thrust_along_body_z(acc, obs, model, exact)
+    attitude_torques(obs, att, gains, model, exact, out)
+    out[0] = u1
+    mem[M_U1] = u1
+
+
+@njit(cache=True)
+def attitude_torques(obs: np.ndarray, att: np.ndarray, gains: np.ndarray, model: np.ndarray, exact: bool,
+                     out: np.ndarray) -> None:
+    """Eq. 2.6 for a commanded attitude att (A_EULER.. layout: ZXY angles, Euler rates, Euler accelerations; rad,
+    rad/s, rad/s^2): body torques (N m, FLU) into out[1:4]."""
     phi, theta = obs[O_EULER], obs[O_EULER + 1]
     wc0, wc1, wc2 = body_from_euler_rates(phi, theta, att[3], att[4], att[5])
     e0 = att[0] - phi
@@ -79,8 +91,37 @@ def law(obs: np.ndarray, ref: np.ndarray, gains: np.ndarray, model: np.ndarray, 
         t0 += g0
         t1 += g1
         t2 += g2
-    out[0] = u1
     out[1] = t0
     out[2] = t1
     out[3] = t2
-    mem[M_U1] = u1
+
+
+@njit(cache=True)
+def rate_torques(obs: np.ndarray, rate_c: np.ndarray, gains: np.ndarray, model: np.ndarray, exact: bool,
+                 out: np.ndarray) -> None:
+    """The D part of eq. 2.6 alone for commanded body rates rate_c (rad/s, FLU): u2 = I kd (w_c - w) (+ w x I w
+    with exact), body torques (N m) into out[1:4]."""
+    v0 = gains[G_KD_ATT] * (rate_c[0] - obs[O_OMEGA])
+    v1 = gains[G_KD_ATT + 1] * (rate_c[1] - obs[O_OMEGA + 1])
+    v2 = gains[G_KD_ATT + 2] * (rate_c[2] - obs[O_OMEGA + 2])
+    t0, t1, t2 = inertia_times(model, v0, v1, v2)
+    if exact:
+        g0, g1, g2 = gyroscopic(model, obs)
+        t0 += g0
+        t1 += g1
+        t2 += g2
+    out[1] = t0
+    out[2] = t1
+    out[3] = t2
+
+
+@njit(cache=True)
+def attitude_law(obs: np.ndarray, aref: np.ndarray, gains: np.ndarray, model: np.ndarray, mem: np.ndarray,
+                 dt: float, out: np.ndarray) -> None:
+    """PD inner loop on an attitude or body-rate reference (layout A_*): writes [u1 N, tau body N m] into out."""
+    exact = gains[G_EXACT] > 0.5
+    if aref[A_RATE_ONLY] > 0.5:
+        rate_torques(obs, aref[A_BODY_RATE:A_BODY_RATE + 3], gains, model, exact, out)
+    else:
+        attitude_torques(obs, aref[A_EULER:A_EULER + 9], gains, model, exact, out)
+    direct_thrust(aref, mem, out)

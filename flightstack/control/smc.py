@@ -22,6 +22,7 @@ from flightstack.control.common import (
     M_COMMON,
     M_U1,
     attitude_reference,
+    direct_thrust,
     gyroscopic,
     inertia_times,
     position_gains,
@@ -31,6 +32,7 @@ from flightstack.control.common import (
     thrust_envelope,
     wrap_pi,
 )
+from flightstack.reference.layout import A_BODY_RATE, A_EULER, A_RATE_ONLY
 from sitl.dynamics import O_EULER, O_EULER_RATE, O_OMEGA
 from sitl.params import P_GRAVITY
 from sitl.rotation import body_acc_from_euler
@@ -61,11 +63,21 @@ def law(obs: np.ndarray, ref: np.ndarray, gains: np.ndarray, model: np.ndarray, 
     exact = gains[G_EXACT] > 0.5
     acc = np.empty(3)
     att = np.empty(9)
-    wdd = np.empty(3)
     position_loop(obs, ref, gains, model, mem, dt, acc)
     thrust_envelope(acc, gains, model[P_GRAVITY])
     attitude_reference(acc, ref, model[P_GRAVITY], exact, att)
     u1 = thrust_along_body_z(acc, obs, model, exact)
+    attitude_torques(obs, att, gains, model, exact, out)
+    out[0] = u1
+    mem[M_U1] = u1
+
+
+@njit(cache=True)
+def attitude_torques(obs: np.ndarray, att: np.ndarray, gains: np.ndarray, model: np.ndarray, exact: bool,
+                     out: np.ndarray) -> None:
+    """Eq. 3.3 (erratum 8) for a commanded attitude att (A_EULER.. layout: ZXY angles, Euler rates, Euler
+    accelerations; rad, rad/s, rad/s^2): body torques (N m, FLU) into out[1:4]."""
+    wdd = np.empty(3)
     boundary = gains[G_BOUNDARY]
     for i in range(3):
         e = obs[O_EULER + i] - att[i]
@@ -82,8 +94,35 @@ def law(obs: np.ndarray, ref: np.ndarray, gains: np.ndarray, model: np.ndarray, 
         a0, a1, a2 = wdd[0], wdd[1], wdd[2]
     t0, t1, t2 = inertia_times(model, a0, a1, a2)
     g0, g1, g2 = gyroscopic(model, obs)
-    out[0] = u1
     out[1] = t0 + g0
     out[2] = t1 + g1
     out[3] = t2 + g2
-    mem[M_U1] = u1
+
+
+@njit(cache=True)
+def rate_torques(obs: np.ndarray, rate_c: np.ndarray, gains: np.ndarray, model: np.ndarray, exact: bool,
+                 out: np.ndarray) -> None:
+    """Sliding mode on the body-rate error (relative degree one): s = w - w_c, w'_des = -lambda s - K sw(s),
+    u2 = I w'_des + w x I w; rate_c in rad/s (FLU), body torques (N m) into out[1:4]."""
+    wd = np.empty(3)
+    boundary = gains[G_BOUNDARY]
+    for i in range(3):
+        s = obs[O_OMEGA + i] - rate_c[i]
+        wd[i] = -gains[G_LAMBDA + i] * s - gains[G_K + i] * switch(s, boundary)
+    t0, t1, t2 = inertia_times(model, wd[0], wd[1], wd[2])
+    g0, g1, g2 = gyroscopic(model, obs)
+    out[1] = t0 + g0
+    out[2] = t1 + g1
+    out[3] = t2 + g2
+
+
+@njit(cache=True)
+def attitude_law(obs: np.ndarray, aref: np.ndarray, gains: np.ndarray, model: np.ndarray, mem: np.ndarray,
+                 dt: float, out: np.ndarray) -> None:
+    """Sliding-mode inner loop on an attitude or body-rate reference (layout A_*): [u1 N, tau body N m] into out."""
+    exact = gains[G_EXACT] > 0.5
+    if aref[A_RATE_ONLY] > 0.5:
+        rate_torques(obs, aref[A_BODY_RATE:A_BODY_RATE + 3], gains, model, exact, out)
+    else:
+        attitude_torques(obs, aref[A_EULER:A_EULER + 9], gains, model, exact, out)
+    direct_thrust(aref, mem, out)

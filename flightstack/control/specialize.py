@@ -19,8 +19,9 @@ from types import ModuleType
 MARKER = "# LAW-IMPORT"
 
 
-def specialized(template: ModuleType, controller: ModuleType) -> ModuleType:
-    """The template module with its law import replaced by controller's `law` (cached copy)."""
+def specialized(template: ModuleType, controller: ModuleType, function: str = "law") -> ModuleType:
+    """The template module with its law import replaced by controller's `function` imported as `law` (cached
+    copy; `attitude_law` for the attitude path)."""
     key = f"_fs_{template.__name__.rsplit('.', 1)[-1]}_{controller.NAME}"
     if key in sys.modules:
         return sys.modules[key]
@@ -29,7 +30,8 @@ def specialized(template: ModuleType, controller: ModuleType) -> ModuleType:
     hits = [i for i, line in enumerate(lines) if MARKER in line]
     if len(hits) != 1:
         raise RuntimeError(f"{template.__name__} must have exactly one line marked {MARKER}")
-    lines[hits[0]] = f"from {controller.__name__} import law  {MARKER}\n"
+    alias = "law" if function == "law" else f"{function} as law"
+    lines[hits[0]] = f"from {controller.__name__} import {alias}  {MARKER}\n"
     text = "".join(lines)
     folder = Path(os.environ.get("NUMBA_CACHE_DIR") or Path.home() / ".cache" / "flightstack") / "specialized"
     folder.mkdir(parents=True, exist_ok=True)

@@ -23,10 +23,11 @@ from flightstack.mavlink import ftp, signing
 from flightstack.mavlink.link import UdpLink
 from flightstack.mavlink.streams import STREAM_CLASSES, Snapshot, default_interval_us, streams_for, take_snapshot
 from flightstack.mission.protocol import MissionProtocol
-from flightstack.modes import MAIN_AUTO, OffboardSetpoint, mode_for_custom
+from flightstack.modes import MAIN_AUTO, AttitudeSetpoint, OffboardSetpoint, mode_for_custom
 from flightstack.param_metadata import GENERAL_PATH, metadata_fs, mftp_uri, param_hash
 from flightstack.params import ParamStore, normalize_param_id
 from flightstack.vehicle import ARM_DENIED_NOT_READY, SEVERITY_CRITICAL, Vehicle
+from sitl.rotation import euler_rates_from_body
 
 FLIGHT_SW_VERSION = 0x010F00FF  # 1.15.0 release, PX4's encoding
 #: MAVLink commands retransmitted (same sender and command, higher confirmation) within this window run once.
@@ -38,6 +39,17 @@ FORCE_ARM_MAGIC = (21196, 2989)
 #: in a PARAM_REQUEST_LIST answer (mavlink_parameters.cpp); its param_queue entry uses this index.
 HASH_CHECK_NAME = "_HASH_CHECK"
 HASH_CHECK_INDEX = -1
+#: SET_ATTITUDE_TARGET type_mask bits (ATTITUDE_TARGET_TYPEMASK; THRUST_BODY_SET is newer than our dialect).
+ATT_ROLL_RATE_IGNORE = 1
+ATT_PITCH_RATE_IGNORE = 2
+ATT_YAW_RATE_IGNORE = 4
+ATT_THRUST_BODY_SET = 32
+ATT_THRUST_IGNORE = 64
+ATT_ATTITUDE_IGNORE = 128
+#: A SET_ATTITUDE_TARGET quaternion whose norm is farther than this from 1 is refused (float32 rounding is ~1e-7).
+QUAT_UNIT_TOLERANCE = 1e-3
+#: Body-rate setpoints beyond this magnitude (rad/s, ~2000 deg/s, far past PX4's MC_*RATE_MAX) are refused.
+RATE_SETPOINT_MAX_RAD_S = math.radians(2000.0)
 
 
 @dataclass
@@ -112,6 +124,7 @@ class MavlinkServer:
             "COMMAND_INT": self.on_command_int,
             "SET_MODE": self.on_set_mode,
             "SET_POSITION_TARGET_LOCAL_NED": self.on_set_position_target_local_ned,
+            "SET_ATTITUDE_TARGET": self.on_set_attitude_target,
             "TIMESYNC": self.on_timesync,
             "MISSION_REQUEST_LIST": lambda ls, m, a: self.missions.on_request_list(ls, m, a),
             "MISSION_REQUEST_INT": lambda ls, m, a: self.missions.on_request(ls, m, a, True),
@@ -667,6 +680,49 @@ class MavlinkServer:
         stamp = msg.time_boot_ms / 1000.0
         valid_from = stamp if 0.0 <= now - stamp <= 0.5 else now
         v.offboard.accept(OffboardSetpoint(pos, vel, acc, yaw, yaw_rate, received_s=now, valid_from_s=valid_from))
+
+    def on_set_attitude_target(self, ls, msg, addr) -> None:
+        """Attitude / body-rate offboard setpoint (PX4 semantics): the quaternion FRD-to-NED, body rates FRD, thrust
+        normalised 0..1 against MPC_THR_HOVER (or -thrust_body[2] with THRUST_BODY_SET); a bad field drops it."""
+        mask = msg.type_mask
+        use_att = not mask & ATT_ATTITUDE_IGNORE
+        rate_bits = (ATT_ROLL_RATE_IGNORE, ATT_PITCH_RATE_IGNORE, ATT_YAW_RATE_IGNORE)
+        rates_frd = (msg.body_roll_rate, msg.body_pitch_rate, msg.body_yaw_rate)
+        used_rates = [not mask & bit for bit in rate_bits]
+        if not use_att and not any(used_rates):
+            self.stats.bad_fields += 1
+            return
+        rates = [r if used else 0.0 for r, used in zip(rates_frd, used_rates, strict=True)]
+        if not all(math.isfinite(r) and abs(r) <= RATE_SETPOINT_MAX_RAD_S for r in rates):
+            self.stats.bad_fields += 1
+            return
+        v = self.vehicle
+        thrust_body = getattr(msg, "thrust_body", None)
+        if mask & ATT_THRUST_IGNORE:
+            thrust = v.param("MPC_THR_HOVER")  # ignored: hover thrust
+        elif mask & ATT_THRUST_BODY_SET and thrust_body is not None:
+            thrust = -float(thrust_body[2])  # FRD: up is -z
+        else:
+            thrust = float(msg.thrust)
+        if not (math.isfinite(thrust) and 0.0 <= thrust <= 1.0):
+            self.stats.bad_fields += 1
+            return
+        p, q, r = frames.body_rates_frd_to_flu(*rates)
+        now = v.now_s
+        if use_att:
+            w, x, y, z = (float(c) for c in msg.q)
+            norm = math.sqrt(w * w + x * x + y * y + z * z)
+            if not math.isfinite(norm) or abs(norm - 1.0) > QUAT_UNIT_TOLERANCE:
+                self.stats.bad_fields += 1
+                return
+            euler = frames.euler_zxy_from_quat_ned_frd(w, x, y, z)
+            # given body rates are feed-forward on the attitude: as Euler rates at the commanded attitude
+            euler_rate = euler_rates_from_body(euler[0], euler[1], p, q, r)
+            sp = AttitudeSetpoint(euler, euler_rate, (p, q, r), v.thrust_n_from_normalised(thrust), False, now)
+        else:
+            sp = AttitudeSetpoint(body_rate_rad_s=(p, q, r), thrust_n=v.thrust_n_from_normalised(thrust),
+                                  rate_only=True, received_s=now)
+        v.offboard.accept(sp)
 
     # ----- missions -----
     def _mission_changed(self, mission_type: int) -> None:

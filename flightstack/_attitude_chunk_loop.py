@@ -1,0 +1,26 @@
+"""Template (see flightstack/control/specialize.py): n physics ticks of one controller's attitude path in one
+compiled call (the attitude reference A_* is held constant over the chunk)."""
+
+import numpy as np
+from numba import njit
+
+from flightstack.control.pd import attitude_law as law  # LAW-IMPORT
+from sitl.dynamics import clip_command, observe, rk4_step
+
+
+@njit(cache=True)
+def run(x, aref, n, t0, dt, gains, model, plant, mem, wind, obs, out, applied, work):
+    """n ticks from state x on attitude reference aref; (ticks done, clipped, sum u1, finite)."""
+    clipped = False
+    thrust_sum = 0.0
+    for k in range(n):
+        observe(x, obs)
+        law(obs, aref, gains, model, mem, dt, out)
+        for i in range(4):
+            if not np.isfinite(out[i]):
+                return k, clipped, thrust_sum, False
+        if clip_command(out[0], out[1:4], plant, applied):
+            clipped = True
+        thrust_sum += applied[0]
+        rk4_step(x, applied, t0 + k * dt, dt, wind, plant, work)
+    return n, clipped, thrust_sum, True
