@@ -91,6 +91,24 @@ def _streams(v: Vehicle, projection: frames.LocalProjection) -> None:
                 msg.pack(mav)
 
 
+def _attitude_offboard(v: Vehicle, params: ParamStore) -> None:
+    """OFFBOARD attitude and body-rate setpoints (SET_ATTITUDE_TARGET's conversions included) on every controller,
+    each switch's crossfade on the attitude path too."""
+    from flightstack.modes import AttitudeSetpoint
+    from sitl.rotation import euler_rates_from_body
+
+    q = frames.quat_from_euler_ned(0.05, 0.0, 1.5)
+    euler = frames.euler_zxy_from_quat_ned_frd(*(float(c) for c in q))
+    rates = frames.body_rates_frd_to_flu(0.0, 0.0, 0.1)
+    feed_forward = euler_rates_from_body(euler[0], euler[1], *rates)
+    thrust_n = v.thrust_n_from_normalised(v.param("MPC_THR_HOVER"))
+    for name in (*CONTROLLER_ORDER[1:], CONTROLLER_ORDER[0]):
+        params.set("CTRL_TYPE", CONTROLLER_ORDER.index(name))
+        for rate_only in (False, True):
+            v.offboard.accept(AttitudeSetpoint(euler, feed_forward, rates, thrust_n, rate_only, v.now_s))
+            _run_until(v, lambda: False, CONTROLLER_BLEND_S / 2 + 0.1)
+
+
 def scripted_flight(gain_set: str, projection: frames.LocalProjection) -> Vehicle:
     """Fly a scratch vehicle through every mode and controller (the warm-up's flight, a few sim seconds)."""
     from flightstack.modes import OffboardSetpoint
@@ -109,7 +127,10 @@ def scripted_flight(gain_set: str, projection: frames.LocalProjection) -> Vehicl
     here = np.array(v.position_m, dtype=float)
     v.offboard.accept(OffboardSetpoint(here + np.array([0.2, 0.0, 0.0]), None, None, 0.1, None,
                                        received_s=v.now_s, valid_from_s=v.now_s))
-    for mode in ("OFFBOARD", "POSCTL", "AUTO.TAKEOFF", "AUTO.LOITER", "AUTO.RTL", "AUTO.LAND"):
+    v.set_mode("OFFBOARD")
+    _run_until(v, lambda: False, 0.3)
+    _attitude_offboard(v, params)
+    for mode in ("POSCTL", "AUTO.TAKEOFF", "AUTO.LOITER", "AUTO.RTL", "AUTO.LAND"):
         v.set_mode(mode)
         _run_until(v, lambda: False, 0.3)
     _streams(v, projection)

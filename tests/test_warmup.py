@@ -3,7 +3,8 @@
 In a fresh interpreter (so nothing another test compiled is loaded yet): warm_up, then count every numba
 compile or cache load (`Dispatcher.compile` runs exactly when a kernel meets a signature it has not loaded)
 while a new vehicle flies what users fly: a mission along a spline with CTRL_TYPE switches in flight, offboard
-position / velocity / acceleration setpoints, hold, position, takeoff, RTL, land, and every telemetry stream. Any
+position / velocity / acceleration setpoints,
+attitude and body-rate setpoints on every controller, hold, position, takeoff, RTL, land, and every telemetry stream. Any
 count above zero is a kernel the warm-up misses, i.e. a stall of seconds on a cold cache.
 """
 
@@ -66,6 +67,21 @@ SCRIPT = textwrap.dedent("""
                                        received_s=v.now_s, valid_from_s=v.now_s))
     v.set_mode("OFFBOARD")
     run(1.0)
+    v.offboard.accept(OffboardSetpoint(here, None, None, 1.0, None, received_s=v.now_s, valid_from_s=v.now_s))
+    run(1.0)
+    # attitude offboard (SET_ATTITUDE_TARGET's path): a roll, then body rates, on every controller and crossfade
+    from flightstack.modes import AttitudeSetpoint
+    from sitl.rotation import euler_rates_from_body
+    q = frames.quat_from_euler_ned(0.1, -0.05, 1.0)
+    euler = frames.euler_zxy_from_quat_ned_frd(*(float(c) for c in q))
+    rates = frames.body_rates_frd_to_flu(0.1, 0.0, -0.2)
+    ff = euler_rates_from_body(euler[0], euler[1], *rates)
+    for ctrl in (1, 2, 0):
+        params.set("CTRL_TYPE", ctrl)
+        for rate_only in (False, True):
+            v.offboard.accept(AttitudeSetpoint(euler, ff, rates, v.thrust_n_from_normalised(0.5), rate_only,
+                                               v.now_s))
+            run(0.4)
     v.offboard.accept(OffboardSetpoint(here, None, None, 1.0, None, received_s=v.now_s, valid_from_s=v.now_s))
     run(1.0)
     for mode in ("AUTO.LOITER", "POSCTL", "AUTO.TAKEOFF", "AUTO.RTL"):

@@ -56,6 +56,8 @@ MODES = {
     "AUTO.RTL": custom_mode(4, 5),
     "AUTO.LAND": custom_mode(4, 6),
     "OFFBOARD": custom_mode(6),
+    "ALTCTL": custom_mode(2),
+    "STABILIZED": custom_mode(7),
 }
 MODE_NAMES = {v: k for k, v in MODES.items()}
 
@@ -466,3 +468,47 @@ class SetpointStreamer:
     def stop(self) -> None:
         if self._hook in self.client.hooks:
             self.client.hooks.remove(self._hook)
+
+
+#: SET_ATTITUDE_TARGET type masks: attitude + thrust (rates ignored), body rates + thrust (attitude ignored).
+MASK_ATTITUDE = 0b00000111
+MASK_RATES = 0b10000000
+
+
+class AttitudeTargetStreamer(SetpointStreamer):
+    """Sends SET_ATTITUDE_TARGET every `period_s` of the vehicle's sim time while started; `set_attitude()`
+    changes what is sent (quaternion FRD-to-NED w, x, y, z; body rates FRD rad/s; thrust 0..1)."""
+
+    def __init__(self, client: MavClient, period_s: float = 0.05) -> None:
+        super().__init__(client, period_s)
+        self.set_attitude(MASK_ATTITUDE, (1.0, 0.0, 0.0, 0.0), (0.0, 0.0, 0.0), 0.5)
+
+    def set_attitude(self, mask: int, q, rates_frd_rad_s, thrust: float) -> None:
+        """What to send from now on."""
+        self.att_mask, self.q, self.rates, self.thrust = mask, list(q), tuple(rates_frd_rad_s), thrust
+
+    def send_now(self) -> None:
+        c = self.client
+        c.mav.set_attitude_target_send(c.sim_ms or 0, VEHICLE_SYSID, VEHICLE_COMPID, self.att_mask, self.q,
+                                       *self.rates, self.thrust)
+        self.last_sent_ms = c.sim_ms
+        self.sent += 1
+
+
+class ManualControlStreamer(SetpointStreamer):
+    """Sends MANUAL_CONTROL (x pitch, y roll, r yaw -1000..1000; z throttle 0..1000, as PX4 / MAVSDK) every
+    `period_s` of sim time while started; `sticks()` changes what is sent."""
+
+    def __init__(self, client: MavClient, period_s: float = 0.05) -> None:
+        super().__init__(client, period_s)
+        self.sticks()
+
+    def sticks(self, x: int = 0, y: int = 0, z: int = 500, r: int = 0) -> None:
+        """The stick values from now on (centred by default: throttle 500)."""
+        self.values = (x, y, z, r)
+
+    def send_now(self) -> None:
+        c = self.client
+        c.mav.manual_control_send(VEHICLE_SYSID, *self.values, 0)
+        self.last_sent_ms = c.sim_ms
+        self.sent += 1
