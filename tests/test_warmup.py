@@ -4,7 +4,8 @@ In a fresh interpreter (so nothing another test compiled is loaded yet): warm_up
 compile or cache load (`Dispatcher.compile` runs exactly when a kernel meets a signature it has not loaded)
 while a new vehicle flies what users fly: a mission along a spline with CTRL_TYPE switches in flight, offboard
 position / velocity / acceleration setpoints, attitude and body-rate setpoints on every controller, hold,
-position, takeoff, RTL, land, and every telemetry stream. Any count above zero is a kernel the warm-up misses, i.e. a stall of seconds on a cold cache.
+position, takeoff, RTL, land, and every telemetry stream. Any count above zero is a kernel the warm-up misses, i.e.
+a stall of seconds on a cold cache.
 """
 
 from __future__ import annotations
