@@ -158,6 +158,8 @@ class Vehicle:
         self.battery = Battery(self.plant.hover_thrust_n, float(params.get("BAT1_CAPACITY")))
         self.statustexts: deque[StatusText] = deque(maxlen=64)
         self.ref = np.zeros(R_SIZE)
+        #: the attitude reference (A_*) the inner loop flies directly this tick, None on the position path
+        self.active_aref: np.ndarray | None = None
         self.obs = np.zeros(O_SIZE)
         self.command = np.zeros(4)
         self._pending_mode: tuple[str, str] | None = None
@@ -349,6 +351,7 @@ class Vehicle:
         observe(self.quad.x, self.obs)
         self.mode.on_active(self, self.ref)
         aref = self.mode.attitude_target(self)
+        self.active_aref = aref
         idle = (not self.armed) or (self.landed and not self.mode.flies_from_ground)
         thrust_sum = 0.0
         if idle:

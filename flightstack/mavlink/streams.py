@@ -11,7 +11,7 @@ import math
 
 from flightstack import frames
 from flightstack.control.common import tilt_from_acceleration
-from flightstack.reference.layout import R_ACC, R_POS, R_VEL, R_YAW, R_YAW_RATE
+from flightstack.reference.layout import A_BODY_RATE, A_EULER, A_RATE_ONLY, R_ACC, R_POS, R_VEL, R_YAW, R_YAW_RATE
 from flightstack.vehicle import Vehicle
 from sitl.dynamics import O_OMEGA, X_POS, X_QUAT, X_VEL
 from sitl.params import GRAVITY_M_S2
@@ -441,12 +441,24 @@ class SystemTimeStream(Stream):
 class AttitudeTargetStream(Stream):
     message = "ATTITUDE_TARGET"
 
+    #: type_mask of a body-rate setpoint (ATTITUDE_TARGET_TYPEMASK_ATTITUDE_IGNORE)
+    ATTITUDE_IGNORE = 128
+
     def fill(self, m, vehicle, snap):
         m.time_boot_ms = snap.time_boot_ms
-        m.type_mask = 0
-        m.q = snap.target_quat_ned_frd
-        m.body_roll_rate = m.body_pitch_rate = 0.0
-        m.body_yaw_rate = snap.ref_yaw_rate_ned_rad_s
+        aref = vehicle.active_aref
+        if aref is not None:  # the inner loop flown directly (SET_ATTITUDE_TARGET, stick modes): its setpoint
+            rate_only = aref[A_RATE_ONLY] > 0.5
+            m.type_mask = self.ATTITUDE_IGNORE if rate_only else 0
+            m.q = frames.quat_enu_flu_to_ned_frd_wxyz(*euler_zxy_to_quat(aref[A_EULER], aref[A_EULER + 1],
+                                                                          aref[A_EULER + 2]))
+            m.body_roll_rate, m.body_pitch_rate, m.body_yaw_rate = frames.flu_to_frd_xyz(
+                aref[A_BODY_RATE], aref[A_BODY_RATE + 1], aref[A_BODY_RATE + 2])
+        else:
+            m.type_mask = 0
+            m.q = snap.target_quat_ned_frd
+            m.body_roll_rate = m.body_pitch_rate = 0.0
+            m.body_yaw_rate = snap.ref_yaw_rate_ned_rad_s
         m.thrust = max(0.0, min(1.0, snap.thrust_n / snap.thrust_max_n))
 
 
