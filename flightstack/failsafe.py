@@ -116,7 +116,7 @@ class FailsafeState:
     """What the failsafes read, refilled once per I/O tick: plain floats, world z-up relative to home, SI."""
 
     __slots__ = ("armed", "landed", "terminated", "mode", "x", "command", "battery_remaining", "gcs_heartbeat_s",
-                 "offboard_setpoint_s", "fault")
+                 "offboard_setpoint_s", "fault", "manual_s", "needs_manual", "home_set")
 
     def __init__(self) -> None:
         self.armed = False
@@ -129,6 +129,9 @@ class FailsafeState:
         self.gcs_heartbeat_s: float | None = None  # sim s of the last GCS HEARTBEAT, None before the first
         self.offboard_setpoint_s: float | None = None  # sim s the last offboard setpoint arrived
         self.fault: str | None = None  # what the step found not finite, None if nothing
+        self.manual_s: float | None = None  # sim s of the last accepted MANUAL_CONTROL, None before the first
+        self.needs_manual = False  # the mode is a stick mode (POSCTL, ALTCTL, STABILIZED)
+        self.home_set = False  # home position valid (Return possible)
 
 
 class Failsafe(Protocol):
@@ -203,6 +206,49 @@ class OffboardLoss:
         if last is not None and now_s - last <= params["COM_OF_LOSS_T"]:
             return None
         return _OBL_VERDICTS.get(params["COM_OBL_RC_ACT"], _OBL_VERDICTS[0])
+
+
+def _rcl(action: Action, mode: str | None = None, severity: int = SEVERITY_CRITICAL) -> Verdict:
+    target = mode or ACTION_NAMES.get(action) or action.name.title()
+    takeover = Takeover.NEVER if action >= Action.DISARM else Takeover.AUTO
+    clear = Clear.NEVER if action is Action.TERMINATE else Clear.WHEN_CONDITION_CLEARS
+    return Verdict(action, f"Manual control lost: failsafe {target}", severity, clear, takeover, mode)
+
+
+#: NAV_RCL_ACT: 1 Hold, 2 Return (Land when home is not set, as PX4), 3 Land, 5 Terminate, 6 Disarm (0: off).
+_RCL_VERDICTS = {
+    1: _rcl(Action.HOLD), 2: _rcl(Action.RTL), 3: _rcl(Action.LAND),
+    5: _rcl(Action.TERMINATE, severity=SEVERITY_EMERGENCY), 6: _rcl(Action.DISARM, severity=SEVERITY_EMERGENCY),
+}
+_RCL_NO_HOME = _rcl(Action.LAND)
+
+
+class ManualControlLoss:
+    """NAV_RCL_ACT once no MANUAL_CONTROL came for COM_RC_LOSS_T while armed, flying and in a stick mode that needs
+    it (ALTCTL and STABILIZED always; POSCTL once it has had sticks, else it holds as before). Latched until sticks
+    come back (or disarm), so the COM_FAIL_ACT_T hold in Hold does not clear it."""
+
+    name = "manual_control"
+    params = ("COM_RC_LOSS_T", "NAV_RCL_ACT")
+    recovered_text = "Manual control regained"
+
+    def __init__(self) -> None:
+        self._lost = False
+
+    def check(self, state: FailsafeState, params: dict[str, float], now_s: float) -> Verdict | None:
+        verdict = _RCL_VERDICTS.get(params["NAV_RCL_ACT"])
+        last = state.manual_s
+        fresh = last is not None and now_s - last <= params["COM_RC_LOSS_T"]
+        if verdict is None or not state.armed or fresh:
+            self._lost = False
+            return None
+        if not self._lost and state.needs_manual and not state.landed:
+            self._lost = last is not None or state.mode != "POSCTL"
+        if not self._lost:
+            return None
+        if verdict.action is Action.RTL and not state.home_set:
+            return _RCL_NO_HOME
+        return verdict
 
 
 _GF_VERDICTS = {
@@ -348,7 +394,7 @@ class NumericalGuard:
 
 def all_failsafes() -> list[Failsafe]:
     """One instance of every failsafe, most severe first."""
-    return [NumericalGuard(), GcsLinkLoss(), Geofence(), BatteryLevel(), OffboardLoss()]
+    return [NumericalGuard(), GcsLinkLoss(), ManualControlLoss(), Geofence(), BatteryLevel(), OffboardLoss()]
 
 
 # ------------------------------------------------------------------------------------------ the manager
@@ -425,6 +471,10 @@ class FailsafeManager:
         sp = vehicle.offboard.setpoint
         s.offboard_setpoint_s = None if sp is None else sp.received_s
         s.fault = vehicle.fault
+        manual = getattr(vehicle, "manual", None)
+        s.manual_s = None if manual is None else manual.received_s
+        s.needs_manual = getattr(vehicle.mode, "needs_manual", False)
+        s.home_set = getattr(vehicle, "home_set", True)
         return s
 
     def update(self, now_s: float) -> None:

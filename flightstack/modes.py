@@ -25,6 +25,7 @@ from flightstack.reference.layout import (
     R_YAW_RATE,
 )
 from flightstack.trajectory import MinJerkSegment, QuinticSegment, hold_reference, stop_segment
+from sitl.params import GRAVITY_M_S2
 
 # PX4 custom_mode main and sub modes (px4_custom_mode.h).
 MAIN_MANUAL = 1
@@ -43,6 +44,10 @@ SUB_AUTO_LAND = 6
 
 #: Height (m) under which a descending vehicle in contact with the ground counts as landed.
 LAND_CONTACT_M = 0.02
+#: MANUAL_CONTROL's full stick deflection (x, y, r: -1000..1000; z throttle 0..1000), as PX4 reads it.
+STICK_FULL = 1000
+#: Normalised throttle at the stick centre (climb rate zero, hover thrust in Stabilized).
+THROTTLE_CENTRE = 0.5
 
 
 class ModeContext(Protocol):
@@ -56,8 +61,14 @@ class ModeContext(Protocol):
     cruise_speed_m_s: float
     home_set: bool  # home position valid (the GPS fix); Return needs it
 
+    manual: ManualInput | None  # the latest MANUAL_CONTROL, None before the first
+    manual_fresh: bool  # a MANUAL_CONTROL came within COM_RC_LOSS_T
+
     def param(self, name: str) -> float:
         """A parameter's value (SI)."""
+
+    def thrust_n_from_normalised(self, thrust: float) -> float:
+        """Collective thrust (N) of a normalised thrust 0..1 (MPC_THR_HOVER hovers)."""
 
     def switch_mode(self, name: str, reason: str) -> None:
         """Ask for a mode change after this tick."""
@@ -77,6 +88,8 @@ class FlightMode:
     sub_mode = 0
     #: Whether the motors may lift the vehicle in this mode when it sits on the ground.
     flies_from_ground = False
+    #: A stick mode: arming in it needs a manual-control source (COM_RC_IN_MODE), MANUAL_CONTROL loss is a failsafe.
+    needs_manual = False
 
     def __init__(self) -> None:
         self.entered_s = 0.0
@@ -135,12 +148,203 @@ class HoldMode(FlightMode):
         self.segment.evaluate(ctx.now_s, ref)
 
 
+class ManualInput:
+    """One MANUAL_CONTROL, normalised: pitch (x), roll (y), yaw (r) in -1..1, throttle (z) in 0..1; received_s sim s."""
+
+    __slots__ = ("pitch", "roll", "yaw", "throttle", "received_s")
+
+    def __init__(self, pitch: float, roll: float, yaw: float, throttle: float, received_s: float) -> None:
+        self.pitch, self.roll, self.yaw, self.throttle, self.received_s = pitch, roll, yaw, throttle, received_s
+
+
+def deadzone(value: float, width: float) -> float:
+    """A stick value in -1..1 with a dead zone of `width` around the centre, rescaled to reach 1 at full stick."""
+    if abs(value) <= width:
+        return 0.0
+    return math.copysign((abs(value) - width) / (1.0 - width), value) if width < 1.0 else 0.0
+
+
+def climb_rate_from_throttle(ctx: ModeContext, throttle: float) -> float:
+    """Climb rate (m/s, up) of the throttle stick 0..1: centred 0, full up MPC_Z_VEL_MAX_UP, full down
+    MPC_Z_VEL_MAX_DN, with the MPC_HOLD_DZ dead zone."""
+    t = deadzone(2.0 * (throttle - THROTTLE_CENTRE), ctx.param("MPC_HOLD_DZ"))
+    return t * (ctx.param("MPC_Z_VEL_MAX_UP") if t > 0.0 else ctx.param("MPC_Z_VEL_MAX_DN"))
+
+
+def yaw_rate_enu_from_stick(ctx: ModeContext, yaw_stick: float) -> float:
+    """ENU yaw rate (rad/s) of the yaw stick -1..1 (right = clockwise): MPC_MAN_Y_MAX at full stick."""
+    from flightstack import frames
+
+    rate_ned = deadzone(yaw_stick, ctx.param("MPC_HOLD_DZ")) * math.radians(ctx.param("MPC_MAN_Y_MAX"))
+    return frames.yaw_rate_ned_to_enu(rate_ned)
+
+
+def _approach(value: float, target: float, step: float) -> float:
+    """value moved towards target by at most step."""
+    return target if abs(target - value) <= step else value + math.copysign(step, target - value)
+
+
 class PositionMode(HoldMode):
-    """POSCTL without sticks: hold the position."""
+    """POSCTL (PX4 Position): the pitch / roll sticks command the horizontal velocity along / across the heading
+    (MPC_VEL_MANUAL at full stick), the throttle the climb rate, the yaw stick the yaw rate; the commanded velocity
+    ramps at MPC_ACC_HOR_MAX (vertical MPC_ACC_UP_MAX / MPC_ACC_DOWN_MAX), so centred sticks brake and hold the
+    position where the vehicle stops. Without any MANUAL_CONTROL yet it holds (the offboard-loss fallback)."""
 
     name = "POSCTL"
     main_mode = MAIN_POSCTL
     sub_mode = 0
+    needs_manual = True
+
+    def on_activation(self, ctx: ModeContext) -> None:
+        super().on_activation(ctx)
+        self.sticks = False
+        self.pos = np.array(ctx.position_m, dtype=float)
+        self.vel = np.array(ctx.velocity_m_s, dtype=float)
+        self.acc = np.zeros(3)
+        self.yaw = ctx.yaw_rad
+        self.last_s = ctx.now_s
+
+    @property
+    def flies_from_ground(self) -> bool:  # type: ignore[override]
+        """With sticks the throttle may lift the vehicle off."""
+        return getattr(self, "sticks", False)
+
+    def on_active(self, ctx: ModeContext, ref: np.ndarray) -> None:
+        from flightstack import frames
+
+        manual = getattr(ctx, "manual", None)
+        if manual is None:  # never any sticks: PX4 SITL's Position without RC holds
+            super().on_active(ctx, ref)
+            return
+        if not self.sticks:  # the first sticks: start from the hold reference now
+            self.sticks = True
+            super().on_active(ctx, ref)
+            self.pos = np.array(ref[R_POS:R_POS + 3])
+            self.vel = np.array(ref[R_VEL:R_VEL + 3])
+            self.yaw = float(ref[R_YAW])
+            self.last_s = ctx.now_s
+        dt = ctx.now_s - self.last_s
+        self.last_s = ctx.now_s
+        fresh = getattr(ctx, "manual_fresh", True)
+        dz = ctx.param("MPC_HOLD_DZ")
+        v_max = ctx.param("MPC_VEL_MANUAL")
+        fwd = deadzone(manual.pitch, dz) * v_max if fresh else 0.0
+        right = deadzone(manual.roll, dz) * v_max if fresh else 0.0
+        east, north = frames.sticks_to_world_xy(fwd, right, self.yaw)
+        up = climb_rate_from_throttle(ctx, manual.throttle) if fresh else 0.0
+        yaw_rate = yaw_rate_enu_from_stick(ctx, manual.yaw) if fresh else 0.0
+        a_hor = ctx.param("MPC_ACC_HOR_MAX") * dt
+        a_up = (ctx.param("MPC_ACC_UP_MAX") if up >= self.vel[2] else ctx.param("MPC_ACC_DOWN_MAX")) * dt
+        new_vel = np.array([_approach(self.vel[0], east, a_hor), _approach(self.vel[1], north, a_hor),
+                            _approach(self.vel[2], up, a_up)])
+        self.acc = (new_vel - self.vel) / dt if dt > 0.0 else np.zeros(3)
+        self.pos = self.pos + 0.5 * (self.vel + new_vel) * dt
+        self.vel = new_vel
+        self.yaw = math.remainder(self.yaw + yaw_rate * dt, 2.0 * math.pi)
+        ref[:] = 0.0
+        ref[R_POS:R_POS + 3] = self.pos
+        ref[R_VEL:R_VEL + 3] = self.vel
+        ref[R_VEL + 3:R_VEL + 6] = self.acc  # R_ACC follows R_VEL in the layout
+        ref[R_YAW] = self.yaw
+        ref[R_YAW_RATE] = yaw_rate
+
+
+class StabilizedMode(FlightMode):
+    """STABILIZED (PX4): the inner loop flown by hand. Roll / pitch sticks command the tilt (MPC_MAN_TILT_MAX at
+    full stick), the yaw stick the yaw rate (MPC_MAN_Y_MAX), the throttle the collective thrust (MPC_MANTHR_MIN at
+    zero, MPC_THR_HOVER centred, MPC_THR_MAX full, linear in between: PX4's MPC_THR_CURVE 0)."""
+
+    name = "STABILIZED"
+    main_mode = MAIN_STABILIZED
+    sub_mode = 0
+    flies_from_ground = True
+    needs_manual = True
+
+    def __init__(self) -> None:
+        super().__init__()
+        self._aref = np.zeros(A_SIZE)
+        self.yaw_ned = 0.0
+        self.last_s = 0.0
+
+    def can_activate(self, ctx: ModeContext) -> str | None:
+        """PX4: a stick mode needs manual control."""
+        return None if getattr(ctx, "manual_fresh", False) else "no manual control input"
+
+    def on_activation(self, ctx: ModeContext) -> None:
+        from flightstack import frames
+
+        super().on_activation(ctx)
+        self.yaw_ned = float(frames.yaw_enu_to_ned(float(ctx.yaw_rad)))
+        self.last_s = ctx.now_s
+        self.hold_z_m = float(ctx.position_m[2])
+
+    def on_active(self, ctx: ModeContext, ref: np.ndarray) -> None:
+        hold_reference(ctx.position_m, ctx.yaw_rad, ref)  # the position path takes over smoothly afterwards
+
+    def _attitude(self, ctx: ModeContext) -> tuple[float, float, float]:
+        """Roll and pitch (rad, NED/FRD) from the sticks and the yaw rate (rad/s, ENU); advances the heading."""
+        manual = ctx.manual
+        fresh = ctx.manual_fresh and manual is not None
+        dz = ctx.param("MPC_HOLD_DZ")
+        tilt = math.radians(ctx.param("MPC_MAN_TILT_MAX"))
+        roll = deadzone(manual.roll, dz) * tilt if fresh else 0.0
+        pitch = -deadzone(manual.pitch, dz) * tilt if fresh else 0.0  # stick forward: nose down
+        yaw_rate = yaw_rate_enu_from_stick(ctx, manual.yaw) if fresh else 0.0
+        dt = ctx.now_s - self.last_s
+        self.last_s = ctx.now_s
+        self.yaw_ned = math.remainder(self.yaw_ned - yaw_rate * dt, 2.0 * math.pi)
+        return roll, pitch, yaw_rate
+
+    def _thrust_norm(self, ctx: ModeContext, roll: float, pitch: float) -> float:
+        """Normalised collective thrust from the throttle stick (PX4's rescale to hover)."""
+        manual = ctx.manual
+        z = manual.throttle if (ctx.manual_fresh and manual is not None) else THROTTLE_CENTRE
+        lo, hover, hi = ctx.param("MPC_MANTHR_MIN"), ctx.param("MPC_THR_HOVER"), ctx.param("MPC_THR_MAX")
+        if z <= THROTTLE_CENTRE:
+            return lo + (hover - lo) * z / THROTTLE_CENTRE
+        return hover + (hi - hover) * (z - THROTTLE_CENTRE) / (1.0 - THROTTLE_CENTRE)
+
+    def attitude_target(self, ctx: ModeContext) -> np.ndarray | None:
+        from flightstack import frames
+
+        roll, pitch, yaw_rate = self._attitude(ctx)
+        aref = self._aref
+        aref[:] = 0.0
+        aref[A_EULER:A_EULER + 3] = frames.euler_zxy_from_euler_ned(roll, pitch, self.yaw_ned)
+        aref[A_EULER_RATE + 2] = yaw_rate
+        aref[A_THRUST] = ctx.thrust_n_from_normalised(self._thrust_norm(ctx, roll, pitch))
+        aref[A_RATE_ONLY] = 0.0
+        return aref
+
+
+class AltitudeMode(StabilizedMode):
+    """ALTCTL (PX4 Altitude): attitude and yaw rate from the sticks as STABILIZED; the throttle commands the climb
+    rate (climb_rate_from_throttle) and centred it holds the altitude: PX4's cascade, climb rate = stick +
+    MPC_Z_P (z_hold - z), acceleration = MPC_Z_VEL_P_ACC (climb rate - vz), thrust = m (g + a) / (cos roll cos
+    pitch), limited to MPC_MANTHR_MIN .. MPC_THR_MAX."""
+
+    name = "ALTCTL"
+    main_mode = MAIN_ALTCTL
+    sub_mode = 0
+    flies_from_ground = True
+
+    def _thrust_norm(self, ctx: ModeContext, roll: float, pitch: float) -> float:
+        manual = ctx.manual
+        z = manual.throttle if (ctx.manual_fresh and manual is not None) else THROTTLE_CENTRE
+        dt = ctx.now_s - self._z_last_s
+        self._z_last_s = ctx.now_s
+        climb = climb_rate_from_throttle(ctx, z)
+        self.hold_z_m += climb * dt
+        vz_sp = climb + ctx.param("MPC_Z_P") * (self.hold_z_m - float(ctx.position_m[2]))
+        acc = ctx.param("MPC_Z_VEL_P_ACC") * (vz_sp - float(ctx.velocity_m_s[2]))
+        hover = ctx.param("MPC_THR_HOVER")
+        tilt = max(math.cos(roll) * math.cos(pitch), math.cos(math.radians(ctx.param("MPC_MAN_TILT_MAX"))))
+        thrust = hover * (1.0 + acc / GRAVITY_M_S2) / tilt  # normalised thrust is linear in N, hover at `hover`
+        return min(max(thrust, ctx.param("MPC_MANTHR_MIN")), ctx.param("MPC_THR_MAX"))
+
+    def on_activation(self, ctx: ModeContext) -> None:
+        super().on_activation(ctx)
+        self._z_last_s = ctx.now_s
 
 
 class TakeoffMode(FlightMode):
@@ -385,7 +589,8 @@ def all_modes() -> dict[str, FlightMode]:
     """One instance of every mode, by name (the mission executor lives in flightstack.mission)."""
     from flightstack.mission.executor import MissionMode
 
-    modes = [HoldMode(), PositionMode(), TakeoffMode(), LandMode(), ReturnMode(), MissionMode(), OffboardMode()]
+    modes = [HoldMode(), PositionMode(), AltitudeMode(), StabilizedMode(), TakeoffMode(), LandMode(), ReturnMode(),
+             MissionMode(), OffboardMode()]
     return {m.name: m for m in modes}
 
 

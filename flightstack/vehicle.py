@@ -16,7 +16,7 @@ from flightstack.chunk import attitude_chunk_runner, chunk_runner, compile_all, 
 from flightstack.control import Controller, controller_module, controller_modules
 from flightstack.control.common import M_COMMON
 from flightstack.failsafe import FailsafeManager
-from flightstack.modes import FlightMode, OffboardMode, all_modes
+from flightstack.modes import FlightMode, ManualInput, OffboardMode, all_modes
 from flightstack.params import ParamStore
 from flightstack.reference.layout import R_SIZE
 from sitl import Quadrotor, QuadrotorParams, WindField
@@ -35,6 +35,16 @@ LANDED_UNDEFINED, LANDED_ON_GROUND, LANDED_IN_AIR, LANDED_TAKEOFF, LANDED_LANDIN
 #: Why arming is refused before the simulated GPS fix (STATUSTEXT, < 50 chars; the ACK says TEMPORARILY_REJECTED,
 #: as PX4 answers an arming its health checks refuse).
 ARM_DENIED_NOT_READY = "Arming denied: no GPS fix, home not set"
+#: Why arming in a stick mode is refused without a manual-control source, by COM_RC_IN_MODE (STATUSTEXT < 50 chars):
+#: 0 RC only (this vehicle has no RC, MANUAL_CONTROL is ignored), 4 manual control disabled, else none came.
+ARM_DENIED_NO_MANUAL = {
+    0: "Arming denied: RC only (COM_RC_IN_MODE 0), no RC",
+    4: "Arming denied: manual control disabled",
+}
+ARM_DENIED_NO_MANUAL_INPUT = "Arming denied: no manual control input"
+#: COM_RC_IN_MODE values under which MAVLink MANUAL_CONTROL is a manual-control source (1 MAVLink only, 2 and 3 RC
+#: or MAVLink); 0 (RC only) and 4 (disabled) ignore it.
+RC_IN_MODES_WITH_MAVLINK = (1, 2, 3)
 
 # MAV_SEVERITY
 SEVERITY_CRITICAL = 2
@@ -168,6 +178,7 @@ class Vehicle:
         self._out = np.zeros(4)
         self.mode_changes = 0
         self.cruise_speed_override_m_s: float | None = None  # DO_CHANGE_SPEED
+        self.manual: ManualInput | None = None  # the latest accepted MANUAL_CONTROL
         observe(self.quad.x, self.obs)
         self.mode.on_activation(self)
         params.subscribe(self._on_params)
@@ -221,6 +232,20 @@ class Vehicle:
             return self.cruise_speed_override_m_s
         return self.param("MPC_XY_CRUISE")
 
+    @property
+    def manual_fresh(self) -> bool:
+        """A MANUAL_CONTROL came within COM_RC_LOSS_T (sim s)."""
+        m = self.manual
+        return m is not None and self.now_s - m.received_s <= self.param("COM_RC_LOSS_T")
+
+    def accept_manual(self, pitch: float, roll: float, yaw: float, throttle: float) -> bool:
+        """Take normalised sticks (-1..1, throttle 0..1) from MANUAL_CONTROL; False when COM_RC_IN_MODE ignores
+        MAVLink manual control."""
+        if int(self.param("COM_RC_IN_MODE")) not in RC_IN_MODES_WITH_MAVLINK:
+            return False
+        self.manual = ManualInput(pitch, roll, yaw, throttle, self.now_s)
+        return True
+
     def say(self, text: str, severity: int = SEVERITY_INFO) -> None:
         """Queue a STATUSTEXT."""
         self.statustexts.append(StatusText(text, severity))
@@ -268,6 +293,8 @@ class Vehicle:
             return "arming denied: battery critical"
         if not force and not self.gps_fixed:
             return ARM_DENIED_NOT_READY
+        if not force and self.mode.needs_manual and not self.manual_fresh:
+            return ARM_DENIED_NO_MANUAL.get(int(self.param("COM_RC_IN_MODE")), ARM_DENIED_NO_MANUAL_INPUT)
         self.armed = True
         self.armed_at_s = self.now_s
         self.took_off = False

@@ -23,7 +23,7 @@ from flightstack.mavlink import ftp, signing
 from flightstack.mavlink.link import UdpLink
 from flightstack.mavlink.streams import STREAM_CLASSES, Snapshot, default_interval_us, streams_for, take_snapshot
 from flightstack.mission.protocol import MissionProtocol
-from flightstack.modes import MAIN_AUTO, AttitudeSetpoint, OffboardSetpoint, mode_for_custom
+from flightstack.modes import MAIN_AUTO, STICK_FULL, AttitudeSetpoint, OffboardSetpoint, mode_for_custom
 from flightstack.param_metadata import GENERAL_PATH, metadata_fs, mftp_uri, param_hash
 from flightstack.params import ParamStore, normalize_param_id
 from flightstack.vehicle import ARM_DENIED_NOT_READY, SEVERITY_CRITICAL, Vehicle
@@ -61,6 +61,7 @@ class ServerStats:
     unhandled: int = 0
     handler_errors: int = 0
     signing_refused: int = 0  # SETUP_SIGNING refused (armed, bad key)
+    manual_ignored: int = 0  # valid MANUAL_CONTROL ignored: COM_RC_IN_MODE 0 (RC only) or 4 (disabled)
 
 
 class LinkState:
@@ -125,6 +126,7 @@ class MavlinkServer:
             "SET_MODE": self.on_set_mode,
             "SET_POSITION_TARGET_LOCAL_NED": self.on_set_position_target_local_ned,
             "SET_ATTITUDE_TARGET": self.on_set_attitude_target,
+            "MANUAL_CONTROL": self.on_manual_control,
             "TIMESYNC": self.on_timesync,
             "MISSION_REQUEST_LIST": lambda ls, m, a: self.missions.on_request_list(ls, m, a),
             "MISSION_REQUEST_INT": lambda ls, m, a: self.missions.on_request(ls, m, a, True),
@@ -723,6 +725,19 @@ class MavlinkServer:
             sp = AttitudeSetpoint(body_rate_rad_s=(p, q, r), thrust_n=v.thrust_n_from_normalised(thrust),
                                   rate_only=True, received_s=now)
         v.offboard.accept(sp)
+
+    def on_manual_control(self, ls, msg, addr) -> None:
+        """Sticks (PX4): x pitch, y roll, r yaw in -1000..1000, z throttle 0..1000; out of range dropped and counted,
+        a message for another system ignored."""
+        if msg.target not in (0, self.system_id):
+            self.stats.wrong_target += 1
+            return
+        full = STICK_FULL
+        if not (all(-full <= a <= full for a in (msg.x, msg.y, msg.r)) and 0 <= msg.z <= full):
+            self.stats.bad_fields += 1
+            return
+        if not self.vehicle.accept_manual(msg.x / full, msg.y / full, msg.r / full, msg.z / full):
+            self.stats.manual_ignored += 1
 
     # ----- missions -----
     def _mission_changed(self, mission_type: int) -> None:
