@@ -115,6 +115,69 @@ def test_bad_setpoints_are_dropped(flying, case):
     assert state(client, gcs) == before
 
 
+UNIT_Q = [1.0, 0.0, 0.0, 0.0]
+ATT_ONLY = 0b00000111  # attitude + thrust, body rates ignored
+RATES_ONLY = 0b10000000  # body rates + thrust, attitude ignored
+BAD_ATTITUDE_TARGETS = {
+    "nan quaternion": dict(q=[NAN, 0.0, 0.0, 0.0]),
+    "zero quaternion": dict(q=[0.0, 0.0, 0.0, 0.0]),
+    "non-unit quaternion": dict(q=[2.0, 0.0, 0.0, 0.0]),
+    "nan rate": dict(mask=RATES_ONLY, rates=(NAN, 0.0, 0.0)),
+    "huge rate": dict(mask=RATES_ONLY, rates=(0.0, 0.0, 1e4)),
+    "infinite rate": dict(mask=RATES_ONLY, rates=(0.0, -INF, 0.0)),
+    "thrust above 1": dict(thrust=1.5),
+    "negative thrust": dict(thrust=-0.1),
+    "nan thrust": dict(thrust=NAN),
+    "everything ignored": dict(mask=0b11000111),
+}
+
+
+def _attitude_target(client, mask=ATT_ONLY, q=UNIT_Q, rates=(0.0, 0.0, 0.0), thrust=0.5):
+    for _ in range(20):  # a stream, as offboard control sends it
+        client.mav.set_attitude_target_send(0, VEHICLE_SYSID, VEHICLE_COMPID, mask, q, *rates, thrust)
+
+
+@pytest.mark.parametrize("case", list(BAD_ATTITUDE_TARGETS))
+def test_bad_attitude_targets_are_dropped_and_counted(flying, case):
+    """GIVEN a flying vehicle in Hold WHEN 20 SET_ATTITUDE_TARGET with a NaN / zero / non-unit quaternion, NaN or
+    huge body rates, thrust outside 0..1 or every field ignored arrive THEN each is dropped and counted
+    (bad_fields + 20), OFFBOARD cannot be entered on them and nothing else changes."""
+    proc, client, gcs = flying
+    before = state(client, gcs)
+    refused = proc.counters()["server"]["bad_fields"]
+    _attitude_target(client, **BAD_ATTITUDE_TARGETS[case])
+    _offboard_refused(client)
+    assert state(client, gcs) == before
+    assert proc.counters()["server"]["bad_fields"] >= refused + 20
+
+
+BAD_STICKS = {
+    "pitch above 1000": dict(x=1001),
+    "roll below -1000": dict(y=-1001),
+    "yaw at int16 min": dict(r=-32768),
+    "negative throttle": dict(z=-1),
+    "throttle above 1000": dict(z=1001),
+}
+
+
+@pytest.mark.parametrize("case", list(BAD_STICKS))
+def test_bad_manual_control_is_dropped_and_counted(flying, case):
+    """GIVEN a flying vehicle in Hold that never had sticks WHEN 20 MANUAL_CONTROL with a value outside PX4's range
+    arrive THEN each is dropped and counted (bad_fields + 20), ALTCTL (which needs sticks) stays refused and
+    nothing else changes."""
+    proc, client, gcs = flying
+    before = state(client, gcs)
+    refused = proc.counters()["server"]["bad_fields"]
+    sticks = {"x": 0, "y": 0, "z": 500, "r": 0}
+    sticks.update(BAD_STICKS[case])
+    for _ in range(20):
+        client.mav.manual_control_send(VEHICLE_SYSID, sticks["x"], sticks["y"], sticks["z"], sticks["r"], 0)
+    ack = client.command(D.MAV_CMD_DO_SET_MODE, D.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, 2, 0)
+    assert ack.result != D.MAV_RESULT_ACCEPTED, "ALTCTL entered on bad sticks"
+    assert state(client, gcs) == before
+    assert proc.counters()["server"]["bad_fields"] >= refused + 20
+
+
 BAD_PARAMS = {
     "above max": ("MPC_XY_CRUISE", 1e6, PARAM_REAL32),
     "below min": ("MPC_XY_CRUISE", -3.0, PARAM_REAL32),

@@ -44,7 +44,8 @@ INT_RANGES = {"int8_t": (-128, 127), "uint8_t": (0, 255), "int16_t": (-32768, 32
               "int32_t": (-2**31, 2**31 - 1), "uint32_t": (0, 2**32 - 1), "int64_t": (-2**63, 2**63 - 1),
               "uint64_t": (0, 2**64 - 1)}
 HOME_E7 = (473977420, 85455940)
-MODES = tuple((main << 16) | (sub << 24) for main, sub in ((4, 2), (4, 3), (4, 4), (4, 5), (4, 6), (3, 0), (6, 0)))
+MODES = tuple((main << 16) | (sub << 24) for main, sub in ((4, 2), (4, 3), (4, 4), (4, 5), (4, 6), (3, 0), (6, 0),
+                                                                    (2, 0), (7, 0)))
 MISSION_COMMANDS = (16, 19, 20, 21, 22, 178, 5001, 5004, 5100)
 #: Per message, values a field is given half of the time, so the fuzz also reaches the deeper branches (arming,
 #: modes, uploads that progress, setpoints in every frame) and not only the first validity check.
@@ -65,6 +66,10 @@ PLAUSIBLE = {
     "MISSION_SET_CURRENT": {"seq": (0, 1, 2)},
     "MISSION_ACK": {"type": (0, 1, 15)},
     "SET_POSITION_TARGET_LOCAL_NED": {"coordinate_frame": (1, 7, 8, 9), "type_mask": (0x9F8, 0x9C7, 0x5C7, 0, 0xFFF)},
+    "SET_ATTITUDE_TARGET": {"type_mask": (0, 7, 64, 128, 135, 255), "thrust": (0.0, 0.5, 1.0, 1.5, -0.1),
+                            "body_yaw_rate": (0.0, 0.5, 1e3)},
+    "MANUAL_CONTROL": {"target": (0, 1, 2), "x": (0, 1000, -1000, 1001), "y": (0, 500, -1001),
+                       "z": (0, 500, 1000, -1, 1001), "r": (0, 1000, -32768)},
     "PARAM_REQUEST_READ": {"param_index": (-1, 0, 5, 32767)},
     "TIMESYNC": {"tc1": (0,)},
     "HEARTBEAT": {"type": (6, 2), "autopilot": (8, 12)},
@@ -228,12 +233,14 @@ def test_100k_mutated_frames_through_parse_and_dispatch_raise_nothing(vehicle):
     key_changes = 0  # a fuzzed SETUP_SIGNING may (rightly) set a key; put the test's back to keep fuzzing deep
     handler_failures = []
     dispatched = 0
+    by_type: dict[str, int] = {}
     for k in range(FRAMES):
         data = fuzzer.datagram()
         for msg in link._parse(data)[0]:
             before = server.stats.handler_errors
             server.dispatch(ls, msg, addr)
             dispatched += 1
+            by_type[msg.get_type()] = by_type.get(msg.get_type(), 0) + 1
             if server.signing.key != key or server.signing.local_timestamp > local0 + ONE_DAY:
                 server.set_signing_key(key)  # (and its initial_timestamp may have moved the clock far ahead)
                 server.signing.local_timestamp = local0
@@ -260,6 +267,7 @@ def test_100k_mutated_frames_through_parse_and_dispatch_raise_nothing(vehicle):
         signer = fuzzer.signer
     else:
         assert dispatched > FRAMES / 2
+        assert by_type.get("SET_ATTITUDE_TARGET", 0) > 50 and by_type.get("MANUAL_CONTROL", 0) > 50, by_type
         ftp = server.ftp.stats
         assert ftp.requests > 300 and ftp.acks > 10 and ftp.naks > 100, ftp  # the FTP server was reached, deeply
     probe = signer.param_request_read_encode(1, 1, b"MIS_TAKEOFF_ALT", -1)
