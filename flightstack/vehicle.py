@@ -12,11 +12,11 @@ from collections import deque
 
 import numpy as np
 
-from flightstack.chunk import chunk_runner, compile_all, taylor_reference
+from flightstack.chunk import attitude_chunk_runner, chunk_runner, compile_all, taylor_reference
 from flightstack.control import Controller, controller_module, controller_modules
 from flightstack.control.common import M_COMMON
 from flightstack.failsafe import FailsafeManager
-from flightstack.modes import FlightMode, OffboardMode, all_modes
+from flightstack.modes import FlightMode, ManualInput, OffboardMode, all_modes
 from flightstack.params import ParamStore
 from flightstack.reference.layout import R_SIZE
 from sitl import Quadrotor, QuadrotorParams, WindField
@@ -35,6 +35,16 @@ LANDED_UNDEFINED, LANDED_ON_GROUND, LANDED_IN_AIR, LANDED_TAKEOFF, LANDED_LANDIN
 #: Why arming is refused before the simulated GPS fix (STATUSTEXT, < 50 chars; the ACK says TEMPORARILY_REJECTED,
 #: as PX4 answers an arming its health checks refuse).
 ARM_DENIED_NOT_READY = "Arming denied: no GPS fix, home not set"
+#: Why arming in a stick mode is refused without a manual-control source, by COM_RC_IN_MODE (STATUSTEXT < 50 chars):
+#: 0 RC only (this vehicle has no RC, MANUAL_CONTROL is ignored), 4 manual control disabled, else none came.
+ARM_DENIED_NO_MANUAL = {
+    0: "Arming denied: RC only (COM_RC_IN_MODE 0), no RC",
+    4: "Arming denied: manual control disabled",
+}
+ARM_DENIED_NO_MANUAL_INPUT = "Arming denied: no manual control input"
+#: COM_RC_IN_MODE values under which MAVLink MANUAL_CONTROL is a manual-control source (1 MAVLink only, 2 and 3 RC
+#: or MAVLink); 0 (RC only) and 4 (disabled) ignore it.
+RC_IN_MODES_WITH_MAVLINK = (1, 2, 3)
 
 # MAV_SEVERITY
 SEVERITY_CRITICAL = 2
@@ -76,6 +86,17 @@ class ControllerBank:
         cmd = self.controllers[self.active].update(obs, ref, dt_s)
         if self.blend_left_s > 0.0 and self.previous is not None:
             old = self.controllers[self.previous].update(obs, ref, dt_s)
+            w = self.blend_left_s / CONTROLLER_BLEND_S
+            cmd = w * old + (1.0 - w) * cmd
+            self.blend_left_s = max(0.0, self.blend_left_s - dt_s)
+        self.command = cmd
+        return cmd
+
+    def update_attitude(self, obs: np.ndarray, aref: np.ndarray, dt_s: float) -> np.ndarray:
+        """The command of the active loop's attitude path for attitude reference aref (A_*), blended as update."""
+        cmd = self.controllers[self.active].update_attitude(obs, aref, dt_s)
+        if self.blend_left_s > 0.0 and self.previous is not None:
+            old = self.controllers[self.previous].update_attitude(obs, aref, dt_s)
             w = self.blend_left_s / CONTROLLER_BLEND_S
             cmd = w * old + (1.0 - w) * cmd
             self.blend_left_s = max(0.0, self.blend_left_s - dt_s)
@@ -147,6 +168,8 @@ class Vehicle:
         self.battery = Battery(self.plant.hover_thrust_n, float(params.get("BAT1_CAPACITY")))
         self.statustexts: deque[StatusText] = deque(maxlen=64)
         self.ref = np.zeros(R_SIZE)
+        #: the attitude reference (A_*) the inner loop flies directly this tick, None on the position path
+        self.active_aref: np.ndarray | None = None
         self.obs = np.zeros(O_SIZE)
         self.command = np.zeros(4)
         self._pending_mode: tuple[str, str] | None = None
@@ -155,6 +178,7 @@ class Vehicle:
         self._out = np.zeros(4)
         self.mode_changes = 0
         self.cruise_speed_override_m_s: float | None = None  # DO_CHANGE_SPEED
+        self.manual: ManualInput | None = None  # the latest accepted MANUAL_CONTROL
         observe(self.quad.x, self.obs)
         self.mode.on_activation(self)
         params.subscribe(self._on_params)
@@ -163,6 +187,7 @@ class Vehicle:
         compile_all(m.module for m in self.bank.controllers.values())
         #: each controller's compiled n-tick loop, looked up once (chunk_runner costs imports per call)
         self._runners = {name: chunk_runner(c.module) for name, c in self.bank.controllers.items()}
+        self._attitude_runners = {name: attitude_chunk_runner(c.module) for name, c in self.bank.controllers.items()}
 
     # ----- ModeContext -----
     @property
@@ -206,6 +231,20 @@ class Vehicle:
         if self.cruise_speed_override_m_s is not None:
             return self.cruise_speed_override_m_s
         return self.param("MPC_XY_CRUISE")
+
+    @property
+    def manual_fresh(self) -> bool:
+        """A MANUAL_CONTROL came within COM_RC_LOSS_T (sim s)."""
+        m = self.manual
+        return m is not None and self.now_s - m.received_s <= self.param("COM_RC_LOSS_T")
+
+    def accept_manual(self, pitch: float, roll: float, yaw: float, throttle: float) -> bool:
+        """Take normalised sticks (-1..1, throttle 0..1) from MANUAL_CONTROL; False when COM_RC_IN_MODE ignores
+        MAVLink manual control."""
+        if int(self.param("COM_RC_IN_MODE")) not in RC_IN_MODES_WITH_MAVLINK:
+            return False
+        self.manual = ManualInput(pitch, roll, yaw, throttle, self.now_s)
+        return True
 
     def say(self, text: str, severity: int = SEVERITY_INFO) -> None:
         """Queue a STATUSTEXT."""
@@ -254,6 +293,8 @@ class Vehicle:
             return "arming denied: battery critical"
         if not force and not self.gps_fixed:
             return ARM_DENIED_NOT_READY
+        if not force and self.mode.needs_manual and not self.manual_fresh:
+            return ARM_DENIED_NO_MANUAL.get(int(self.param("COM_RC_IN_MODE")), ARM_DENIED_NO_MANUAL_INPUT)
         self.armed = True
         self.armed_at_s = self.now_s
         self.took_off = False
@@ -336,6 +377,8 @@ class Vehicle:
         dt = self.quad.dt_s
         observe(self.quad.x, self.obs)
         self.mode.on_active(self, self.ref)
+        aref = self.mode.attitude_target(self)
+        self.active_aref = aref
         idle = (not self.armed) or (self.landed and not self.mode.flies_from_ground)
         thrust_sum = 0.0
         if idle:
@@ -343,6 +386,8 @@ class Vehicle:
             self.command[:] = 0.0
             for _ in range(n):
                 self.quad.step(0.0, self._zero3)
+        elif aref is not None:
+            thrust_sum = self._step_attitude(aref, n, dt)
         elif self.bank.blend_left_s > 0.0:
             for k in range(n):
                 if k:
@@ -386,6 +431,35 @@ class Vehicle:
         if not self.gps_fixed:
             self._update_gps()
         self.failsafes.update(self.now_s)
+
+    def _step_attitude(self, aref: np.ndarray, n: int, dt: float) -> float:
+        """n ticks of the active loop's attitude path on aref (A_*, held over the chunk); the sum of u1 (N)."""
+        thrust_sum = 0.0
+        if self.bank.blend_left_s > 0.0:
+            for k in range(n):
+                if k:
+                    observe(self.quad.x, self.obs)
+                self.command[:] = self.bank.update_attitude(self.obs, aref, dt)
+                if not np.all(np.isfinite(self.command)):
+                    self._nonfinite()
+                    break
+                self.quad.step(self.command[0], self.command[1:4])
+                thrust_sum += self.command[0]
+            return thrust_sum
+        active = self.bank.active
+        ctrl = self.bank.controllers[active]
+        q = self.quad
+        done, _clipped, thrust_sum, ok = self._attitude_runners[active](
+            q.x, aref, n, q.time_s, dt, ctrl.gains, ctrl.model, q._p, ctrl.mem, q._w, self.obs, self._out,
+            self.command, q._work)
+        q.clock.ticks += done
+        if not ok:
+            self._nonfinite()
+        return thrust_sum
+
+    def thrust_n_from_normalised(self, thrust: float) -> float:
+        """Collective thrust (N) of a normalised thrust 0..1 as PX4 reads it: MPC_THR_HOVER hovers (linear)."""
+        return float(thrust) * self.plant.hover_thrust_n / self.param("MPC_THR_HOVER")
 
     def _nonfinite(self) -> None:
         """The inner loop produced NaN / inf: motors off now; the numerical guard terminates at the end of the step."""
