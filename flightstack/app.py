@@ -25,7 +25,7 @@ from dataclasses import dataclass, field
 from flightstack import frames, warmup
 from flightstack.mavlink import dialect as dialect_module
 from flightstack.mavlink.link import PEER_TIMEOUT_S, LinkUrl, UdpLink
-from flightstack.mavlink.server import MavlinkServer
+from flightstack.mavlink.server import POWER_REBOOT, POWER_SHUTDOWN, MavlinkServer
 from flightstack.mavlink.streams import SystemTimeStream
 from flightstack.params import ParamStore
 from flightstack.state import VehicleState
@@ -52,6 +52,7 @@ class ExitReason(enum.Enum):
 
     SIGNAL = "signal"
     DURATION = "duration"
+    SHUTDOWN = "shutdown"  # MAV_CMD_PREFLIGHT_REBOOT_SHUTDOWN param1 2: PX4 SITL ends its process
 
 
 @dataclass
@@ -153,6 +154,19 @@ class App:
         gc.collect()
         gc.freeze()  # what exists now is never scanned again: no long collection of the start-up objects later
 
+    def reboot(self) -> None:
+        """A power cycle of the autopilot (PREFLIGHT_REBOOT_SHUTDOWN 1), the process and its links staying up: a new
+        vehicle disarmed on the ground at the local origin, its clock and boot time at 0, waiting for the GPS fix
+        again; the parameters as stored (PX4 SITL keeps them in its parameter file; with --state-dir they are
+        saved first) and the plans the vehicle holds (on disk too with --state-dir) handed to it."""
+        if self.state is not None:
+            self.state.flush()
+        self.vehicle.close()
+        self.vehicle = Vehicle(self.params, wind=self.config.wind, rate_hz=self.config.rate_hz)
+        self.server.replace_vehicle(self.vehicle)
+        SystemTimeStream.boot_unix_us = int(time.time() * 1e6)
+        print("flightstack: rebooted", file=sys.stderr, flush=True)
+
     def _report_state(self, text: str) -> None:
         print(f"flightstack: {text}", file=sys.stderr, flush=True)
         self.vehicle.say(text[:50], 4)
@@ -195,7 +209,16 @@ class App:
             "on" if self.server.signing.enabled else "off", ", ".join(parts))
 
     def run(self) -> ExitReason:
-        """The paced loop until a signal or the duration (sim s)."""
+        """The paced loop until a signal, the duration (sim s) or a shutdown command; a reboot command restarts the
+        vehicle inside it (App.reboot)."""
+        while True:
+            reason = self._run_vehicle()
+            if reason is not None:
+                return reason
+            self.reboot()
+
+    def _run_vehicle(self) -> ExitReason | None:
+        """The paced loop of one boot of the vehicle; None when a reboot was commanded."""
         vehicle = self.vehicle
         dt = vehicle.quad.dt_s
         speedup = self.config.speedup
@@ -228,6 +251,8 @@ class App:
             if now_s + IO_TICKS * dt > target + ahead_s + 1e-9:
                 # wait on the sockets, not in a sleep: a request is answered as it arrives
                 server.wait(min(MAX_WAIT_WALL_S, max(0.0, (now_s + IO_TICKS * dt - target) / speedup)))
+                if server.power_request is not None:
+                    break
                 continue
             vehicle.step(IO_TICKS)
             now_wall = time.monotonic()
@@ -239,7 +264,15 @@ class App:
                 self.state.flush()
             if self._counters_requested:
                 self.print_counters()
-        return ExitReason.SIGNAL
+            if server.power_request is not None:
+                break
+        if self._stop:
+            return ExitReason.SIGNAL
+        request, server.power_request = server.power_request, None
+        if request == POWER_SHUTDOWN:
+            return ExitReason.SHUTDOWN
+        assert request == POWER_REBOOT
+        return None
 
 
 def run_main(config: RunConfig) -> int:

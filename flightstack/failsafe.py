@@ -403,9 +403,13 @@ class FailsafeManager:
         self._names = tuple(sorted({"COM_FAIL_ACT_T", *(n for f in self.failsafes for n in f.params)}))
         self._params: dict[str, float] = {}
         self._refresh(params, frozenset(self._names))
-        params.subscribe(self._refresh)
+        self._unsubscribe = params.subscribe(self._refresh)
         self._was_armed = vehicle.armed
         self._mode_requests = vehicle.mode_requests
+
+    def close(self) -> None:
+        """Stop following the parameters (the vehicle is being replaced: a reboot)."""
+        self._unsubscribe()
 
     def _refresh(self, store: ParamStore, changed: frozenset[str]) -> None:
         if not changed.isdisjoint(self._names):

@@ -41,7 +41,12 @@ import numpy as np
 
 __all__ = [
     "CONSTANTS_RADIUS_OF_EARTH",
+    "GLOBAL_FRAMES",
+    "GlobalTargetError",
     "LocalProjection",
+    "global_command_to_enu",
+    "global_frame_altitude",
+    "global_position_of_enu",
     "enu_to_ned",
     "enu_to_ned_xyz",
     "euler_ned_from_quat",
@@ -398,3 +403,77 @@ class LocalProjection:
 def _scalars(*arrays: np.ndarray) -> tuple:
     """Python floats for 0-d results, arrays otherwise."""
     return tuple(float(a) if np.ndim(a) == 0 else np.asarray(a) for a in arrays)
+
+
+# ---------------------------------------------------------------------------------------------------------------
+# Global targets of commands and setpoints (MAV_FRAME)
+# ---------------------------------------------------------------------------------------------------------------
+
+#: MAV_FRAME values (MAVLink common.xml) of the global frames.
+MAV_FRAME_GLOBAL = 0
+MAV_FRAME_GLOBAL_RELATIVE_ALT = 3
+MAV_FRAME_GLOBAL_INT = 5
+MAV_FRAME_GLOBAL_RELATIVE_ALT_INT = 6
+MAV_FRAME_GLOBAL_TERRAIN_ALT = 10
+MAV_FRAME_GLOBAL_TERRAIN_ALT_INT = 11
+#: Altitude reference of each global frame: metres AMSL, above home, or above the terrain.
+ALT_AMSL, ALT_RELATIVE, ALT_TERRAIN = "amsl", "relative", "terrain"
+GLOBAL_FRAMES: dict[int, str] = {
+    MAV_FRAME_GLOBAL: ALT_AMSL, MAV_FRAME_GLOBAL_INT: ALT_AMSL,
+    MAV_FRAME_GLOBAL_RELATIVE_ALT: ALT_RELATIVE, MAV_FRAME_GLOBAL_RELATIVE_ALT_INT: ALT_RELATIVE,
+    MAV_FRAME_GLOBAL_TERRAIN_ALT: ALT_TERRAIN, MAV_FRAME_GLOBAL_TERRAIN_ALT_INT: ALT_TERRAIN,
+}
+#: An integer field of COMMAND_INT left unset (the spec's "INT32_MAX: use the current value").
+INT32_UNSET = 2**31 - 1
+#: |latitude| and |longitude| bounds in degrees * 1e7.
+LAT_E7_MAX = 900_000_000
+LON_E7_MAX = 1_800_000_000
+
+
+class GlobalTargetError(ValueError):
+    """A global target that cannot be used: unsupported frame, or a coordinate out of range or not finite."""
+
+
+def global_frame_altitude(frame: int) -> str | None:
+    """The altitude reference (ALT_AMSL, ALT_RELATIVE, ALT_TERRAIN) of a MAV_FRAME, None if it is not global."""
+    return GLOBAL_FRAMES.get(int(frame))
+
+
+def global_command_to_enu(projection: LocalProjection, frame: int, lat_e7: float, lon_e7: float, alt_m: float,
+                          here_enu_m, home_enu_m) -> np.ndarray:
+    """World z-up position (m, relative to the local origin) of a global target: lat / lon in degrees * 1e7 (unset:
+    NaN or INT32_UNSET, both together), alt in m AMSL or above home by `frame` (unset: NaN). Unset fields keep
+    here_enu_m's coordinates; home_enu_m (world z-up, m) is the home whose altitude relative frames refer to.
+    GlobalTargetError for a non-global or terrain frame and for a latitude / longitude out of range."""
+    kind = global_frame_altitude(frame)
+    if kind is None:
+        raise GlobalTargetError(f"frame {frame} is not a global frame")
+    if kind == ALT_TERRAIN:
+        raise GlobalTargetError("terrain altitude frames need a terrain estimate")
+    here = np.asarray(here_enu_m, dtype=float)
+    home = np.asarray(home_enu_m, dtype=float)
+    out = here.copy()
+    lat_unset = not math.isfinite(lat_e7) or lat_e7 == INT32_UNSET
+    lon_unset = not math.isfinite(lon_e7) or lon_e7 == INT32_UNSET
+    if lat_unset != lon_unset:
+        raise GlobalTargetError("latitude and longitude must be given together")
+    if not lat_unset:
+        if abs(lat_e7) > LAT_E7_MAX or abs(lon_e7) > LON_E7_MAX:
+            raise GlobalTargetError(f"lat/lon {lat_e7:g}, {lon_e7:g} (deg * 1e7) out of range")
+        north, east, _ = projection.to_local(float(lat_e7) * 1e-7, float(lon_e7) * 1e-7, projection.alt0_m)
+        out[0], out[1] = east, north
+    if math.isfinite(alt_m):
+        if kind == ALT_AMSL:
+            out[2] = float(alt_m) - projection.alt0_m
+        else:
+            out[2] = float(alt_m) + float(home[2])
+    elif not math.isnan(alt_m):
+        raise GlobalTargetError(f"altitude {alt_m} is not finite")
+    return out
+
+
+def global_position_of_enu(projection: LocalProjection, position_enu_m) -> tuple[int, int, float]:
+    """(lat_e7, lon_e7, alt m AMSL) of a world z-up position (m, relative to the local origin)."""
+    p = np.asarray(position_enu_m, dtype=float)
+    lat_e7, lon_e7, alt_mm = projection.to_global_int(float(p[1]), float(p[0]), float(-p[2]))
+    return lat_e7, lon_e7, alt_mm / 1000.0

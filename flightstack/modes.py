@@ -12,7 +12,7 @@ from typing import Protocol
 
 import numpy as np
 
-from flightstack.reference.layout import R_POS, R_VEL, R_YAW, R_YAW_RATE
+from flightstack.reference.layout import R_ACC, R_JERK, R_POS, R_VEL, R_YAW, R_YAW_ACC, R_YAW_RATE
 from flightstack.trajectory import MinJerkSegment, QuinticSegment, hold_reference, stop_segment
 
 # PX4 custom_mode main and sub modes (px4_custom_mode.h).
@@ -29,6 +29,27 @@ SUB_AUTO_LOITER = 3
 SUB_AUTO_MISSION = 4
 SUB_AUTO_RTL = 5
 SUB_AUTO_LAND = 6
+SUB_POSCTL_POSCTL = 0
+SUB_POSCTL_ORBIT = 1  # PX4 reports its Orbit navigation state as POSCTL / POSCTL_ORBIT
+
+# ORBIT_YAW_BEHAVIOUR (MAVLink common.xml)
+YAW_FRONT_TO_CENTER = 0
+YAW_HOLD_INITIAL_HEADING = 1
+YAW_UNCONTROLLED = 2
+YAW_FRONT_TANGENT = 3
+YAW_RC_CONTROLLED = 4
+YAW_UNCHANGED = 5
+#: Orbit limits that PX4's FlightTaskOrbit keeps as constants (MC_ORBIT_RAD_MAX is a parameter).
+ORBIT_RADIUS_MIN_M = 1.0
+ORBIT_SPEED_MAX_M_S = 10.0
+#: Largest centripetal acceleration of an orbit (m/s^2): the speed is limited to sqrt(a r), as PX4 does.
+ORBIT_ACCEL_MAX_M_S2 = 2.0
+#: Tangential speed (m/s) and radius (m) of an orbit entered by a mode switch, without a DO_ORBIT.
+ORBIT_DEFAULT_SPEED_M_S = 1.0
+#: Closer than this (m) to the circle the orbit starts where the vehicle is; farther, it first flies there.
+ORBIT_ON_CIRCLE_M = 0.05
+#: The orbit's speed ramps up (and its approach brakes) at this fraction of MPC_ACC_HOR.
+ORBIT_RAMP_ACC_FRACTION = 0.5
 
 #: Height (m) under which a descending vehicle in contact with the ground counts as landed.
 LAND_CONTACT_M = 0.02
@@ -44,6 +65,7 @@ class ModeContext(Protocol):
     landed: bool
     cruise_speed_m_s: float
     home_set: bool  # home position valid (the GPS fix); Return needs it
+    home_position_m: np.ndarray  # world z-up, m, relative to the local origin (DO_SET_HOME moves it)
 
     def param(self, name: str) -> float:
         """A parameter's value (SI)."""
@@ -102,17 +124,27 @@ class HoldMode(FlightMode):
         super().__init__()
         self.segment: QuinticSegment | None = None
         self.target: np.ndarray | None = None
+        self._later: tuple | None = None  # a reposition for the next activation
 
     def on_activation(self, ctx: ModeContext) -> None:
         super().on_activation(ctx)
         self.segment = stop_segment(ctx.position_m, ctx.velocity_m_s, ctx.now_s, ctx.param("MPC_ACC_HOR"),
                                     ctx.yaw_rad)
         self.yaw = ctx.yaw_rad
+        later, self._later = self._later, None
+        if later is not None:
+            self.hold_at(ctx, *later)
 
-    def hold_at(self, ctx: ModeContext, position_m, yaw_rad: float) -> None:
-        """Fly smoothly to position_m (world z-up) and hold there (DO_REPOSITION)."""
-        self.segment = MinJerkSegment(ctx.position_m, position_m, ctx.now_s, ctx.cruise_speed_m_s,
-                                      ctx.param("MPC_ACC_HOR"), yaw_rad)
+    def reposition_later(self, position_m, yaw_rad: float, speed_m_s: float | None) -> None:
+        """Fly to position_m (world z-up) at the next activation (a DO_REPOSITION without CHANGE_MODE, PX4)."""
+        self._later = (np.array(position_m, dtype=float), yaw_rad, speed_m_s)
+
+    def hold_at(self, ctx: ModeContext, position_m, yaw_rad: float, speed_m_s: float | None = None) -> None:
+        """Fly smoothly to position_m (world z-up) at speed_m_s (m/s; None: the cruise speed) and hold there
+        (DO_REPOSITION)."""
+        speed = ctx.cruise_speed_m_s if speed_m_s is None else speed_m_s
+        self.segment = MinJerkSegment(ctx.position_m, position_m, ctx.now_s, speed, ctx.param("MPC_ACC_HOR"),
+                                      yaw_rad)
         self.yaw = yaw_rad
 
     def on_active(self, ctx: ModeContext, ref: np.ndarray) -> None:
@@ -220,11 +252,12 @@ class ReturnMode(FlightMode):
     def on_activation(self, ctx: ModeContext) -> None:
         super().on_activation(ctx)
         pos = np.array(ctx.position_m, dtype=float)
-        alt = max(pos[2], ctx.param("RTL_RETURN_ALT"))
         cruise = ctx.cruise_speed_m_s
         acc = ctx.param("MPC_ACC_HOR")
+        home = np.asarray(getattr(ctx, "home_position_m", np.zeros(3)), dtype=float)
+        alt = max(pos[2], float(home[2]) + ctx.param("RTL_RETURN_ALT"))
         up = np.array([pos[0], pos[1], alt])
-        over_home = np.array([0.0, 0.0, alt])
+        over_home = np.array([home[0], home[1], alt])
         climb = MinJerkSegment(pos, up, ctx.now_s, ctx.param("MPC_Z_VEL_MAX_UP"), acc, ctx.yaw_rad)
         home = MinJerkSegment(up, over_home, climb.end_time_s, cruise, acc, ctx.yaw_rad)
         self.legs = [climb, home]
@@ -308,6 +341,155 @@ class OffboardMode(FlightMode):
             ref[R_YAW] = self._hold_yaw
 
 
+class OrbitPlan:
+    """One orbit: centre (world z-up, m, relative to the local origin; its z is the orbit's altitude), radius (m,
+    > 0), direction (clockwise seen from above, MAVLink's positive radius), tangential speed (m/s) and yaw
+    behaviour (ORBIT_YAW_BEHAVIOUR)."""
+
+    __slots__ = ("centre_m", "radius_m", "clockwise", "speed_m_s", "yaw_behaviour")
+
+    def __init__(self, centre_m, radius_m: float, clockwise: bool, speed_m_s: float, yaw_behaviour: int) -> None:
+        self.centre_m = np.asarray(centre_m, dtype=float).copy()
+        self.radius_m = float(radius_m)
+        self.clockwise = bool(clockwise)
+        self.speed_m_s = float(speed_m_s)
+        self.yaw_behaviour = int(yaw_behaviour)
+
+    @property
+    def signed_radius_m(self) -> float:
+        """MAVLink's radius: positive clockwise, negative counter-clockwise (m)."""
+        return self.radius_m if self.clockwise else -self.radius_m
+
+
+def orbit_speed_limit_m_s(radius_m: float) -> float:
+    """The fastest tangential speed (m/s) of an orbit of radius_m (m): ORBIT_SPEED_MAX_M_S and the centripetal
+    limit sqrt(ORBIT_ACCEL_MAX_M_S2 * r)."""
+    return min(ORBIT_SPEED_MAX_M_S, math.sqrt(ORBIT_ACCEL_MAX_M_S2 * max(radius_m, 0.0)))
+
+
+class OrbitMode(FlightMode):
+    """Orbit (PX4's FlightTaskOrbit, reported as POSCTL / POSCTL_ORBIT): fly to the circle, then around its centre.
+
+    A DO_ORBIT hands its plan to `configure`; a bare mode switch orbits the current position at the minimum radius
+    and default speed. On the circle the angular speed ramps up smoothly, so the reference is continuous up to the
+    acceleration; yaw follows the plan's ORBIT_YAW_BEHAVIOUR.
+    """
+
+    name = "ORBIT"
+    main_mode = MAIN_POSCTL
+    sub_mode = SUB_POSCTL_ORBIT
+
+    def __init__(self) -> None:
+        super().__init__()
+        self.plan: OrbitPlan | None = None
+        self._pending: OrbitPlan | None = None
+        self._approach: QuinticSegment | None = None
+        self._circle_t0_s = 0.0
+        self._theta0_rad = 0.0
+        self._initial_yaw_rad = 0.0
+        self._ramp_s = 1.0
+
+    def can_activate(self, ctx: ModeContext) -> str | None:
+        return "orbit: landed" if ctx.landed else None
+
+    def configure(self, ctx: ModeContext, plan: OrbitPlan) -> None:
+        """Orbit `plan` from now on (when this mode is active) or from its next activation."""
+        if plan.yaw_behaviour == YAW_UNCHANGED:
+            plan.yaw_behaviour = self.plan.yaw_behaviour if self.plan is not None else int(
+                ctx.param("MC_ORBIT_YAW_MOD"))
+        self._pending = plan
+
+    def on_activation(self, ctx: ModeContext) -> None:
+        super().on_activation(ctx)
+        self._initial_yaw_rad = ctx.yaw_rad
+        if self._pending is None:
+            self._pending = OrbitPlan(ctx.position_m, ORBIT_RADIUS_MIN_M, True, ORBIT_DEFAULT_SPEED_M_S,
+                                      int(ctx.param("MC_ORBIT_YAW_MOD")))
+        self._start(ctx)
+
+    def on_deactivation(self) -> None:
+        self.plan = None
+
+    def _start(self, ctx: ModeContext) -> None:
+        plan, self._pending = self._pending, None
+        self.plan = plan
+        pos = np.array(ctx.position_m, dtype=float)
+        rel = pos[:2] - plan.centre_m[:2]
+        dist = float(np.hypot(rel[0], rel[1]))
+        self._theta0_rad = math.atan2(rel[1], rel[0]) if dist > 1e-6 else ctx.yaw_rad
+        entry = self._circle_point(self._theta0_rad)
+        acc = ctx.param("MPC_ACC_HOR") * ORBIT_RAMP_ACC_FRACTION
+        self._ramp_s = max(plan.speed_m_s / acc, 0.5)
+        yaw0 = self._yaw(self._theta0_rad)
+        vel = np.array(ctx.velocity_m_s, dtype=float)
+        if float(np.linalg.norm(entry - pos)) > ORBIT_ON_CIRCLE_M or float(np.linalg.norm(vel)) > ORBIT_ON_CIRCLE_M:
+            # brake and fly to the circle's nearest point in one quintic, from the current motion to rest there
+            rest = MinJerkSegment(pos, entry, ctx.now_s, ctx.cruise_speed_m_s, acc, yaw0)
+            duration = rest.duration + float(np.linalg.norm(vel)) / acc
+            self._approach = QuinticSegment(pos, vel, np.zeros(3), entry, np.zeros(3), np.zeros(3), ctx.now_s,
+                                            max(duration, 0.5), yaw0)
+            self._circle_t0_s = self._approach.end_time_s
+        else:
+            self._approach = None
+            self._circle_t0_s = ctx.now_s
+
+    def _circle_point(self, theta_rad: float) -> np.ndarray:
+        plan = self.plan
+        return np.array([plan.centre_m[0] + plan.radius_m * math.cos(theta_rad),
+                         plan.centre_m[1] + plan.radius_m * math.sin(theta_rad), plan.centre_m[2]])
+
+    def _yaw(self, theta_rad: float) -> float:
+        """The heading (rad, world) at angle theta_rad on the circle, by the plan's yaw behaviour."""
+        behaviour = self.plan.yaw_behaviour
+        if behaviour == YAW_FRONT_TO_CENTER:
+            return math.remainder(theta_rad + math.pi, 2 * math.pi)
+        if behaviour == YAW_FRONT_TANGENT:
+            turn = -0.5 * math.pi if self.plan.clockwise else 0.5 * math.pi
+            return math.remainder(theta_rad + turn, 2 * math.pi)
+        return self._initial_yaw_rad  # hold the initial heading (uncontrolled / RC: no sticks, so it stays)
+
+    @property
+    def status(self) -> tuple[float, np.ndarray] | None:
+        """(signed radius m, centre world z-up m) while orbiting, else None (ORBIT_EXECUTION_STATUS)."""
+        return None if self.plan is None else (self.plan.signed_radius_m, self.plan.centre_m)
+
+    def on_active(self, ctx: ModeContext, ref: np.ndarray) -> None:
+        if self._pending is not None:
+            self._start(ctx)
+        now = ctx.now_s
+        if self._approach is not None and now < self._circle_t0_s:
+            self._approach.evaluate(now, ref)
+            return
+        plan = self.plan
+        r = plan.radius_m
+        w = plan.speed_m_s / r
+        ramp = self._ramp_s
+        tau = now - self._circle_t0_s
+        if tau < ramp:  # the angular speed ramps up with a smoothstep (continuous acceleration)
+            u = tau / ramp
+            phi = w * ramp * (u ** 3 - 0.5 * u ** 4)
+            omega = w * (3 * u ** 2 - 2 * u ** 3)
+            alpha = w * (6 * u - 6 * u ** 2) / ramp
+        else:
+            phi = w * (0.5 * ramp + tau - ramp)
+            omega, alpha = w, 0.0
+        sign = -1.0 if plan.clockwise else 1.0  # clockwise seen from above: the z-up angle decreases
+        theta = self._theta0_rad + sign * phi
+        omega *= sign
+        alpha *= sign
+        c, s = math.cos(theta), math.sin(theta)
+        ref[:] = 0.0
+        ref[R_POS:R_POS + 3] = (plan.centre_m[0] + r * c, plan.centre_m[1] + r * s, plan.centre_m[2])
+        ref[R_VEL:R_VEL + 2] = (-r * omega * s, r * omega * c)
+        ref[R_ACC:R_ACC + 2] = (-r * omega * omega * c - r * alpha * s, -r * omega * omega * s + r * alpha * c)
+        ref[R_JERK:R_JERK + 2] = (r * omega ** 3 * s - 3 * r * omega * alpha * c,
+                                  -r * omega ** 3 * c - 3 * r * omega * alpha * s)
+        ref[R_YAW] = self._yaw(theta)
+        if plan.yaw_behaviour in (YAW_FRONT_TO_CENTER, YAW_FRONT_TANGENT):
+            ref[R_YAW_RATE] = omega
+            ref[R_YAW_ACC] = alpha
+
+
 class OffboardSetpoint:
     """One offboard setpoint in the z-up world (None for ignored fields) and when it is valid from."""
 
@@ -329,7 +511,8 @@ def all_modes() -> dict[str, FlightMode]:
     """One instance of every mode, by name (the mission executor lives in flightstack.mission)."""
     from flightstack.mission.executor import MissionMode
 
-    modes = [HoldMode(), PositionMode(), TakeoffMode(), LandMode(), ReturnMode(), MissionMode(), OffboardMode()]
+    modes = [HoldMode(), PositionMode(), TakeoffMode(), LandMode(), ReturnMode(), MissionMode(), OffboardMode(),
+             OrbitMode()]
     return {m.name: m for m in modes}
 
 
@@ -337,6 +520,8 @@ def mode_for_custom(main_mode: int, sub_mode: int) -> str | None:
     """The mode name of a PX4 main/sub pair, None if we do not have it."""
     if main_mode == MAIN_AUTO and sub_mode == SUB_AUTO_READY:
         return HoldMode.name
+    if main_mode == MAIN_POSCTL:  # PX4: POSCTL_ORBIT is Orbit, any other sub mode Position
+        return OrbitMode.name if sub_mode == SUB_POSCTL_ORBIT else PositionMode.name
     for mode in all_modes().values():
         if mode.main_mode == main_mode and (mode.sub_mode == sub_mode or main_mode != MAIN_AUTO):
             return mode.name

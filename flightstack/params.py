@@ -105,6 +105,12 @@ PX4_PARAMS: tuple[ParamDef, ...] = (
     _f("MPC_LAND_SPEED", 0.7, 0.6, 4.0, "m/s",
        "Landing descend rate (PX4 sets no maximum; ours is MPC_Z_VEL_MAX_DN's)"),
     _f("MPC_ACC_HOR", 3.0, 2.0, 15.0, "m/s^2", "Horizontal acceleration for autonomous modes"),
+    # orbit mode (FlightTaskOrbit; its minimum radius, speed and acceleration limits are constants there, and here
+    # in flightstack.modes)
+    _f("MC_ORBIT_RAD_MAX", 1000.0, 1.0, 10000.0, "m", "Maximum radius of orbit"),
+    _i("MC_ORBIT_YAW_MOD", 0, 0, 4, "",
+       "Orbit yaw behaviour when the command gives none: 0 front to centre, 1 hold initial heading, "
+       "2 uncontrolled, 3 front tangent to circle, 4 RC controlled"),
     # return mode
     _f("RTL_RETURN_ALT", 60.0, 0.0, 150.0, "m", "Return mode return altitude (above home)"),
     _f("RTL_DESCEND_ALT", 30.0, 2.0, 100.0, "m", "Return mode loiter altitude (above home) before landing"),

@@ -155,9 +155,13 @@ class Vehicle:
         self._out = np.zeros(4)
         self.mode_changes = 0
         self.cruise_speed_override_m_s: float | None = None  # DO_CHANGE_SPEED
+        #: The home position (world z-up, m, relative to the local origin): where the vehicle boots until a
+        #: DO_SET_HOME moves it; Return flies there. home_changes counts the moves (HOME_POSITION sent at once).
+        self.home_position_m = np.zeros(3)
+        self.home_changes = 0
         observe(self.quad.x, self.obs)
         self.mode.on_activation(self)
-        params.subscribe(self._on_params)
+        self._unsubscribe_params = params.subscribe(self._on_params)
         self._update_gps()  # SIM_GPS_FIX_T 0: fixed at boot
         self.failsafes = FailsafeManager(self, params, LANDED_SPEED_M_S, ON_GROUND_M)
         compile_all(m.module for m in self.bank.controllers.values())
@@ -219,6 +223,17 @@ class Vehicle:
     def home_set(self) -> bool:
         """Home is set (HOME_POSITION valid): at the simulated GPS fix."""
         return self.gps_fixed
+
+    def set_home(self, position_m) -> None:
+        """Move the home position to position_m (world z-up, m, relative to the local origin): DO_SET_HOME."""
+        self.home_position_m = np.array(position_m, dtype=float)
+        self.home_changes += 1
+        self.say("Home position set")
+
+    def close(self) -> None:
+        """Detach from the parameters (a reboot replaces this vehicle; the store lives on)."""
+        self._unsubscribe_params()
+        self.failsafes.close()
 
     @property
     def ready_to_arm(self) -> bool:

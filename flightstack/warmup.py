@@ -4,7 +4,8 @@ numba compiles (or loads from its cache) a kernel on its first call, and scipy's
 the first mission path is built. Done inside the paced loop, either stops HEARTBEAT and telemetry for seconds on
 a cold cache (a fresh install or an edit). `warm_up` flies a short scripted flight on a scratch vehicle of its
 own (its own parameters, nothing shared with the real one) that reaches every mode, a mission path, an offboard
-setpoint, every controller and the crossfade between them, and fills every telemetry stream once.
+setpoint, every controller and the crossfade between them, an orbit, and fills every telemetry stream once
+(ORBIT_EXECUTION_STATUS while orbiting).
 
 A marker file in numba's cache folder says that a warm-up has completed with these sources: without it the
 cache is cold and the caller says so on stderr before waiting.
@@ -109,9 +110,12 @@ def scripted_flight(gain_set: str, projection: frames.LocalProjection) -> Vehicl
     here = np.array(v.position_m, dtype=float)
     v.offboard.accept(OffboardSetpoint(here + np.array([0.2, 0.0, 0.0]), None, None, 0.1, None,
                                        received_s=v.now_s, valid_from_s=v.now_s))
-    for mode in ("OFFBOARD", "POSCTL", "AUTO.TAKEOFF", "AUTO.LOITER", "AUTO.RTL", "AUTO.LAND"):
+    for mode in ("OFFBOARD", "POSCTL", "ORBIT", "AUTO.TAKEOFF", "AUTO.LOITER", "AUTO.RTL", "AUTO.LAND"):
         v.set_mode(mode)
         _run_until(v, lambda: False, 0.3)
+        if mode == "ORBIT":  # an orbit on its circle too (the approach is a quintic from the current motion)
+            _streams(v, projection)
+            _run_until(v, lambda: False, 1.5)
     _streams(v, projection)
     return v
 

@@ -23,7 +23,16 @@ from flightstack.mavlink import ftp, signing
 from flightstack.mavlink.link import UdpLink
 from flightstack.mavlink.streams import STREAM_CLASSES, Snapshot, default_interval_us, streams_for, take_snapshot
 from flightstack.mission.protocol import MissionProtocol
-from flightstack.modes import MAIN_AUTO, OffboardSetpoint, mode_for_custom
+from flightstack.modes import (
+    MAIN_AUTO,
+    ORBIT_RADIUS_MIN_M,
+    ORBIT_SPEED_MAX_M_S,
+    YAW_UNCHANGED,
+    OffboardSetpoint,
+    OrbitPlan,
+    mode_for_custom,
+    orbit_speed_limit_m_s,
+)
 from flightstack.param_metadata import GENERAL_PATH, metadata_fs, mftp_uri, param_hash
 from flightstack.params import ParamStore, normalize_param_id
 from flightstack.vehicle import ARM_DENIED_NOT_READY, SEVERITY_CRITICAL, Vehicle
@@ -34,6 +43,13 @@ RETRANSMIT_WINDOW_S = 5.0
 #: PARAM_VALUE messages sent per I/O tick while answering PARAM_REQUEST_LIST.
 PARAMS_PER_TICK = 30
 FORCE_ARM_MAGIC = (21196, 2989)
+#: Farthest a commanded target (reposition, orbit centre, home) may be from the vehicle (m): PX4's navigator
+#: refuses a reposition beyond its maximum distance to the next waypoint; ours is the numerical guard's margin.
+MAX_TARGET_DISTANCE_M = 10_000.0
+#: Highest commanded target above the local origin's ground (m).
+MAX_TARGET_ALTITUDE_M = 1000.0
+#: MAV_CMD_PREFLIGHT_REBOOT_SHUTDOWN param1 values (autopilot).
+POWER_KEEP, POWER_REBOOT, POWER_SHUTDOWN, POWER_BOOTLOADER = 0, 1, 2, 3
 #: PX4's parameter hash: PARAM_VALUE "_HASH_CHECK", type UINT32, param_index -1 (65535 on the wire), sent first
 #: in a PARAM_REQUEST_LIST answer (mavlink_parameters.cpp); its param_queue entry uses this index.
 HASH_CHECK_NAME = "_HASH_CHECK"
@@ -93,6 +109,9 @@ class MavlinkServer:
         self.missions = MissionProtocol(projection, time_scale, self._mission_changed)
         self._mission_current_sent: tuple | None = None
         self._home_sent = False  # HOME_POSITION sent once at the moment home was set (then at its stream rate)
+        self._home_changes_sent = 0  # vehicle.home_changes when HOME_POSITION was last sent at once
+        #: a reboot or shutdown the last PREFLIGHT_REBOOT_SHUTDOWN asked for (POWER_*), done by the app after the ACK
+        self.power_request: int | None = None
         #: signing timestamp (10 us since 2015) of boot; the vehicle's outgoing timestamps are that + its sim time
         self.signing_boot_timestamp = signing.unix_to_timestamp(boot_unix_s)
         self.signing = signing.SignatureChecker(None, self.signing_boot_timestamp)
@@ -112,6 +131,7 @@ class MavlinkServer:
             "COMMAND_INT": self.on_command_int,
             "SET_MODE": self.on_set_mode,
             "SET_POSITION_TARGET_LOCAL_NED": self.on_set_position_target_local_ned,
+            "SET_POSITION_TARGET_GLOBAL_INT": self.on_set_position_target_global_int,
             "TIMESYNC": self.on_timesync,
             "MISSION_REQUEST_LIST": lambda ls, m, a: self.missions.on_request_list(ls, m, a),
             "MISSION_REQUEST_INT": lambda ls, m, a: self.missions.on_request(ls, m, a, True),
@@ -165,9 +185,11 @@ class MavlinkServer:
         changed = current != self._mission_current_sent
         self._mission_current_sent = current
         now_us = vehicle.quad.clock.time_us
-        home_now = vehicle.home_set and not self._home_sent  # PX4 publishes HOME_POSITION when home is set
+        # PX4 publishes HOME_POSITION when home is set and whenever it moves (DO_SET_HOME), on every link
+        home_now = vehicle.home_set and (not self._home_sent or vehicle.home_changes != self._home_changes_sent)
         if home_now:
             self._home_sent = True
+            self._home_changes_sent = vehicle.home_changes
         for ls in self.links:
             if texts or reached or changed:
                 link, mav = ls.link, ls.link.mav
@@ -287,6 +309,24 @@ class MavlinkServer:
             handler(ls, msg, addr)
         except Exception:  # a handler bug must not stop the vehicle; count it
             self.stats.handler_errors += 1
+
+    def replace_vehicle(self, vehicle: Vehicle) -> None:
+        """A reboot: serve `vehicle` (booted, its clock at 0) from now on; streams restart their schedule, the
+        mission executor gets the stored plans, HOME_POSITION waits for the new GPS fix."""
+        self.vehicle = vehicle
+        self._snap = None
+        self._acks.clear()
+        self._home_sent = False
+        self._home_changes_sent = 0
+        self._mission_current_sent = None
+        self.power_request = None
+        for ls in self.links:
+            for stream in ls.streams.values():
+                stream.next_us = 0
+            ls.reschedule()
+        if self.missions.mission:
+            self._mission_changed(0)
+        vehicle.mission.plan_ids = dict(self.missions.ids)
 
     # ----- signing -----
     def on_setup_signing(self, ls, msg, addr) -> None:
@@ -485,6 +525,19 @@ class MavlinkServer:
             return ok
         if command == d.MAV_CMD_DO_REPOSITION:
             return self._reposition(p, frame)
+        if command == d.MAV_CMD_DO_ORBIT:
+            return self._orbit(p, frame)
+        if command == d.MAV_CMD_DO_SET_HOME:
+            return self._set_home(p, frame)
+        if command == d.MAV_CMD_DO_FLIGHTTERMINATION:
+            if not math.isfinite(p[0]):
+                return denied
+            if p[0] > 0.5:  # PX4: > 0.5 terminates (motors off at once, the vehicle falls), until a reboot
+                v.say("Flight termination commanded", SEVERITY_CRITICAL)
+                v.terminate("flight termination")
+            return ok
+        if command == d.MAV_CMD_PREFLIGHT_REBOOT_SHUTDOWN:
+            return self._power(p)
         if command == d.MAV_CMD_DO_CHANGE_SPEED:
             if not math.isfinite(p[1]) or (p[1] <= 0 and p[1] != -1) or p[1] > v.param("MPC_XY_VEL_MAX"):
                 return denied
@@ -518,36 +571,157 @@ class MavlinkServer:
             return d.MAV_RESULT_DENIED
         return d.MAV_RESULT_ACCEPTED
 
+    def _global_target(self, frame: int, lat_e7: float, lon_e7: float, alt_m: float) -> np.ndarray | None:
+        """A command's global target in the world frame (unset fields: the vehicle's position), None if unusable
+        (out of range, not finite, below the ground, too high or too far)."""
+        v = self.vehicle
+        try:
+            target = frames.global_command_to_enu(self.projection, frame, lat_e7, lon_e7, alt_m, v.position_m,
+                                                  v.home_position_m)
+        except frames.GlobalTargetError:
+            return None
+        if not 0.0 <= target[2] <= MAX_TARGET_ALTITUDE_M:
+            return None
+        if float(np.linalg.norm(target - v.position_m)) > MAX_TARGET_DISTANCE_M:
+            return None
+        return target
+
+    @staticmethod
+    def _lat_lon_e7(p, frame: int | None) -> tuple[float, float]:
+        """A command's latitude and longitude in degrees * 1e7: COMMAND_INT carries them so, COMMAND_LONG in
+        degrees (NaN: unset)."""
+        if frame is None:
+            return p[4] * 1e7, p[5] * 1e7
+        return p[4], p[5]
+
     def _reposition(self, p, frame: int | None) -> int:
+        """DO_REPOSITION (PX4): param1 ground speed (m/s, <= 0 or NaN: default), param2 MAV_DO_REPOSITION_FLAGS
+        (CHANGE_MODE: switch to Hold), param4 yaw (rad, NaN: keep), x/y lat/lon (degrees * 1e7; INT32_MAX, or both 0,
+        keep), z altitude by frame (NaN: keep). COMMAND_LONG cannot carry a precise position: UNSUPPORTED."""
         d = self.dialect
         v = self.vehicle
-        if frame not in (d.MAV_FRAME_GLOBAL, d.MAV_FRAME_GLOBAL_INT, d.MAV_FRAME_GLOBAL_RELATIVE_ALT,
-                         d.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT):
+        kind = None if frame is None else frames.global_frame_altitude(frame)
+        if kind is None:
             return d.MAV_RESULT_UNSUPPORTED
+        if kind == frames.ALT_TERRAIN:
+            v.say("Reposition: terrain altitude not supported", 4)
+            return d.MAV_RESULT_UNSUPPORTED
+        speed, flags, yaw_ned = p[0], p[1], p[3]
+        if math.isinf(speed) or math.isinf(yaw_ned) or not (math.isnan(flags) or math.isfinite(flags)):
+            return d.MAV_RESULT_DENIED
+        lat_e7, lon_e7 = p[4], p[5]
+        if lat_e7 == 0 and lon_e7 == 0:
+            lat_e7 = lon_e7 = math.nan  # both 0: keep the position (as before; PX4 clients send INT32_MAX)
+        target = self._global_target(frame, lat_e7, lon_e7, p[6])
+        if target is None:
+            return d.MAV_RESULT_DENIED
         if not v.armed or v.landed:
             return d.MAV_RESULT_DENIED
-        here = frames.enu_to_ned(v.position_m)
-        lat_e7, lon_e7, alt = p[4], p[5], p[6]
-        if frame in (d.MAV_FRAME_GLOBAL, d.MAV_FRAME_GLOBAL_RELATIVE_ALT):
-            return d.MAV_RESULT_UNSUPPORTED  # COMMAND_LONG carries no int lat/lon; PX4 wants COMMAND_INT
-        north, east = float(here[0]), float(here[1])
-        if lat_e7 != 0 or lon_e7 != 0:
-            if abs(lat_e7) > 900_000_000 or abs(lon_e7) > 1_800_000_000:
-                return d.MAV_RESULT_DENIED
-            north, east, _ = self.projection.to_local(lat_e7 * 1e-7, lon_e7 * 1e-7, self.projection.home[2])
-        down = float(here[2])
-        if math.isfinite(alt):
-            rel = alt if frame == d.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT else alt - self.projection.home[2]
-            if rel < 0 or rel > 1000:
-                return d.MAV_RESULT_DENIED
-            down = -rel
-        target = frames.ned_to_enu(np.array([north, east, down]))
-        if float(np.linalg.norm(target - v.position_m)) > 10_000:
-            return d.MAV_RESULT_DENIED
-        yaw = v.yaw_rad if not math.isfinite(p[3]) else float(frames.yaw_ned_to_enu(float(p[3])))  # rad (spec)
+        speed_m_s = min(float(speed), v.param("MPC_XY_VEL_MAX")) if speed > 0 else None
+        yaw = v.yaw_rad if math.isnan(yaw_ned) else float(frames.yaw_ned_to_enu(float(yaw_ned)))  # rad
+        change_mode = math.isfinite(flags) and int(flags) & d.MAV_DO_REPOSITION_FLAGS_CHANGE_MODE
+        hold = v.modes["AUTO.LOITER"]
+        if not change_mode and v.mode is not hold:
+            hold.reposition_later(target, yaw, speed_m_s)  # PX4: the navigator keeps it for the next Hold
+            return d.MAV_RESULT_ACCEPTED
         if v.set_mode("AUTO.LOITER") is not None:
             return d.MAV_RESULT_DENIED
-        v.modes["AUTO.LOITER"].hold_at(v, target, yaw)
+        hold.hold_at(v, target, yaw, speed_m_s)
+        return d.MAV_RESULT_ACCEPTED
+
+    def _orbit(self, p, frame: int | None) -> int:
+        """DO_ORBIT (PX4's Orbit): param1 radius (m, sign: clockwise > 0), param2 tangential speed (m/s), param3
+        ORBIT_YAW_BEHAVIOUR, x/y centre lat/lon, z centre altitude m AMSL (PX4 reads it so in every frame); NaN: the
+        current orbit's value, else the vehicle's position / altitude, PX4's defaults."""
+        d = self.dialect
+        v = self.vehicle
+        orbit = v.modes["ORBIT"]
+        current = orbit.plan if v.mode is orbit else None
+        radius, speed, yaw_mode = p[0], p[1], p[2]
+        if math.isnan(radius):
+            radius = current.signed_radius_m if current is not None else ORBIT_RADIUS_MIN_M
+        if not math.isfinite(radius) or not ORBIT_RADIUS_MIN_M <= abs(radius) <= v.param("MC_ORBIT_RAD_MAX"):
+            v.say("Orbit: radius out of range", 4)
+            return d.MAV_RESULT_DENIED
+        if math.isnan(speed):
+            speed = current.speed_m_s if current is not None else 1.0
+        if not math.isfinite(speed) or abs(speed) > ORBIT_SPEED_MAX_M_S:
+            v.say("Orbit: velocity out of range", 4)
+            return d.MAV_RESULT_DENIED
+        if math.isnan(yaw_mode):
+            yaw_mode = YAW_UNCHANGED if current is not None else v.param("MC_ORBIT_YAW_MOD")
+        if not math.isfinite(yaw_mode) or yaw_mode != int(yaw_mode) or not 0 <= yaw_mode <= YAW_UNCHANGED:
+            return d.MAV_RESULT_DENIED
+        lat_e7, lon_e7 = self._lat_lon_e7(p, frame)
+        centre = self._global_target(frames.MAV_FRAME_GLOBAL, lat_e7, lon_e7, p[6])
+        if centre is None:
+            v.say("Orbit: centre out of range", 4)
+            return d.MAV_RESULT_DENIED
+        if current is not None:  # unset fields keep the current orbit's centre
+            lat_unset = math.isnan(lat_e7) or lat_e7 == frames.INT32_UNSET
+            if lat_unset:
+                centre[:2] = current.centre_m[:2]
+            if math.isnan(p[6]):
+                centre[2] = current.centre_m[2]
+        if not v.armed or v.landed:
+            return d.MAV_RESULT_DENIED
+        radius_m = abs(float(radius))
+        speed_m_s = min(abs(float(speed)), orbit_speed_limit_m_s(radius_m))
+        plan = OrbitPlan(centre, radius_m, radius > 0, speed_m_s, int(yaw_mode))
+        why = orbit.can_activate(v)
+        if why is not None:
+            return d.MAV_RESULT_DENIED
+        orbit.configure(v, plan)
+        if v.set_mode("ORBIT") is not None:
+            return d.MAV_RESULT_DENIED
+        return d.MAV_RESULT_ACCEPTED
+
+    def _set_home(self, p, frame: int | None) -> int:
+        """DO_SET_HOME: param1 1 = the vehicle's position, else x/y lat/lon and z altitude (AMSL; COMMAND_INT in a
+        relative frame: above the current home), all three needed. Refused before home exists (the GPS fix)."""
+        d = self.dialect
+        v = self.vehicle
+        if not v.home_set or math.isinf(p[0]):
+            return d.MAV_RESULT_DENIED
+        if p[0] == 1.0:
+            v.set_home(v.position_m)
+            return d.MAV_RESULT_ACCEPTED
+        lat_e7, lon_e7 = self._lat_lon_e7(p, frame)
+        frame = frames.MAV_FRAME_GLOBAL if frame is None else frame
+        kind = frames.global_frame_altitude(frame)
+        if kind is None or kind == frames.ALT_TERRAIN:
+            return d.MAV_RESULT_UNSUPPORTED
+        if not all(math.isfinite(x) for x in (lat_e7, lon_e7, p[6])) or lat_e7 == frames.INT32_UNSET:
+            return d.MAV_RESULT_DENIED
+        try:
+            home = frames.global_command_to_enu(self.projection, frame, lat_e7, lon_e7, p[6], v.position_m,
+                                                v.home_position_m)
+        except frames.GlobalTargetError:
+            return d.MAV_RESULT_DENIED
+        if float(np.linalg.norm(home - v.position_m)) > MAX_TARGET_DISTANCE_M or abs(home[2]) > MAX_TARGET_ALTITUDE_M:
+            return d.MAV_RESULT_DENIED
+        v.set_home(home)
+        return d.MAV_RESULT_ACCEPTED
+
+    def _power(self, p) -> int:
+        """PREFLIGHT_REBOOT_SHUTDOWN for the autopilot (param1): 0 nothing, 1 reboot, 2 shutdown (PX4 SITL ends its
+        process), 3 bootloader (no bootloader in SITL: UNSUPPORTED); refused while armed, as PX4. The app does it
+        after this ACK went out."""
+        d = self.dialect
+        v = self.vehicle
+        if not math.isfinite(p[0]) or p[0] != int(p[0]):
+            return d.MAV_RESULT_DENIED
+        action = int(p[0])
+        if action == POWER_KEEP:
+            return d.MAV_RESULT_ACCEPTED
+        if action not in (POWER_REBOOT, POWER_SHUTDOWN):
+            v.say("Reboot: no bootloader in SITL" if action == POWER_BOOTLOADER else "Reboot: unknown action", 4)
+            return d.MAV_RESULT_UNSUPPORTED
+        if v.armed:
+            v.say("Reboot denied: vehicle armed", 4)
+            return d.MAV_RESULT_DENIED
+        self.power_request = action
+        v.say("Rebooting" if action == POWER_REBOOT else "Shutting down", 5)
         return d.MAV_RESULT_ACCEPTED
 
     def _send_requested(self, ls, addr, msg_id: int) -> int:
@@ -595,7 +769,8 @@ class MavlinkServer:
         d = self.dialect
         caps = (d.MAV_PROTOCOL_CAPABILITY_MISSION_FLOAT | d.MAV_PROTOCOL_CAPABILITY_PARAM_FLOAT
                 | d.MAV_PROTOCOL_CAPABILITY_MISSION_INT | d.MAV_PROTOCOL_CAPABILITY_COMMAND_INT
-                | d.MAV_PROTOCOL_CAPABILITY_SET_POSITION_TARGET_LOCAL_NED | d.MAV_PROTOCOL_CAPABILITY_MAVLINK2)
+                | d.MAV_PROTOCOL_CAPABILITY_SET_POSITION_TARGET_LOCAL_NED
+                | d.MAV_PROTOCOL_CAPABILITY_SET_POSITION_TARGET_GLOBAL_INT | d.MAV_PROTOCOL_CAPABILITY_MAVLINK2)
         msg = ls.link.mav.autopilot_version_encode(caps, FLIGHT_SW_VERSION, 0, 0, 0, [0] * 8, [0] * 8, [0] * 8,
                                                    0, 0, 0x50583446 + self.system_id)
         ls.link.send_to(msg, addr)
@@ -613,14 +788,10 @@ class MavlinkServer:
         self._set_custom_mode(main, sub)
 
     # ----- offboard -----
-    def on_set_position_target_local_ned(self, ls, msg, addr) -> None:
-        d = self.dialect
-        mask = msg.type_mask
-        frame = msg.coordinate_frame
-        if frame not in (d.MAV_FRAME_LOCAL_NED, d.MAV_FRAME_BODY_NED, d.MAV_FRAME_LOCAL_OFFSET_NED,
-                         d.MAV_FRAME_BODY_OFFSET_NED):
-            self.stats.bad_fields += 1
-            return
+    @staticmethod
+    def _mask_fields(msg, mask: int, position: tuple) -> tuple[bool, bool, bool, bool, bool, list[float]]:
+        """(use position, velocity, acceleration, yaw, yaw rate, the used fields) of a SET_POSITION_TARGET_* type_mask
+        (bits 0-2 position, 3-5 velocity, 6-8 acceleration, 9 force, 10 yaw, 11 yaw rate)."""
         use_pos = not mask & 0b111
         use_vel = not mask & 0b111000
         use_acc = not mask & 0b111000000 and not mask & (1 << 9)
@@ -628,7 +799,7 @@ class MavlinkServer:
         use_yaw_rate = not mask & (1 << 11)
         fields = []
         if use_pos:
-            fields += [msg.x, msg.y, msg.z]
+            fields += list(position)
         if use_vel:
             fields += [msg.vx, msg.vy, msg.vz]
         if use_acc:
@@ -637,6 +808,27 @@ class MavlinkServer:
             fields.append(msg.yaw)
         if use_yaw_rate:
             fields.append(msg.yaw_rate)
+        return use_pos, use_vel, use_acc, use_yaw, use_yaw_rate, fields
+
+    def _accept_setpoint(self, msg, pos, vel, acc, use_yaw: bool, use_yaw_rate: bool) -> None:
+        """Hand one offboard setpoint (world z-up; None for unused parts) to the offboard mode, stamped."""
+        v = self.vehicle
+        yaw = float(frames.yaw_ned_to_enu(msg.yaw)) if use_yaw else None
+        yaw_rate = -float(msg.yaw_rate) if use_yaw_rate else None
+        now = v.now_s
+        stamp = msg.time_boot_ms / 1000.0
+        valid_from = stamp if 0.0 <= now - stamp <= 0.5 else now
+        v.offboard.accept(OffboardSetpoint(pos, vel, acc, yaw, yaw_rate, received_s=now, valid_from_s=valid_from))
+
+    def on_set_position_target_local_ned(self, ls, msg, addr) -> None:
+        d = self.dialect
+        mask = msg.type_mask
+        frame = msg.coordinate_frame
+        if frame not in (d.MAV_FRAME_LOCAL_NED, d.MAV_FRAME_BODY_NED, d.MAV_FRAME_LOCAL_OFFSET_NED,
+                         d.MAV_FRAME_BODY_OFFSET_NED):
+            self.stats.bad_fields += 1
+            return
+        use_pos, use_vel, use_acc, use_yaw, use_yaw_rate, fields = self._mask_fields(msg, mask, (msg.x, msg.y, msg.z))
         if not fields or not all(math.isfinite(f) and abs(f) < 1e6 for f in fields):
             self.stats.bad_fields += 1
             return
@@ -661,12 +853,39 @@ class MavlinkServer:
             vel = frames.ned_to_enu(rotate([msg.vx, msg.vy, msg.vz]))
         if use_acc:
             acc = frames.ned_to_enu(rotate([msg.afx, msg.afy, msg.afz]))
-        yaw = float(frames.yaw_ned_to_enu(msg.yaw)) if use_yaw else None
-        yaw_rate = -float(msg.yaw_rate) if use_yaw_rate else None
-        now = v.now_s
-        stamp = msg.time_boot_ms / 1000.0
-        valid_from = stamp if 0.0 <= now - stamp <= 0.5 else now
-        v.offboard.accept(OffboardSetpoint(pos, vel, acc, yaw, yaw_rate, received_s=now, valid_from_s=valid_from))
+        self._accept_setpoint(msg, pos, vel, acc, use_yaw, use_yaw_rate)
+
+    def on_set_position_target_global_int(self, ls, msg, addr) -> None:
+        """SET_POSITION_TARGET_GLOBAL_INT (PX4 offboard): lat_int / lon_int degrees * 1e7, alt m by frame (AMSL or
+        above home; terrain frames refused), velocity / acceleration NED; the type_mask as for the local message."""
+        mask = msg.type_mask
+        kind = frames.global_frame_altitude(msg.coordinate_frame)
+        if kind is None or kind == frames.ALT_TERRAIN:
+            self.stats.bad_fields += 1
+            return
+        use_pos, use_vel, use_acc, use_yaw, use_yaw_rate, fields = self._mask_fields(
+            msg, mask, (float(msg.lat_int), float(msg.lon_int), msg.alt))
+        if not fields or not all(math.isfinite(f) for f in fields):
+            self.stats.bad_fields += 1
+            return
+        others = fields[3:] if use_pos else fields
+        if not all(abs(f) < 1e6 for f in others):
+            self.stats.bad_fields += 1
+            return
+        pos = vel = acc = None
+        if use_pos:
+            if msg.lat_int == frames.INT32_UNSET or msg.lon_int == frames.INT32_UNSET:
+                self.stats.bad_fields += 1
+                return
+            pos = self._global_target(msg.coordinate_frame, msg.lat_int, msg.lon_int, msg.alt)
+            if pos is None:
+                self.stats.bad_fields += 1
+                return
+        if use_vel:
+            vel = frames.ned_to_enu(np.array([msg.vx, msg.vy, msg.vz], dtype=float))
+        if use_acc:
+            acc = frames.ned_to_enu(np.array([msg.afx, msg.afy, msg.afz], dtype=float))
+        self._accept_setpoint(msg, pos, vel, acc, use_yaw, use_yaw_rate)
 
     # ----- missions -----
     def _mission_changed(self, mission_type: int) -> None:

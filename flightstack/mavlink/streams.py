@@ -107,7 +107,18 @@ class Snapshot:
 
     @_lazy
     def home(self) -> tuple[int, int, int]:
-        """Home (lat_e7, lon_e7, alt_mm AMSL)."""
+        """Home (lat_e7, lon_e7, alt_mm AMSL): the vehicle's home position (DO_SET_HOME moves it)."""
+        return self.projection.to_global_int(*self.home_ned_m)
+
+    @_lazy
+    def home_ned_m(self) -> tuple[float, float, float]:
+        """Home in the local frame, NED, m."""
+        h = self.vehicle.home_position_m.tolist()
+        return frames.enu_to_ned_xyz(h[0], h[1], h[2])
+
+    @property
+    def origin(self) -> tuple[int, int, int]:
+        """The local frame's origin (lat_e7, lon_e7, alt_mm AMSL): where the vehicle booted (GPS_GLOBAL_ORIGIN)."""
         return self.projection.home_int
 
     @_lazy
@@ -312,7 +323,7 @@ class GlobalPositionIntStream(Stream):
         v = snap.velocity_ned_m_s
         m.time_boot_ms = snap.time_boot_ms
         m.lat, m.lon, m.alt = snap.global_int
-        m.relative_alt = int(round(-snap.position_ned_m[2] * 1000))
+        m.relative_alt = int(round((snap.home_ned_m[2] - snap.position_ned_m[2]) * 1000))  # above home
         m.vx = int(round(v[0] * 100))
         m.vy = int(round(v[1] * 100))
         m.vz = int(round(v[2] * 100))
@@ -347,7 +358,7 @@ class HomePositionStream(Stream):
         if not vehicle.home_set:
             return False
         m.latitude, m.longitude, m.altitude = snap.home
-        m.x = m.y = m.z = 0.0
+        m.x, m.y, m.z = snap.home_ned_m
         m.q = [1.0, 0.0, 0.0, 0.0]
         m.approach_x = m.approach_y = m.approach_z = 0.0
         m.time_usec = snap.time_us
@@ -359,7 +370,7 @@ class GpsGlobalOriginStream(Stream):
     def fill(self, m, vehicle, snap):
         if not vehicle.home_set:  # PX4: the EKF's origin is set with the first GPS fix it uses
             return False
-        m.latitude, m.longitude, m.altitude = snap.home
+        m.latitude, m.longitude, m.altitude = snap.origin
         m.time_usec = snap.time_us
 
 
@@ -508,8 +519,25 @@ class MissionCurrentStream(Stream):
          m.rally_points_id) = vehicle.mission.current_fields()
 
 
+class OrbitExecutionStatusStream(Stream):
+    """While orbiting (PX4 streams it from its orbit status): the signed radius and the centre, MAV_FRAME_GLOBAL
+    (lat / lon degrees * 1e7, altitude m AMSL)."""
+
+    message = "ORBIT_EXECUTION_STATUS"
+
+    def fill(self, m, vehicle, snap):
+        status = getattr(vehicle.mode, "status", None) if vehicle.mode.name == "ORBIT" else None
+        if status is None:
+            return False
+        radius_m, centre_m = status
+        m.time_usec = snap.time_us
+        m.radius = radius_m
+        m.frame = frames.MAV_FRAME_GLOBAL
+        m.x, m.y, m.z = frames.global_position_of_enu(snap.projection, centre_m)
+
+
 STREAM_CLASSES = {cls.message: cls for cls in (
-    MissionCurrentStream, OdometryStream,
+    MissionCurrentStream, OrbitExecutionStatusStream, OdometryStream,
     HeartbeatStream, SysStatusStream, AttitudeStream, AttitudeQuaternionStream, LocalPositionNedStream,
     GlobalPositionIntStream, GpsRawIntStream, HomePositionStream, GpsGlobalOriginStream, ExtendedSysStateStream,
     AltitudeStream, VfrHudStream, BatteryStatusStream, HighresImuStream, SystemTimeStream, AttitudeTargetStream,
@@ -522,14 +550,14 @@ RATES_HZ = {
         "GLOBAL_POSITION_INT": 50, "GPS_RAW_INT": 5, "LOCAL_POSITION_NED": 50, "ALTITUDE": 1,
         "EXTENDED_SYS_STATE": 1, "HOME_POSITION": 0.5, "BATTERY_STATUS": 0.5, "GPS_GLOBAL_ORIGIN": 1,
         "ATTITUDE_TARGET": 50, "POSITION_TARGET_LOCAL_NED": 50, "ACTUATOR_CONTROL_TARGET": 50, "SYSTEM_TIME": 1,
-        "MISSION_CURRENT": 1,
+        "MISSION_CURRENT": 1, "ORBIT_EXECUTION_STATUS": 2,
     },
     "onboard": {
         "HEARTBEAT": 1, "ATTITUDE": 100, "ATTITUDE_QUATERNION": 50, "GLOBAL_POSITION_INT": 50,
         "LOCAL_POSITION_NED": 30, "HIGHRES_IMU": 50, "ALTITUDE": 10, "VFR_HUD": 10, "SYS_STATUS": 5,
         "EXTENDED_SYS_STATE": 5, "HOME_POSITION": 0.5, "SYSTEM_TIME": 1, "BATTERY_STATUS": 0.5, "GPS_RAW_INT": 5,
         "GPS_GLOBAL_ORIGIN": 1, "ATTITUDE_TARGET": 10, "POSITION_TARGET_LOCAL_NED": 10,
-        "ACTUATOR_CONTROL_TARGET": 50, "MISSION_CURRENT": 1, "ODOMETRY": 30,
+        "ACTUATOR_CONTROL_TARGET": 50, "MISSION_CURRENT": 1, "ODOMETRY": 30, "ORBIT_EXECUTION_STATUS": 2,
     },
 }
 
