@@ -50,9 +50,11 @@ def state(client: MavClient, gcs: MissionGcs) -> dict:
         pv = client.param_read(name)
         params[name] = wire_to_int32(pv.param_value) if pv.param_type == PARAM_INT32 else round(pv.param_value, 5)
     target = client.wait("POSITION_TARGET_LOCAL_NED", 5.0)
+    home = client.wait("HOME_POSITION", 5.0)
     return {"armed": bool(hb.base_mode & D.MAV_MODE_FLAG_SAFETY_ARMED), "mode": hb.custom_mode,
             "params": params, "mission": gcs.keys(),
-            "setpoint": tuple(round(v, 2) for v in (target.x, target.y, target.z))}
+            "setpoint": tuple(round(v, 2) for v in (target.x, target.y, target.z)),
+            "home": (home.latitude, home.longitude, home.altitude)}
 
 
 @pytest.fixture(scope="module")
@@ -175,6 +177,53 @@ BAD_COMMANDS = {
     "interval nan": (D.MAV_CMD_SET_MESSAGE_INTERVAL, (30, NAN), None),
     "request unknown message": (D.MAV_CMD_REQUEST_MESSAGE, (987654,), None),
     "unknown command": (45678, (), D.MAV_RESULT_UNSUPPORTED),
+    "orbit radius below PX4's 1 m": (D.MAV_CMD_DO_ORBIT, (0.5, 1, 0, 0, NAN, NAN, NAN), D.MAV_RESULT_DENIED),
+    "orbit radius above MC_ORBIT_RAD_MAX": (D.MAV_CMD_DO_ORBIT, (2e4, 1, 0, 0, NAN, NAN, NAN), D.MAV_RESULT_DENIED),
+    "orbit radius inf": (D.MAV_CMD_DO_ORBIT, (INF, 1, 0, 0, NAN, NAN, NAN), D.MAV_RESULT_DENIED),
+    "orbit velocity 50 m/s": (D.MAV_CMD_DO_ORBIT, (5, 50, 0, 0, NAN, NAN, NAN), D.MAV_RESULT_DENIED),
+    "orbit velocity -inf": (D.MAV_CMD_DO_ORBIT, (5, -INF, 0, 0, NAN, NAN, NAN), D.MAV_RESULT_DENIED),
+    "orbit yaw behaviour 9": (D.MAV_CMD_DO_ORBIT, (5, 1, 9, 0, NAN, NAN, NAN), D.MAV_RESULT_DENIED),
+    "orbit centre beyond the pole": (D.MAV_CMD_DO_ORBIT, (5, 1, 0, 0, 95.0, 8.5, NAN), D.MAV_RESULT_DENIED),
+    "orbit centre altitude inf": (D.MAV_CMD_DO_ORBIT, (5, 1, 0, 0, NAN, NAN, INF), D.MAV_RESULT_DENIED),
+    "set home without a position": (D.MAV_CMD_DO_SET_HOME, (0, 0, 0, 0, NAN, NAN, NAN), D.MAV_RESULT_DENIED),
+    "set home beyond 180 deg": (D.MAV_CMD_DO_SET_HOME, (0, 0, 0, 0, 47.0, 190.0, 500.0), D.MAV_RESULT_DENIED),
+    "set home param1 inf": (D.MAV_CMD_DO_SET_HOME, (INF, 0, 0, 0, 47.0, 8.5, 500.0), D.MAV_RESULT_DENIED),
+    "termination nan": (D.MAV_CMD_DO_FLIGHTTERMINATION, (NAN,), D.MAV_RESULT_DENIED),
+    "reboot while armed": (D.MAV_CMD_PREFLIGHT_REBOOT_SHUTDOWN, (1,), D.MAV_RESULT_DENIED),
+    "shutdown while armed": (D.MAV_CMD_PREFLIGHT_REBOOT_SHUTDOWN, (2,), D.MAV_RESULT_DENIED),
+    "reboot nan": (D.MAV_CMD_PREFLIGHT_REBOOT_SHUTDOWN, (NAN,), D.MAV_RESULT_DENIED),
+    "reboot to bootloader": (D.MAV_CMD_PREFLIGHT_REBOOT_SHUTDOWN, (3,), D.MAV_RESULT_UNSUPPORTED),
+    "reposition by COMMAND_LONG": (D.MAV_CMD_DO_REPOSITION, (-1, 1, 0, 0, 47.4, 8.5, 500), D.MAV_RESULT_UNSUPPORTED),
+}
+#: A latitude / longitude (degrees * 1e7) beyond the pole and beyond 180 deg, and "unset" (COMMAND_INT's INT32_MAX).
+LAT_BEYOND_POLE_E7 = 950_000_000
+LON_BEYOND_180_E7 = 1_900_000_000
+UNSET_E7 = 2**31 - 1
+HOME_E7 = (473977420, 85455940)
+REL = D.MAV_FRAME_GLOBAL_RELATIVE_ALT
+BAD_INT_COMMANDS = {
+    "reposition latitude beyond the pole": (D.MAV_CMD_DO_REPOSITION, REL, (-1, 1, 0, NAN),
+                                            (LAT_BEYOND_POLE_E7, HOME_E7[1], 5.0), D.MAV_RESULT_DENIED),
+    "reposition longitude beyond 180": (D.MAV_CMD_DO_REPOSITION, D.MAV_FRAME_GLOBAL_INT, (-1, 1, 0, NAN),
+                                        (HOME_E7[0], LON_BEYOND_180_E7, 500.0), D.MAV_RESULT_DENIED),
+    "reposition only the latitude": (D.MAV_CMD_DO_REPOSITION, REL, (-1, 1, 0, NAN), (HOME_E7[0], UNSET_E7, 5.0),
+                                     D.MAV_RESULT_DENIED),
+    "reposition altitude inf": (D.MAV_CMD_DO_REPOSITION, REL, (-1, 1, 0, NAN), (*HOME_E7, INF), D.MAV_RESULT_DENIED),
+    "reposition below the ground": (D.MAV_CMD_DO_REPOSITION, REL, (-1, 1, 0, NAN), (*HOME_E7, -20.0),
+                                    D.MAV_RESULT_DENIED),
+    "reposition yaw inf": (D.MAV_CMD_DO_REPOSITION, REL, (-1, 1, 0, INF), (*HOME_E7, 5.0), D.MAV_RESULT_DENIED),
+    "reposition speed inf": (D.MAV_CMD_DO_REPOSITION, REL, (INF, 1, 0, NAN), (*HOME_E7, 5.0), D.MAV_RESULT_DENIED),
+    "reposition terrain frame": (D.MAV_CMD_DO_REPOSITION, D.MAV_FRAME_GLOBAL_TERRAIN_ALT, (-1, 1, 0, NAN),
+                                 (*HOME_E7, 5.0), D.MAV_RESULT_UNSUPPORTED),
+    "reposition 1000 km away": (D.MAV_CMD_DO_REPOSITION, REL, (-1, 1, 0, NAN), (HOME_E7[0] + 90_000_000,
+                                                                                 HOME_E7[1], 5.0), D.MAV_RESULT_DENIED),
+    "orbit centre beyond the pole": (D.MAV_CMD_DO_ORBIT, D.MAV_FRAME_GLOBAL, (5, 1, 0, NAN),
+                                     (LAT_BEYOND_POLE_E7, HOME_E7[1], NAN), D.MAV_RESULT_DENIED),
+    "orbit radius 0": (D.MAV_CMD_DO_ORBIT, D.MAV_FRAME_GLOBAL, (0, 1, 0, NAN), (*HOME_E7, NAN), D.MAV_RESULT_DENIED),
+    "set home longitude beyond 180": (D.MAV_CMD_DO_SET_HOME, D.MAV_FRAME_GLOBAL, (0, 0, 0, NAN),
+                                      (HOME_E7[0], LON_BEYOND_180_E7, 490.0), D.MAV_RESULT_DENIED),
+    "set home unset position": (D.MAV_CMD_DO_SET_HOME, D.MAV_FRAME_GLOBAL, (0, 0, 0, NAN), (UNSET_E7, UNSET_E7, 490.0),
+                                D.MAV_RESULT_DENIED),
 }
 
 
@@ -190,6 +239,54 @@ def test_commands_with_bad_parameters_are_refused(flying, case):
         assert ack.result not in (D.MAV_RESULT_ACCEPTED, D.MAV_RESULT_IN_PROGRESS), ack
     else:
         assert ack.result == result, ack
+    assert state(client, gcs) == before
+
+
+@pytest.mark.parametrize("case", list(BAD_INT_COMMANDS))
+def test_int_commands_with_bad_coordinates_are_refused(flying, case):
+    """GIVEN the flying vehicle WHEN a COMMAND_INT (reposition, orbit, set home) carries a latitude / longitude out
+    of range, half a position, a non-finite or underground altitude, a non-finite speed / yaw or a terrain frame
+    THEN the ACK refuses it (DENIED; the terrain frame UNSUPPORTED) and nothing changes (mode, setpoint, home)."""
+    proc, client, gcs = flying
+    before = state(client, gcs)
+    command, frame, params, xyz, result = BAD_INT_COMMANDS[case]
+    client.drain()
+    client.command_int(command, frame, *params, *xyz)
+    assert client.ack(command).result == result
+    assert state(client, gcs) == before
+
+
+def _global_setpoint(client, mask, frame=D.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT, lat_lon_e7=HOME_E7, alt_m=5.0,
+                     vel=(0, 0, 0), acc=(0, 0, 0), yaw=0.0, yaw_rate=0.0, target_system=VEHICLE_SYSID):
+    for _ in range(20):  # a stream, as offboard control sends it
+        client.mav.set_position_target_global_int_send(0, target_system, VEHICLE_COMPID, frame, mask, *lat_lon_e7,
+                                                       alt_m, *vel, *acc, yaw, yaw_rate)
+
+
+BAD_GLOBAL_SETPOINTS = {
+    "latitude beyond the pole": dict(mask=POS_ONLY, lat_lon_e7=(LAT_BEYOND_POLE_E7, HOME_E7[1])),
+    "longitude beyond 180": dict(mask=POS_ONLY, lat_lon_e7=(HOME_E7[0], -LON_BEYOND_180_E7)),
+    "unset latitude": dict(mask=POS_ONLY, lat_lon_e7=(UNSET_E7, HOME_E7[1])),
+    "nan altitude": dict(mask=POS_ONLY, alt_m=NAN),
+    "altitude below the ground": dict(mask=POS_ONLY, alt_m=-50.0),
+    "inf velocity": dict(mask=VEL_ONLY, vel=(INF, 0, 0)),
+    "nan acceleration": dict(mask=ACC_ONLY, acc=(0, NAN, 0)),
+    "terrain frame": dict(mask=POS_ONLY, frame=D.MAV_FRAME_GLOBAL_TERRAIN_ALT),
+    "terrain int frame": dict(mask=POS_ONLY, frame=D.MAV_FRAME_GLOBAL_TERRAIN_ALT_INT),
+    "local frame": dict(mask=POS_ONLY, frame=D.MAV_FRAME_LOCAL_NED),
+    "for another system": dict(mask=POS_ONLY, alt_m=8.0, target_system=42),
+}
+
+
+@pytest.mark.parametrize("case", list(BAD_GLOBAL_SETPOINTS))
+def test_bad_global_setpoints_are_dropped(flying, case):
+    """GIVEN the flying vehicle WHEN SET_POSITION_TARGET_GLOBAL_INT streams an impossible latitude / longitude,
+    a non-finite or underground altitude, a non-finite velocity / acceleration, a terrain or non-global frame, or
+    another system THEN it is dropped: OFFBOARD cannot be entered on it and nothing changes."""
+    proc, client, gcs = flying
+    before = state(client, gcs)
+    _global_setpoint(client, **BAD_GLOBAL_SETPOINTS[case])
+    _offboard_refused(client)
     assert state(client, gcs) == before
 
 

@@ -29,6 +29,7 @@ from flightstack.mavlink import dialect as dialect_module
 from flightstack.mavlink import signing
 from flightstack.mavlink.ftp import pack_payload
 from flightstack.mavlink.link import MAX_PARSED_BYTES, UdpLink
+from flightstack.mavlink.server import POWER_REBOOT
 
 pytestmark = pytest.mark.timeout(120)
 
@@ -36,6 +37,8 @@ D = dialect_module.load()
 FRAMES = 100_000
 SEED = 20240614
 IO_EVERY = 500
+#: Fuzzed reboots actually performed (each builds a new vehicle); later ones are only acknowledged.
+MAX_REBOOTS = 3
 #: Physics ticks (1 kHz) run before each of those I/O ticks: 0.1 s, 20 s of sim time in all.
 TICKS_PER_IO = 100
 FLOAT_SPECIALS = (math.nan, math.inf, -math.inf, 3.4e38, -3.4e38, 1e-45, -0.0, 0.0, 1e6, -1e6)
@@ -44,15 +47,16 @@ INT_RANGES = {"int8_t": (-128, 127), "uint8_t": (0, 255), "int16_t": (-32768, 32
               "int32_t": (-2**31, 2**31 - 1), "uint32_t": (0, 2**32 - 1), "int64_t": (-2**63, 2**63 - 1),
               "uint64_t": (0, 2**64 - 1)}
 HOME_E7 = (473977420, 85455940)
-MODES = tuple((main << 16) | (sub << 24) for main, sub in ((4, 2), (4, 3), (4, 4), (4, 5), (4, 6), (3, 0), (6, 0)))
+MODES = tuple((main << 16) | (sub << 24)
+              for main, sub in ((4, 2), (4, 3), (4, 4), (4, 5), (4, 6), (3, 0), (3, 1), (6, 0)))
 MISSION_COMMANDS = (16, 19, 20, 21, 22, 178, 5001, 5004, 5100)
 #: Per message, values a field is given half of the time, so the fuzz also reaches the deeper branches (arming,
 #: modes, uploads that progress, setpoints in every frame) and not only the first validity check.
 PLAUSIBLE = {
     "COMMAND_LONG": {"param1": (0.0, 1.0, 2.0, 4.0, 6.0), "param2": (0.0, 1.0, 3.0, 4.0, 6.0, 21196.0),
                      "param3": (0.0, 2.0, 3.0, 4.0, 6.0), "confirmation": (0, 1, 2)},
-    "COMMAND_INT": {"param1": (-1.0, 0.0, 1.0), "frame": (0, 3, 5, 6), "x": (0, HOME_E7[0]), "y": (0, HOME_E7[1]),
-                    "z": (0.0, 5.0, 490.0)},
+    "COMMAND_INT": {"param1": (-1.0, 0.0, 1.0, 5.0), "frame": (0, 3, 5, 6, 10, 11), "x": (0, HOME_E7[0], 2**31 - 1),
+                    "y": (0, HOME_E7[1], 2**31 - 1), "z": (0.0, 5.0, 490.0)},
     "SET_MODE": {"base_mode": (0, 1, 129), "custom_mode": MODES},
     "MISSION_COUNT": {"count": (0, 1, 2, 3, 2001), "mission_type": (0, 1, 2, 255)},
     "MISSION_ITEM_INT": {"seq": (0, 1, 2), "frame": (0, 1, 2, 3, 5, 6), "command": MISSION_COMMANDS,
@@ -65,6 +69,9 @@ PLAUSIBLE = {
     "MISSION_SET_CURRENT": {"seq": (0, 1, 2)},
     "MISSION_ACK": {"type": (0, 1, 15)},
     "SET_POSITION_TARGET_LOCAL_NED": {"coordinate_frame": (1, 7, 8, 9), "type_mask": (0x9F8, 0x9C7, 0x5C7, 0, 0xFFF)},
+    "SET_POSITION_TARGET_GLOBAL_INT": {"coordinate_frame": (0, 3, 5, 6, 10, 11),
+                                       "type_mask": (0x9F8, 0x9C7, 0x5C7, 0, 0xFFF), "lat_int": (HOME_E7[0],),
+                                       "lon_int": (HOME_E7[1],), "alt": (5.0, 490.0)},
     "PARAM_REQUEST_READ": {"param_index": (-1, 0, 5, 32767)},
     "TIMESYNC": {"tc1": (0,)},
     "HEARTBEAT": {"type": (6, 2), "autopilot": (8, 12)},
@@ -88,7 +95,8 @@ def ftp_payload(rng: random.Random) -> bytes:
 COMMANDS = (D.MAV_CMD_COMPONENT_ARM_DISARM, D.MAV_CMD_NAV_TAKEOFF, D.MAV_CMD_NAV_LAND, D.MAV_CMD_NAV_RETURN_TO_LAUNCH,
             D.MAV_CMD_DO_SET_MODE, D.MAV_CMD_MISSION_START, D.MAV_CMD_DO_SET_MISSION_CURRENT, D.MAV_CMD_DO_REPOSITION,
             D.MAV_CMD_DO_CHANGE_SPEED, D.MAV_CMD_REQUEST_MESSAGE, D.MAV_CMD_SET_MESSAGE_INTERVAL,
-            D.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES, D.MAV_CMD_REQUEST_PROTOCOL_VERSION)
+            D.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES, D.MAV_CMD_REQUEST_PROTOCOL_VERSION, D.MAV_CMD_DO_ORBIT,
+            D.MAV_CMD_DO_SET_HOME, D.MAV_CMD_DO_FLIGHTTERMINATION, D.MAV_CMD_PREFLIGHT_REBOOT_SHUTDOWN)
 
 
 def message_from_payload(cls, raw: bytes):
@@ -228,6 +236,7 @@ def test_100k_mutated_frames_through_parse_and_dispatch_raise_nothing(vehicle):
     key_changes = 0  # a fuzzed SETUP_SIGNING may (rightly) set a key; put the test's back to keep fuzzing deep
     handler_failures = []
     dispatched = 0
+    reboots = 0
     for k in range(FRAMES):
         data = fuzzer.datagram()
         for msg in link._parse(data)[0]:
@@ -248,6 +257,11 @@ def test_100k_mutated_frames_through_parse_and_dispatch_raise_nothing(vehicle):
         if k % IO_EVERY == 0:
             app.vehicle.step(TICKS_PER_IO)  # time moves (upload timeouts, offboard loss, flying), state goes out
             server.io()
+        if server.power_request is not None:  # a fuzzed PREFLIGHT_REBOOT_SHUTDOWN got through: reboot (a few times)
+            if server.power_request == POWER_REBOOT and reboots < MAX_REBOOTS:
+                app.reboot()
+                reboots += 1
+            server.power_request = None
     server.io()
     assert not handler_failures, "\n\n".join(handler_failures)
     assert server.stats.handler_errors == 0
