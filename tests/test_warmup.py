@@ -3,8 +3,9 @@
 In a fresh interpreter (so nothing another test compiled is loaded yet): warm_up, then count every numba
 compile or cache load (`Dispatcher.compile` runs exactly when a kernel meets a signature it has not loaded)
 while a new vehicle flies what users fly: a mission along a spline with CTRL_TYPE switches in flight, offboard
-position / velocity / acceleration setpoints, hold, position, takeoff, RTL, land, and every telemetry stream. Any
-count above zero is a kernel the warm-up misses, i.e. a stall of seconds on a cold cache.
+position / velocity / acceleration setpoints, hold, position, takeoff, RTL, an orbit, a reposition, a moved home,
+land, and every telemetry stream. Any count above zero is a kernel the warm-up misses, i.e. a stall of seconds on
+a cold cache.
 """
 
 from __future__ import annotations
@@ -26,7 +27,7 @@ SCRIPT = textwrap.dedent("""
     from numba.core import dispatcher
     from flightstack import frames, warmup
     from flightstack.mission import items as mi
-    from flightstack.modes import OffboardSetpoint
+    from flightstack.modes import OffboardSetpoint, OrbitPlan
     from flightstack.params import ParamStore
     from flightstack.vehicle import Vehicle
 
@@ -71,6 +72,18 @@ SCRIPT = textwrap.dedent("""
     for mode in ("AUTO.LOITER", "POSCTL", "AUTO.TAKEOFF", "AUTO.RTL"):
         v.set_mode(mode)
         run(1.0)
+    # issue 15: an orbit commanded while moving (approach quintic, then the circle), a reposition at a given
+    # speed, a moved home and Return to it
+    v.modes["ORBIT"].configure(v, OrbitPlan(v.position_m + np.array([2.0, 1.0, 0.5]), 2.5, False, 1.5, 3))
+    v.set_mode("ORBIT")
+    run(4.0)
+    warmup._streams(v, projection)
+    v.set_mode("AUTO.LOITER")
+    v.modes["AUTO.LOITER"].hold_at(v, v.position_m + np.array([1.0, -1.0, 0.2]), 0.5, 1.2)
+    run(2.0)
+    v.set_home(v.position_m + np.array([0.5, 0.5, 0.0]))
+    v.set_mode("AUTO.RTL")
+    run(1.0)
     v.set_mode("AUTO.LAND")
     run(60.0, lambda: not v.armed)
     warmup._streams(v, projection)
