@@ -10,6 +10,7 @@ import math
 import numpy as np
 import pytest
 
+from flightstack import frames
 from flightstack.frames import (
     CONSTANTS_RADIUS_OF_EARTH,
     LocalProjection,
@@ -500,3 +501,55 @@ def test_boundary_homes_are_valid():
     for home in ((90.0, 0.0, 0.0), (-90.0, 180.0, 0.0), (0.0, -180.0, 0.0)):
         proj = LocalProjection(*home)
         assert proj.to_global(0.0, 0.0, 0.0)[0] == home[0]
+
+
+# ---------------------------------------------------------------------------------------------------------------
+# Global targets of commands and setpoints (issue 15)
+# ---------------------------------------------------------------------------------------------------------------
+
+_ZURICH = frames.LocalProjection(47.397742, 8.545594, 488.0)
+
+
+@pytest.mark.parametrize("frame", [frames.MAV_FRAME_GLOBAL, frames.MAV_FRAME_GLOBAL_INT,
+                                   frames.MAV_FRAME_GLOBAL_RELATIVE_ALT, frames.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT])
+def test_global_command_round_trips_through_every_global_frame(frame):
+    """GIVEN a world z-up point and a home 3 m up WHEN it goes to (lat_e7, lon_e7, alt) and back through
+    global_command_to_enu in frame (alt AMSL, or above home in the relative frames) THEN it comes back within the
+    1e-7 deg rounding (~1 cm) horizontally and exactly vertically."""
+    point_enu_m = np.array([-12.5, 30.25, 7.5])
+    home_enu_m = np.array([1.0, 2.0, 3.0])
+    lat_e7, lon_e7, alt_amsl_m = frames.global_position_of_enu(_ZURICH, point_enu_m)
+    relative = frames.global_frame_altitude(frame) == frames.ALT_RELATIVE
+    alt_m = alt_amsl_m - (_ZURICH.alt0_m + home_enu_m[2]) if relative else alt_amsl_m
+    back = frames.global_command_to_enu(_ZURICH, frame, lat_e7, lon_e7, alt_m, np.zeros(3), home_enu_m)
+    assert np.allclose(back[:2], point_enu_m[:2], atol=0.012)
+    assert back[2] == pytest.approx(point_enu_m[2], abs=1e-9)
+
+
+def test_global_command_unset_fields_keep_the_current_position():
+    """GIVEN the vehicle at a world point WHEN lat / lon are INT32_MAX (or NaN) and the altitude NaN THEN the target
+    is the vehicle's position; with only the altitude given, only z changes."""
+    here = np.array([3.0, -4.0, 6.0])
+    for unset in (frames.INT32_UNSET, math.nan):
+        same = frames.global_command_to_enu(_ZURICH, frames.MAV_FRAME_GLOBAL_INT, unset, unset, math.nan, here,
+                                            np.zeros(3))
+        assert np.array_equal(same, here)
+    up = frames.global_command_to_enu(_ZURICH, frames.MAV_FRAME_GLOBAL_RELATIVE_ALT, frames.INT32_UNSET,
+                                      frames.INT32_UNSET, 9.0, here, np.zeros(3))
+    assert np.array_equal(up, [3.0, -4.0, 9.0])
+
+
+@pytest.mark.parametrize("frame, lat_e7, lon_e7, alt_m", [
+    (frames.MAV_FRAME_GLOBAL_TERRAIN_ALT, 473977420, 85455940, 5.0),
+    (frames.MAV_FRAME_GLOBAL_TERRAIN_ALT_INT, 473977420, 85455940, 5.0),
+    (1, 473977420, 85455940, 5.0),  # MAV_FRAME_LOCAL_NED: not global
+    (frames.MAV_FRAME_GLOBAL, 950_000_000, 85455940, 5.0),
+    (frames.MAV_FRAME_GLOBAL, 473977420, -1_900_000_000, 5.0),
+    (frames.MAV_FRAME_GLOBAL, 473977420, frames.INT32_UNSET, 5.0),
+    (frames.MAV_FRAME_GLOBAL, 473977420, 85455940, math.inf),
+])
+def test_global_command_refuses_unusable_targets(frame, lat_e7, lon_e7, alt_m):
+    """GIVEN a terrain or non-global frame, a latitude / longitude out of range, half a position or an infinite
+    altitude WHEN converted THEN GlobalTargetError."""
+    with pytest.raises(frames.GlobalTargetError):
+        frames.global_command_to_enu(_ZURICH, frame, lat_e7, lon_e7, alt_m, np.zeros(3), np.zeros(3))
