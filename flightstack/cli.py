@@ -106,7 +106,17 @@ def build_parser() -> argparse.ArgumentParser:
     prm.add_argument("--metadata", required=True, metavar="FILE", help="write the parameter metadata JSON to FILE")
     prm.add_argument("--gains", default="tuned", choices=("seed", "tuned"), help="gain set of the defaults")
     prm.set_defaults(func=cmd_params)
+    sup = sub.add_parser("support", help="print the MAVLink support table (messages, commands, streams) as Markdown")
+    sup.set_defaults(func=cmd_support)
     return parser
+
+
+def cmd_support(args: argparse.Namespace) -> int:
+    """Print the MAVLink support table."""
+    from flightstack.mavlink.support import markdown
+
+    print(markdown(), end="")
+    return 0
 
 
 def cmd_params(args: argparse.Namespace) -> int:

@@ -70,6 +70,58 @@ QUAT_UNIT_TOLERANCE = 1e-3
 RATE_SETPOINT_MAX_RAD_S = math.radians(2000.0)
 
 
+#: MAVLink message name -> the MavlinkServer method that handles it (every message the vehicle reads; the rest is
+#: counted as unhandled). The support table (`flightstack.mavlink.support`) is read from it.
+MESSAGE_HANDLERS: dict[str, str] = {
+    "HEARTBEAT": "on_heartbeat",
+    "PARAM_REQUEST_LIST": "on_param_request_list",
+    "PARAM_REQUEST_READ": "on_param_request_read",
+    "PARAM_SET": "on_param_set",
+    "COMMAND_LONG": "on_command_long",
+    "COMMAND_INT": "on_command_int",
+    "SET_MODE": "on_set_mode",
+    "SET_POSITION_TARGET_LOCAL_NED": "on_set_position_target_local_ned",
+    "SET_ATTITUDE_TARGET": "on_set_attitude_target",
+    "MANUAL_CONTROL": "on_manual_control",
+    "SET_POSITION_TARGET_GLOBAL_INT": "on_set_position_target_global_int",
+    "TIMESYNC": "on_timesync",
+    "MISSION_REQUEST_LIST": "on_mission_request_list",
+    "MISSION_REQUEST_INT": "on_mission_request_int",
+    "MISSION_REQUEST": "on_mission_request",
+    "MISSION_CLEAR_ALL": "on_mission_clear_all",
+    "MISSION_COUNT": "on_mission_count",
+    "MISSION_ITEM_INT": "on_mission_item_int",
+    "MISSION_ITEM": "on_mission_item",
+    "MISSION_ACK": "on_mission_ack",
+    "MISSION_SET_CURRENT": "on_mission_set_current",
+    "SYSTEM_TIME": "on_system_time",
+    "SETUP_SIGNING": "on_setup_signing",
+    "FILE_TRANSFER_PROTOCOL": "on_file_transfer_protocol",
+}
+
+#: MAV_CMD name -> the MavlinkServer method (ls, addr, params, frame) -> MAV_RESULT that runs it, by COMMAND_LONG
+#: or COMMAND_INT; every other command is answered UNSUPPORTED. The support table is read from it.
+COMMAND_HANDLERS: dict[str, str] = {
+    "MAV_CMD_COMPONENT_ARM_DISARM": "_cmd_arm_disarm",
+    "MAV_CMD_NAV_TAKEOFF": "_cmd_takeoff",
+    "MAV_CMD_NAV_LAND": "_cmd_land",
+    "MAV_CMD_NAV_RETURN_TO_LAUNCH": "_cmd_return",
+    "MAV_CMD_DO_SET_MODE": "_cmd_set_mode",
+    "MAV_CMD_MISSION_START": "_cmd_mission_start",
+    "MAV_CMD_DO_SET_MISSION_CURRENT": "_cmd_set_mission_current",
+    "MAV_CMD_DO_REPOSITION": "_cmd_reposition",
+    "MAV_CMD_DO_ORBIT": "_cmd_orbit",
+    "MAV_CMD_DO_SET_HOME": "_cmd_set_home",
+    "MAV_CMD_DO_FLIGHTTERMINATION": "_cmd_flight_termination",
+    "MAV_CMD_PREFLIGHT_REBOOT_SHUTDOWN": "_cmd_power",
+    "MAV_CMD_DO_CHANGE_SPEED": "_cmd_change_speed",
+    "MAV_CMD_REQUEST_MESSAGE": "_cmd_request_message",
+    "MAV_CMD_SET_MESSAGE_INTERVAL": "_cmd_set_interval",
+    "MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES": "_cmd_autopilot_capabilities",
+    "MAV_CMD_REQUEST_PROTOCOL_VERSION": "_cmd_protocol_version",
+}
+
+
 @dataclass
 class ServerStats:
     """What the endpoint refused or ignored, by kind."""
@@ -137,32 +189,10 @@ class MavlinkServer:
         #: MAVLink FTP over the metadata files; sessions close after 10 s of the client's (wall) time
         self.ftp = ftp.FtpServer(fs, session_timeout_s=10.0 * self.time_scale)
         self._general_metadata = (ftp.crc32_px4(general), mftp_uri(GENERAL_PATH, component_id))
-        self._handlers = {
-            "HEARTBEAT": self.on_heartbeat,
-            "PARAM_REQUEST_LIST": self.on_param_request_list,
-            "PARAM_REQUEST_READ": self.on_param_request_read,
-            "PARAM_SET": self.on_param_set,
-            "COMMAND_LONG": self.on_command_long,
-            "COMMAND_INT": self.on_command_int,
-            "SET_MODE": self.on_set_mode,
-            "SET_POSITION_TARGET_LOCAL_NED": self.on_set_position_target_local_ned,
-            "SET_ATTITUDE_TARGET": self.on_set_attitude_target,
-            "MANUAL_CONTROL": self.on_manual_control,
-            "SET_POSITION_TARGET_GLOBAL_INT": self.on_set_position_target_global_int,
-            "TIMESYNC": self.on_timesync,
-            "MISSION_REQUEST_LIST": lambda ls, m, a: self.missions.on_request_list(ls, m, a),
-            "MISSION_REQUEST_INT": lambda ls, m, a: self.missions.on_request(ls, m, a, True),
-            "MISSION_REQUEST": lambda ls, m, a: self.missions.on_request(ls, m, a, False),
-            "MISSION_CLEAR_ALL": lambda ls, m, a: self.missions.on_clear_all(ls, m, a),
-            "MISSION_COUNT": lambda ls, m, a: self.missions.on_count(ls, m, a, self.vehicle.now_s),
-            "MISSION_ITEM_INT": lambda ls, m, a: self.missions.on_item(ls, m, a, self.vehicle.now_s, True),
-            "MISSION_ITEM": lambda ls, m, a: self.missions.on_item(ls, m, a, self.vehicle.now_s, False),
-            "MISSION_ACK": lambda ls, m, a: self.missions.on_ack(ls, m, a),
-            "MISSION_SET_CURRENT": self.on_mission_set_current,
-            "SYSTEM_TIME": lambda *a: None,
-            "SETUP_SIGNING": self.on_setup_signing,
-            "FILE_TRANSFER_PROTOCOL": self.on_file_transfer_protocol,
-        }
+        self._handlers = {name: getattr(self, method) for name, method in MESSAGE_HANDLERS.items()}
+        d = self.dialect
+        self._commands = {} if d is None else {getattr(d, name): getattr(self, method)
+                                               for name, method in COMMAND_HANDLERS.items()}
 
     def set_signing_key(self, key: bytes | None) -> None:
         """Enforce signing with `key` on every link (None or all zeros: off); outgoing frames are signed with it."""
@@ -490,90 +520,115 @@ class MavlinkServer:
         self._ack(ls, msg, addr, command, result)
 
     def run_command(self, ls, addr, command: int, p, frame: int | None) -> int:
-        """Execute one command; the MAV_RESULT."""
+        """Execute one command; the MAV_RESULT (UNSUPPORTED for a command not in the command table)."""
+        handler = self._commands.get(command)
+        if handler is None:
+            return self.dialect.MAV_RESULT_UNSUPPORTED
+        return handler(ls, addr, p, frame)
+
+    def _mode_result(self, name: str) -> int:
         d = self.dialect
+        return d.MAV_RESULT_ACCEPTED if self.vehicle.set_mode(name) is None else d.MAV_RESULT_DENIED
+
+    def _cmd_land(self, ls, addr, p, frame: int | None) -> int:
+        return self._mode_result("AUTO.LAND")
+
+    def _cmd_return(self, ls, addr, p, frame: int | None) -> int:
+        return self._mode_result("AUTO.RTL")
+
+    def _cmd_reposition(self, ls, addr, p, frame: int | None) -> int:
+        return self._reposition(p, frame)
+
+    def _cmd_orbit(self, ls, addr, p, frame: int | None) -> int:
+        return self._orbit(p, frame)
+
+    def _cmd_set_home(self, ls, addr, p, frame: int | None) -> int:
+        return self._set_home(p, frame)
+
+    def _cmd_power(self, ls, addr, p, frame: int | None) -> int:
+        return self._power(p)
+
+    def _cmd_set_interval(self, ls, addr, p, frame: int | None) -> int:
+        return self._set_interval(ls, p)
+
+    def _cmd_arm_disarm(self, ls, addr, p, frame: int | None) -> int:
+        d, v = self.dialect, self.vehicle
+        if not math.isfinite(p[0]) or p[0] not in (0.0, 1.0):
+            return d.MAV_RESULT_DENIED
+        force = int(p[1]) in FORCE_ARM_MAGIC if math.isfinite(p[1]) else False
+        why = v.arm(force) if p[0] == 1.0 else v.disarm("commanded", force)
+        if why == ARM_DENIED_NOT_READY:  # PX4: health checks failing, CRITICAL text, TEMPORARILY_REJECTED
+            v.say(why, SEVERITY_CRITICAL)
+            return d.MAV_RESULT_TEMPORARILY_REJECTED
+        if why:
+            v.say(why, 4)
+            return d.MAV_RESULT_DENIED
+        return d.MAV_RESULT_ACCEPTED
+
+    def _cmd_takeoff(self, ls, addr, p, frame: int | None) -> int:
         v = self.vehicle
-        ok, denied, unsupported = d.MAV_RESULT_ACCEPTED, d.MAV_RESULT_DENIED, d.MAV_RESULT_UNSUPPORTED
-        if command == d.MAV_CMD_COMPONENT_ARM_DISARM:
-            if not math.isfinite(p[0]) or p[0] not in (0.0, 1.0):
-                return denied
-            force = int(p[1]) in FORCE_ARM_MAGIC if math.isfinite(p[1]) else False
-            why = v.arm(force) if p[0] == 1.0 else v.disarm("commanded", force)
-            if why == ARM_DENIED_NOT_READY:  # PX4: health checks failing, CRITICAL text, TEMPORARILY_REJECTED
-                v.say(why, SEVERITY_CRITICAL)
-                return d.MAV_RESULT_TEMPORARILY_REJECTED
-            if why:
-                v.say(why, 4)
-                return denied
-            return ok
-        if command == d.MAV_CMD_NAV_TAKEOFF:
-            if not v.armed:
-                v.say("takeoff denied: disarmed", 4)
-                return denied
-            takeoff = v.modes["AUTO.TAKEOFF"]
-            alt = p[6]
-            if math.isfinite(alt):
-                # AMSL, as PX4; below the vehicle it is accepted and the takeoff ends at once ("already higher")
-                takeoff.altitude_m = alt - self.projection.home[2]
-            else:
-                takeoff.altitude_m = None
-            return ok if v.set_mode("AUTO.TAKEOFF") is None else denied
-        if command == d.MAV_CMD_NAV_LAND:
-            return ok if v.set_mode("AUTO.LAND") is None else denied
-        if command == d.MAV_CMD_NAV_RETURN_TO_LAUNCH:
-            return ok if v.set_mode("AUTO.RTL") is None else denied
-        if command == d.MAV_CMD_DO_SET_MODE:
-            if not all(math.isfinite(x) for x in p[:3]) or not (int(p[0]) & 1):
-                return denied
-            return self._set_custom_mode(int(p[1]), int(p[2]))
-        if command == d.MAV_CMD_MISSION_START:
-            if not v.armed:
-                return denied
-            first = p[0]
-            if math.isfinite(first) and first > 0:
-                if not self.missions.set_current(int(first)):
-                    return denied
-                v.mission.set_current(int(first))
-            return ok if v.set_mode("AUTO.MISSION") is None else denied
-        if command == d.MAV_CMD_DO_SET_MISSION_CURRENT:
-            if not math.isfinite(p[0]) or not self.missions.set_current(int(p[0])):
-                return denied
-            v.mission.set_current(int(p[0]), v)
-            return ok
-        if command == d.MAV_CMD_DO_REPOSITION:
-            return self._reposition(p, frame)
-        if command == d.MAV_CMD_DO_ORBIT:
-            return self._orbit(p, frame)
-        if command == d.MAV_CMD_DO_SET_HOME:
-            return self._set_home(p, frame)
-        if command == d.MAV_CMD_DO_FLIGHTTERMINATION:
-            if not math.isfinite(p[0]):
-                return denied
-            if p[0] > 0.5:  # PX4: > 0.5 terminates (motors off at once, the vehicle falls), until a reboot
-                v.say("Flight termination commanded", SEVERITY_CRITICAL)
-                v.terminate("flight termination")
-            return ok
-        if command == d.MAV_CMD_PREFLIGHT_REBOOT_SHUTDOWN:
-            return self._power(p)
-        if command == d.MAV_CMD_DO_CHANGE_SPEED:
-            if not math.isfinite(p[1]) or (p[1] <= 0 and p[1] != -1) or p[1] > v.param("MPC_XY_VEL_MAX"):
-                return denied
-            if p[1] > 0:
-                v.cruise_speed_override_m_s = float(p[1])
-            return ok
-        if command == d.MAV_CMD_REQUEST_MESSAGE:
-            if not math.isfinite(p[0]):
-                return denied
-            return self._send_requested(ls, addr, int(p[0]))
-        if command == d.MAV_CMD_SET_MESSAGE_INTERVAL:
-            return self._set_interval(ls, p)
-        if command == d.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES:
-            self._send_autopilot_version(ls, addr)
-            return ok
-        if command == d.MAV_CMD_REQUEST_PROTOCOL_VERSION:
-            self._send_protocol_version(ls, addr)
-            return ok
-        return unsupported
+        if not v.armed:
+            v.say("takeoff denied: disarmed", 4)
+            return self.dialect.MAV_RESULT_DENIED
+        takeoff = v.modes["AUTO.TAKEOFF"]
+        alt = p[6]
+        if math.isfinite(alt):
+            # AMSL, as PX4; below the vehicle it is accepted and the takeoff ends at once ("already higher")
+            takeoff.altitude_m = alt - self.projection.home[2]
+        else:
+            takeoff.altitude_m = None
+        return self._mode_result("AUTO.TAKEOFF")
+
+    def _cmd_set_mode(self, ls, addr, p, frame: int | None) -> int:
+        if not all(math.isfinite(x) for x in p[:3]) or not (int(p[0]) & 1):
+            return self.dialect.MAV_RESULT_DENIED
+        return self._set_custom_mode(int(p[1]), int(p[2]))
+
+    def _cmd_mission_start(self, ls, addr, p, frame: int | None) -> int:
+        v = self.vehicle
+        if not v.armed:
+            return self.dialect.MAV_RESULT_DENIED
+        first = p[0]
+        if math.isfinite(first) and first > 0:
+            if not self.missions.set_current(int(first)):
+                return self.dialect.MAV_RESULT_DENIED
+            v.mission.set_current(int(first))
+        return self._mode_result("AUTO.MISSION")
+
+    def _cmd_set_mission_current(self, ls, addr, p, frame: int | None) -> int:
+        if not math.isfinite(p[0]) or not self.missions.set_current(int(p[0])):
+            return self.dialect.MAV_RESULT_DENIED
+        self.vehicle.mission.set_current(int(p[0]), self.vehicle)
+        return self.dialect.MAV_RESULT_ACCEPTED
+
+    def _cmd_flight_termination(self, ls, addr, p, frame: int | None) -> int:
+        if not math.isfinite(p[0]):
+            return self.dialect.MAV_RESULT_DENIED
+        if p[0] > 0.5:  # PX4: > 0.5 terminates (motors off at once, the vehicle falls), until a reboot
+            self.vehicle.say("Flight termination commanded", SEVERITY_CRITICAL)
+            self.vehicle.terminate("flight termination")
+        return self.dialect.MAV_RESULT_ACCEPTED
+
+    def _cmd_change_speed(self, ls, addr, p, frame: int | None) -> int:
+        v = self.vehicle
+        if not math.isfinite(p[1]) or (p[1] <= 0 and p[1] != -1) or p[1] > v.param("MPC_XY_VEL_MAX"):
+            return self.dialect.MAV_RESULT_DENIED
+        if p[1] > 0:
+            v.cruise_speed_override_m_s = float(p[1])
+        return self.dialect.MAV_RESULT_ACCEPTED
+
+    def _cmd_request_message(self, ls, addr, p, frame: int | None) -> int:
+        if not math.isfinite(p[0]):
+            return self.dialect.MAV_RESULT_DENIED
+        return self._send_requested(ls, addr, int(p[0]))
+
+    def _cmd_autopilot_capabilities(self, ls, addr, p, frame: int | None) -> int:
+        self._send_autopilot_version(ls, addr)
+        return self.dialect.MAV_RESULT_ACCEPTED
+
+    def _cmd_protocol_version(self, ls, addr, p, frame: int | None) -> int:
+        self._send_protocol_version(ls, addr)
+        return self.dialect.MAV_RESULT_ACCEPTED
 
     def _set_custom_mode(self, main: int, sub: int) -> int:
         d = self.dialect
@@ -961,6 +1016,33 @@ class MavlinkServer:
             self.stats.manual_ignored += 1
 
     # ----- missions -----
+    def on_mission_request_list(self, ls, msg, addr) -> None:
+        self.missions.on_request_list(ls, msg, addr)
+
+    def on_mission_request_int(self, ls, msg, addr) -> None:
+        self.missions.on_request(ls, msg, addr, True)
+
+    def on_mission_request(self, ls, msg, addr) -> None:
+        self.missions.on_request(ls, msg, addr, False)
+
+    def on_mission_clear_all(self, ls, msg, addr) -> None:
+        self.missions.on_clear_all(ls, msg, addr)
+
+    def on_mission_count(self, ls, msg, addr) -> None:
+        self.missions.on_count(ls, msg, addr, self.vehicle.now_s)
+
+    def on_mission_item_int(self, ls, msg, addr) -> None:
+        self.missions.on_item(ls, msg, addr, self.vehicle.now_s, True)
+
+    def on_mission_item(self, ls, msg, addr) -> None:
+        self.missions.on_item(ls, msg, addr, self.vehicle.now_s, False)
+
+    def on_mission_ack(self, ls, msg, addr) -> None:
+        self.missions.on_ack(ls, msg, addr)
+
+    def on_system_time(self, ls, msg, addr) -> None:
+        """SYSTEM_TIME: read and ignored (the simulation clock is the vehicle's only clock)."""
+
     def _mission_changed(self, mission_type: int) -> None:
         ex = self.vehicle.mission
         if mission_type == 0:
