@@ -22,6 +22,7 @@ from support.mavclient import (
 )
 
 from flightstack import frames
+from flightstack.mavlink import dialect
 
 pytestmark = pytest.mark.timeout(90)
 
@@ -96,3 +97,48 @@ def test_offboard_attitude_needs_the_stream_and_loss_is_the_failsafe():
         stopped_ms = sp.last_sent_ms
         hb = c.wait(lambda m: m.get_type() == "HEARTBEAT" and m.custom_mode == (3 << 16), 10.0, "Position fallback")
         assert hb.sim_ms - stopped_ms >= 1000, hb.sim_ms - stopped_ms
+
+
+#: SET_ATTITUDE_TARGET type_mask bit: use thrust_body instead of thrust (ATTITUDE_TARGET_TYPEMASK_THRUST_BODY_SET).
+THRUST_BODY_SET = 32
+
+
+class ThrustBodyStreamer(AttitudeTargetStreamer):
+    """Sends SET_ATTITUDE_TARGET with the thrust_body extension (the vehicle's dialect; pymavlink 2.4.50's common
+    lacks the field), level attitude, `thrust` in the old field and `thrust_body_z` (FRD, up is negative)."""
+
+    def __init__(self, client, thrust_body_z: float) -> None:
+        super().__init__(client)
+        self.dialect = dialect.load()
+        self.encoder = self.dialect.MAVLink(None, client.mav.srcSystem, client.mav.srcComponent)
+        self.thrust_body_z = thrust_body_z
+
+    def send_now(self) -> None:
+        c = self.client
+        msg = self.dialect.MAVLink_set_attitude_target_message(
+            c.sim_ms or 0, 1, 1, MASK_ATTITUDE | THRUST_BODY_SET, quat(0.0), 0.0, 0.0, 0.0, HOVER,
+            [0.0, 0.0, self.thrust_body_z])
+        c.send_raw(bytes(msg.pack(self.encoder)))
+        self.last_sent_ms = c.sim_ms
+        self.sent += 1
+
+
+def test_thrust_body_set_takes_the_thrust_from_thrust_body():
+    """GIVEN a hovering vehicle in OFFBOARD on level SET_ATTITUDE_TARGET with THRUST_BODY_SET, `thrust` at hover and
+    thrust_body[2] -0.7 (FRD: up) WHEN 1 s of sim time passes THEN it climbs (LOCAL_POSITION_NED vz < -0.5 m/s);
+    WHEN thrust_body[2] becomes -0.3 THEN 2 s later it descends (vz > 0.5 m/s): thrust_body, not thrust, is flown."""
+    with vehicle_and_client(speedup=5) as (_proc, c):
+        c.set_param_real("COM_OF_LOSS_T", 5.0)
+        takeoff(c)
+        sp = ThrustBodyStreamer(c, -0.7)
+        sp.start()
+        c.wait_sim(0.3)
+        assert c.command(SET_MODE, 1, 6, 0).result == ACCEPTED
+        c.wait_mode("OFFBOARD", 3.0)
+        c.wait_sim(1.0)
+        climbing = c.collect(["LOCAL_POSITION_NED"], 0.2)["LOCAL_POSITION_NED"]
+        assert climbing and all(m.vz < -0.5 for m in climbing), [round(m.vz, 2) for m in climbing][:5]
+        sp.thrust_body_z = -0.3
+        c.wait_sim(2.0)  # the climb is braked first (0.4 g), then the vehicle sinks
+        sinking = c.collect(["LOCAL_POSITION_NED"], 0.2)["LOCAL_POSITION_NED"]
+        assert sinking and all(m.vz > 0.5 for m in sinking), [round(m.vz, 2) for m in sinking][:5]

@@ -61,6 +61,8 @@ EXTENSIONS = {
                       "point plan (0: not supported).</field>"],
     "MISSION_ACK": ['<field type="uint32_t" name="opaque_id">Id of new on-vehicle mission, fence, or rally point '
                     "plan (0: not supported).</field>"],
+    "SET_ATTITUDE_TARGET": ['<extensions/><field type="float[3]" name="thrust_body">3D thrust setpoint in the body '
+                            "NED frame, normalized to -1 .. 1</field>"],
     "MISSION_CURRENT": ['<field type="uint32_t" name="mission_id">Id of current on-vehicle mission plan.</field>',
                         '<field type="uint32_t" name="fence_id">Id of current on-vehicle fence plan.</field>',
                         '<field type="uint32_t" name="rally_points_id">Id of current on-vehicle rally point '
@@ -74,7 +76,7 @@ def _patch_common(text: str) -> str:
         start = text.index(f'name="{name}">')
         end = text.index("</message>", start)
         body = text[start:end]
-        missing = [f for f in fields if f.split('name="')[1].split('"')[0] not in body]
+        missing = [f for f in fields if 'name="' + f.split('name="')[1].split('"')[0] + '"' not in body]
         if missing:
             text = text[:end] + "".join(f"  {f}\n    " for f in missing) + text[end:]
     return text
