@@ -41,6 +41,11 @@ TELEMETRY_FLUSH_WALL_S = 0.002
 PACE_AHEAD_WALL_S = 0.001
 #: The longest the loop waits on its sockets in one go (wall s); a datagram ends the wait at once.
 MAX_WAIT_WALL_S = 0.002
+#: While datagrams come in a burst (each within this many wall s of the one before: a lock-step client in a
+#: mission or parameter transfer, whose next request follows a reply within a fraction of a millisecond), the
+#: loop polls its sockets without sleeping for this long after each: waking a sleeping process costs more than
+#: that on a virtual machine. Streams (setpoints, heartbeats: tens of ms apart) and idle links cost no CPU.
+SPIN_AFTER_RX_WALL_S = 0.002
 #: When the loop falls behind the wall clock by more than this (wall s), it stops trying to catch up.
 MAX_LAG_S = 0.25
 #: PX4 SITL's default home (Zurich, as in PX4's sitl_gazebo worlds).
@@ -229,6 +234,8 @@ class App:
         ahead_s = PACE_AHEAD_WALL_S * speedup  # sim s
         server = self.server
         last_iteration = wall0
+        last_rx_wall = -1.0  # wall s of the last datagram a wait found
+        burst = False  # it came within SPIN_AFTER_RX_WALL_S of the one before
         last_cpu = time.process_time()
         while not self._stop:
             now_wall = time.monotonic()
@@ -250,7 +257,14 @@ class App:
                 target = sim0
             if now_s + IO_TICKS * dt > target + ahead_s + 1e-9:
                 # wait on the sockets, not in a sleep: a request is answered as it arrives
-                server.wait(min(MAX_WAIT_WALL_S, max(0.0, (now_s + IO_TICKS * dt - target) / speedup)))
+                if burst and now_wall - last_rx_wall < SPIN_AFTER_RX_WALL_S:
+                    got = server.wait(0.0)
+                else:
+                    got = server.wait(min(MAX_WAIT_WALL_S, max(0.0, (now_s + IO_TICKS * dt - target) / speedup)))
+                if got:
+                    rx_wall = time.monotonic()
+                    burst = rx_wall - last_rx_wall < SPIN_AFTER_RX_WALL_S
+                    last_rx_wall = rx_wall
                 if server.power_request is not None:
                     break
                 continue
