@@ -70,6 +70,7 @@ UNSUPPORTED_COMMANDS: dict[str, str] = {
     "MAV_CMD_DO_MOTOR_TEST": "no motor test on the simulated rotors",
     "MAV_CMD_DO_SET_ACTUATOR": "no auxiliary actuators",
     "MAV_CMD_DO_SET_SERVO": "no servos",
+    "MAV_CMD_DO_SET_RELAY": "no relays",
     "MAV_CMD_DO_SET_ROI_LOCATION": "no gimbal or camera to point",
     "MAV_CMD_DO_GIMBAL_MANAGER_PITCHYAW": "no gimbal",
     "MAV_CMD_IMAGE_START_CAPTURE": "no camera",
