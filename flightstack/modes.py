@@ -515,6 +515,7 @@ class OffboardMode(FlightMode):
         super().__init__()
         self.setpoint: OffboardSetpoint | AttitudeSetpoint | None = None
         self._integrated: np.ndarray | None = None
+        self._integrated_vel: np.ndarray | None = None  # acceleration-only setpoints: their velocity's integral
         self._aref = np.zeros(A_SIZE)
 
     def can_activate(self, ctx: ModeContext) -> str | None:
@@ -526,6 +527,7 @@ class OffboardMode(FlightMode):
     def on_activation(self, ctx: ModeContext) -> None:
         super().on_activation(ctx)
         self._integrated = np.array(ctx.position_m, dtype=float)
+        self._integrated_vel = None
         self._hold_yaw = ctx.yaw_rad
 
     def accept(self, sp: OffboardSetpoint | AttitudeSetpoint) -> None:
@@ -547,6 +549,7 @@ class OffboardMode(FlightMode):
             # the inner loop directly, and the position reference follows the vehicle for the next position one
             hold_reference(ctx.position_m, ctx.yaw_rad, ref)
             self._integrated = np.array(ctx.position_m, dtype=float)
+            self._integrated_vel = None
             self._hold_yaw = ctx.yaw_rad
             self._last_s = ctx.now_s
             return
@@ -559,13 +562,26 @@ class OffboardMode(FlightMode):
         if sp.position_m is not None:
             pos = sp.position_m + vel * tau + 0.5 * acc * tau * tau
             self._integrated = np.array(pos)
+            self._integrated_vel = None
             ref[R_POS:R_POS + 3] = pos
             ref[R_VEL:R_VEL + 3] = vel + acc * tau
-        else:
-            # velocity (or acceleration) only: the position reference follows the commanded motion
+        elif sp.velocity_m_s is not None:
+            # velocity (and acceleration) only: the position reference follows the commanded motion
             self._integrated = self._integrated + vel * dt
+            self._integrated_vel = None
             ref[R_POS:R_POS + 3] = self._integrated
             ref[R_VEL:R_VEL + 3] = vel
+        else:
+            # acceleration only (PX4 flies it with no position / velocity setpoint): the velocity reference is the
+            # commanded acceleration integrated from the vehicle's velocity, the position reference that velocity's
+            # integral, so the position loop follows the commanded motion instead of braking it
+            if self._integrated_vel is None:
+                self._integrated_vel = np.array(ctx.velocity_m_s, dtype=float)
+                self._integrated = np.array(ctx.position_m, dtype=float)
+            self._integrated = self._integrated + self._integrated_vel * dt + 0.5 * acc * dt * dt
+            self._integrated_vel = self._integrated_vel + acc * dt
+            ref[R_POS:R_POS + 3] = self._integrated
+            ref[R_VEL:R_VEL + 3] = self._integrated_vel
         ref[R_VEL + 3:R_VEL + 6] = acc  # R_ACC follows R_VEL in the layout
         if sp.yaw_rad is not None:
             ref[R_YAW] = sp.yaw_rad

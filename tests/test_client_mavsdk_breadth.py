@@ -260,9 +260,9 @@ class Scenario:
         positions = await self.w.for_sim_seconds(sim_s, PHASE_S)
         return positions, self.w.attitudes[first_a:]
 
-    async def take_off(self, force: bool = False) -> None:
+    async def take_off(self) -> None:
         await self.w.until(lambda w: w.health is not None and w.health.is_armable, PHASE_S, "armable")
-        await (self.action.arm_force() if force else self.action.arm())
+        await self.action.arm()
         await self.w.until(lambda w: w.armed is True, 5, "armed")
         await self.action.takeoff()
         await self.w.until(lambda w: w.flight_mode == FlightMode.HOLD and abs(-w.position.down_m - ALT_M) < 0.1
@@ -707,12 +707,16 @@ class Scenario:
         q = self.w.position
         rtl_err = math.hypot(q.north_m - p.north_m, q.east_m - p.east_m)
         assert rtl_err < 0.3 and -q.down_m < 0.1, (rtl_err, q)
-        # arm and disarm on the ground; then take off with a forced arm and land
+        # arm and disarm on the ground. MAVSDK 4.1's arm_force sends ARM_DISARM param1 0 (disarm) with 21196
+        # (action_impl.cpp: "maybe_param1 = 0.0f; // arm"), a forced disarm for PX4 and here: it stays disarmed
         await self.action.arm()
         await self.w.until(lambda w: w.armed is True, 5, "armed")
         await self.action.disarm()
         await self.w.until(lambda w: w.armed is False, 5, "disarmed")
-        await self.take_off(force=True)
+        await self.action.arm_force()
+        await self.sim_wait(0.5)
+        assert self.w.armed is False
+        await self.take_off()
         await self.action.land()
         await self.w.until(lambda w: w.flight_mode == FlightMode.LAND, PHASE_S, "Land")
         await self.w.until(lambda w: w.armed is False, 60, "landed and disarmed")
@@ -890,7 +894,7 @@ def test_manual_control_forward_and_stop(flight):
 def test_set_home_return_and_land(flight):
     """GIVEN a vehicle away from its boot point WHEN set_home(current) THEN telemetry.home moves there; WHEN it flies
     away and return_to_launch THEN it lands within 0.3 m of the new home, disarmed; arm / disarm on the ground;
-    arm_force, takeoff and land lands disarmed."""
+    arm_force (MAVSDK 4.1 sends it as a forced disarm) leaves it disarmed; takeoff and land lands disarmed."""
     print(f"home: {flight.check('home_return_land')}")
 
 
