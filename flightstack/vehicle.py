@@ -125,8 +125,9 @@ class Battery:
 
     @property
     def voltage_v(self) -> float:
-        """Terminal voltage, V."""
-        return self.CELLS * (3.5 + 0.7 * self.remaining) - 0.02 * self.current_a
+        """Terminal voltage, V (never below 0: a momentary huge thrust command must not make it negative, which
+        SYS_STATUS / BATTERY_STATUS cannot carry)."""
+        return max(0.0, self.CELLS * (3.5 + 0.7 * self.remaining) - 0.02 * self.current_a)
 
     def step(self, thrust_n: float, armed: bool, dt_s: float) -> None:
         """Draw current for dt_s seconds."""

@@ -620,8 +620,12 @@ class Scenario:
                 rates.append((self.w.clock.now(), r.roll_rad_s, r.pitch_rad_s, r.yaw_rad_s))
         recorder = asyncio.create_task(on_rates())
         start = self.w.clock.now()
+        first_p = len(self.w.positions)
+        self.w.recording = True
         await o.set_attitude_rate(AttitudeRate(0.0, 0.0, YAW_RATE_DEG_S, 0.5))
         await self.sim_wait(1.5)
+        self.w.recording = False
+        rate_drop_m = max(p.down_m for p in self.w.positions[first_p:]) + ALT_M
         recorder.cancel()
         await asyncio.gather(recorder, return_exceptions=True)
         want = math.radians(YAW_RATE_DEG_S)
@@ -636,7 +640,7 @@ class Scenario:
         await o.stop()
         await self.w.until(lambda w: w.flight_mode == FlightMode.HOLD, PHASE_S, "Hold after offboard stop")
         assert await o.is_active() is False
-        return {"roll_hold_error_deg": holds, "yaw_rate_error_rad_s": rate_err}
+        return {"roll_hold_error_deg": holds, "yaw_rate_error_rad_s": rate_err, "rate_step_drop_m": rate_drop_m}
 
     async def manual(self) -> dict:
         """Position control: pitch forward flies forward, centred sticks stop; altitude control: roll tilts."""
@@ -768,6 +772,7 @@ PHASES = ["info_and_params", "telemetry_breadth", "unsupported_actions", "plans_
 @pytest.fixture(scope="module")
 def flight() -> Flight:
     f = Flight()
+    vehicle = []
 
     async def scenario() -> None:
         async with mavsdk_session(SPEEDUP, "--duration", f"{VEHICLE_SIM_S:g}") as s:
@@ -785,10 +790,13 @@ def flight() -> Flight:
                             break  # what follows needs the vehicle in the air, or there is no vehicle
             finally:
                 sc.destroy()
+                vehicle.append(s.vehicle)
 
     t0 = time.monotonic()
     run(scenario(), FLIGHT_S)
     f.wall_s = time.monotonic() - t0
+    if f.errors and vehicle:
+        print(f"vehicle exit {vehicle[0].proc.returncode}; its stderr ends: {(vehicle[0].stderr_text or '')[-3000:]}")
     print(f"\nbreadth flight: {f.wall_s:.1f} s wall; figures {json.dumps(f.figures, default=str)}; "
           f"failed phases {{{', '.join(f'{k}: {v!r}' for k, v in f.errors.items())}}}")
     return f

@@ -279,8 +279,8 @@ class SysStatusStream(Stream):
         m.onboard_control_sensors_present = m.onboard_control_sensors_enabled = SENSORS
         m.onboard_control_sensors_health = SENSORS if vehicle.ready_to_arm else SENSORS_NOT_READY
         m.load = 100
-        m.voltage_battery = int(b.voltage_v * 1000)
-        m.current_battery = int(b.current_a * 100)
+        m.voltage_battery = min(int(b.voltage_v * 1000), 65534)
+        m.current_battery = min(int(b.current_a * 100), 32767)
         m.battery_remaining = int(round(b.remaining * 100))
         m.drop_rate_comm = m.errors_comm = m.errors_count1 = m.errors_count2 = m.errors_count3 = m.errors_count4 = 0
 
@@ -414,8 +414,8 @@ class BatteryStatusStream(Stream):
     def fill(self, m, vehicle, snap):
         b = vehicle.battery
         m.id, m.battery_function, m.type, m.temperature = 0, 1, 3, 2500
-        m.voltages = [int(b.voltage_v * 1000 / b.CELLS)] * b.CELLS + [65535] * (10 - b.CELLS)
-        m.current_battery = int(b.current_a * 100)
+        m.voltages = [min(int(b.voltage_v * 1000 / b.CELLS), 65534)] * b.CELLS + [65535] * (10 - b.CELLS)
+        m.current_battery = min(int(b.current_a * 100), 32767)
         m.current_consumed = int(b.used_mah)
         m.energy_consumed = -1
         m.battery_remaining = int(round(b.remaining * 100))
