@@ -90,7 +90,10 @@ def cmd_fly(args: argparse.Namespace) -> int:
     def stop(signum, _frame):
         raise KeyboardInterrupt(signal.Signals(signum).name)
 
+    # both installed explicitly: a SIGINT ignored by whoever started us (a background job of a script) would
+    # otherwise be ignored here too, and the flight would go on after Ctrl-C or `kill -INT`
     signal.signal(signal.SIGTERM, stop)
+    signal.signal(signal.SIGINT, stop)
     flight = None
     summary = None
     try:

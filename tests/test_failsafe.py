@@ -523,7 +523,7 @@ def test_loopback_gcs_link_loss_returns_and_regain_keeps_return():
         assert after.sim_ms - before_ms >= 10_000, "fired before COM_DL_LOSS_T"
         assert switched.sim_ms - received_by_ms <= 10_000 + FIRE_WITHIN_S * 1000, "fired late"
         assert any(m.text.startswith("GCS connection lost") and m.severity <= mavlink.MAV_SEVERITY_CRITICAL
-                   for m in warned + c.collect(["STATUSTEXT"], 0.3, drain=False)["STATUSTEXT"])
+                   for m in warned + c.collect(["STATUSTEXT"], 0.3, drain=False, head=True)["STATUSTEXT"])
         c.keepalive_s = 0.1
         c.heartbeat()
         regained = c.wait(lambda m: m.get_type() == "STATUSTEXT" and m.text == "GCS connection regained", 5.0)
@@ -571,7 +571,7 @@ def test_loopback_geofence_return():
         assert math.hypot(beyond.x, beyond.y) > 4.0 - FLOAT32_M, beyond
         assert beyond.time_boot_ms - inside_ms <= FIRE_WITHIN_S * 1000
         assert any(m.text.startswith("Geofence breached") and m.severity <= mavlink.MAV_SEVERITY_CRITICAL
-                   for m in texts_seen + c.collect(["STATUSTEXT"], 0.3, drain=False)["STATUSTEXT"])
+                   for m in texts_seen + c.collect(["STATUSTEXT"], 0.3, drain=False, head=True)["STATUSTEXT"])
         disarmed = c.wait_armed(False, 30.0)
         assert disarmed.system_status == mavlink.MAV_STATE_STANDBY
         pos = c.wait("LOCAL_POSITION_NED", 3.0)

@@ -90,7 +90,9 @@ def test_a_rejected_mission_is_a_clear_error_and_a_readable_log(tmp_path):
 class FlightInProgress:
     """A vehicle (with an observer link) and a `groundstation fly` process; `wait_armed` waits on HEARTBEATs."""
 
-    def __init__(self, log_dir: Path) -> None:
+    def __init__(self, log_dir: Path, ignore_sigint: bool = False) -> None:
+        import signal
+
         from pymavlink import mavutil
 
         port, observer_port = free_udp_port(), free_udp_port()
@@ -101,7 +103,10 @@ class FlightInProgress:
         self.gs = subprocess.Popen([sys.executable, "-m", "groundstation", "fly", "--connect",
                                     f"udpin:127.0.0.1:{port}", "--log-dir", str(log_dir), "--json", "--duration",
                                     "30"], cwd=ROOT, env=dict(os.environ, MAVLINK20="1"), stdout=subprocess.PIPE,
-                                   stderr=subprocess.PIPE, text=True)
+                                   stderr=subprocess.PIPE, text=True,
+                                   # as a background job of a script starts it: SIGINT ignored from birth
+                                   preexec_fn=(lambda: signal.signal(signal.SIGINT, signal.SIG_IGN))
+                                   if ignore_sigint else None)
 
     def wait_armed(self, main_mode: int | None = None, timeout_s: float = 60.0) -> bool:
         """True once the vehicle's HEARTBEAT says armed (and, if given, in that PX4 AUTO sub mode)."""
@@ -143,12 +148,15 @@ def test_a_link_cut_mid_flight_is_a_clear_error_and_a_readable_log(tmp_path):
 
 
 @pytest.mark.timeout(120)
-@pytest.mark.parametrize("sig", ["SIGTERM", "SIGINT"])
+@pytest.mark.parametrize("sig", ["SIGTERM", "SIGINT", "SIGINT-ignored-at-start"])
 def test_a_signal_mid_flight_finishes_the_log_properly(tmp_path, sig):
-    """SIGTERM / SIGINT during the flight: `fly` stops, says so, exits nonzero, and `rerun rrd verify` passes."""
+    """SIGTERM / SIGINT during the flight: `fly` stops, says so, exits nonzero, and `rerun rrd verify` passes.
+    Regression (SIGINT-ignored-at-start): started as a script's background job starts it (SIGINT ignored from
+    birth, which Python keeps), `fly` ignored SIGINT and flew on to exit 0; it installs its handler itself now."""
     import signal
 
-    flight = FlightInProgress(tmp_path)
+    flight = FlightInProgress(tmp_path, ignore_sigint=sig.endswith("ignored-at-start"))
+    sig = sig.split("-")[0]
     try:
         assert flight.wait_armed()
         flight.gs.send_signal(getattr(signal, sig))

@@ -26,7 +26,9 @@ def texts_until_ack(c, command: int, *params: float):
     texts = []
     ack = c.wait(lambda m: (m.get_type() == "STATUSTEXT" and texts.append(m.text)) or
                  (m.get_type() == "COMMAND_ACK" and m.command == command), 10.0, "ack")
-    texts += [m.text for m in c.collect(["STATUSTEXT"], 0.3, drain=False)["STATUSTEXT"]]
+    # head: a STATUSTEXT right after the ACK comes before any time-stamped message (it goes out first in its I/O
+    # tick) and would fall outside a window that opens at the first time stamp (a flake in a full-suite run)
+    texts += [m.text for m in c.collect(["STATUSTEXT"], 0.3, drain=False, head=True)["STATUSTEXT"]]
     return ack, texts
 
 

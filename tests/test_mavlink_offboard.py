@@ -194,7 +194,7 @@ def test_setpoint_loss_triggers_com_obl_rc_act(action, loss_s, expected):
         assert delay >= loss_s, f"failsafe {delay:.2f} s after the last setpoint was sent"
         assert delay_from_receipt <= loss_s + 0.3, f"failsafe {delay_from_receipt:.2f} s after it was received"
         warned = warned or any(m.severity <= mavlink.MAV_SEVERITY_WARNING
-                               for m in c.collect(["STATUSTEXT"], 0.5, drain=False)["STATUSTEXT"])
+                               for m in c.collect(["STATUSTEXT"], 0.5, drain=False, head=True)["STATUSTEXT"])
         assert warned, "no warning STATUSTEXT about the lost setpoints"
         ack = c.command(SET_MODE, 1, 6, 0)
         assert ack.result != ACCEPTED, "OFFBOARD accepted without setpoints"
