@@ -84,6 +84,7 @@ class ModeContext(Protocol):
     landed: bool
     cruise_speed_m_s: float
     home_set: bool  # home position valid (the GPS fix); Return needs it
+    armed: bool  # motors armed
     home_position_m: np.ndarray  # world z-up, m, relative to the local origin (DO_SET_HOME moves it)
 
     manual: ManualInput | None  # the latest MANUAL_CONTROL, None before the first

@@ -28,6 +28,9 @@ OFFBOARD_RATE_HZ = 25.0
 #: How long (s of vehicle time) to wait for the vehicle to be ready to arm (GPS fix, home set) after connecting:
 #: PX4 SITL gets there in seconds; a real vehicle waiting for satellites may take a minute.
 READY_TIMEOUT_SIM_S = 120.0
+#: A mission whose helix waypoints were reached in less than this fraction of the helix's duration did not fly it
+#: (the vehicle's path between them is timed by the helix): `fly` says so instead of summarizing a degenerate window.
+MIN_HELIX_FRACTION = 0.5
 
 
 @dataclass
@@ -250,7 +253,16 @@ class Flight:
         helix_start = frames.enu_to_ned(self.helix.start_m())
         helix_end = frames.enu_to_ned(self.helix.evaluate(self.helix.duration_s)[R_POS:R_POS + 3])
 
+        rearmed = []
+
         def note_reached():
+            if self.mode == "AUTO.MISSION" and not self.armed and not reached and not rearmed:
+                # the vehicle disarmed itself before the mission took off (PX4's no-takeoff disarm, 10 s of vehicle
+                # time: a mode change retried on a lossy link at a high speedup can take that long); a disarmed
+                # vehicle's mission waits at its first item, so arm again (once)
+                rearmed.append(self.link.sim_time_s)
+                self.progress.show("the vehicle disarmed before the mission took off: arming again")
+                self._arm()
             # MISSION_ITEM_REACHED is not repeated: on a lossy link one can be lost, so an item also counts as
             # reached (at that time) once MISSION_CURRENT has moved past it or the mission is COMPLETE
             for msg in list(self._reached_queue):
@@ -285,6 +297,10 @@ class Flight:
         self.link.on_message = hook
         budget = 3.0 * self.helix.duration_s + 120.0
         self._wait_sim(note_reached, budget, "the mission to end (landed and disarmed)")
+        flown_s = self.window[1] - self.window[0]
+        if flown_s < MIN_HELIX_FRACTION * self.helix.duration_s:
+            raise FlightError(f"the helix was not flown: its waypoints were reached within {flown_s:.1f} s of "
+                              f"vehicle time (the helix takes {self.helix.duration_s:g} s)")
 
     def _fly_offboard(self, home) -> None:
         d = self.link.dialect

@@ -47,9 +47,9 @@ def position_ned(t: float) -> tuple[float, float, float]:
     return float(end[0]), float(end[1]), float(end[2] * (1.0 - f))
 
 
-def script(lost: set[tuple[str, int]], ready: bool = True) -> list[list]:
+def script(lost: set[tuple[str, int]], ready: bool = True, disarmed_before_s: float = 0.0) -> list[list]:
     """Batches of messages, one per 1/RATE_HZ of sim time; `lost` = {(type, seq)} never sent; with ready False
-    no SYS_STATUS ever says ready to arm."""
+    no SYS_STATUS ever says ready to arm; HEARTBEATs before disarmed_before_s say disarmed (in AUTO.MISSION)."""
     mav = D.MAVLink(None, srcSystem=1, srcComponent=1)
     first, last = mission_helix_items(POINTS)
     reach_at = {first + k: HELIX_START_S + k * HELIX.duration_s / (POINTS - 1) for k in range(POINTS)}
@@ -58,12 +58,12 @@ def script(lost: set[tuple[str, int]], ready: bool = True) -> list[list]:
     for k in range(int((LANDED_S + 1.0) * RATE_HZ)):
         t = k / RATE_HZ
         ms = int(round(t * 1000))
-        armed = t < LANDED_S
+        armed = disarmed_before_s <= t < LANDED_S
         batch = [mav.local_position_ned_encode(ms, *position_ned(t), 0.0, 0.0, 0.0)]
         if k == 0 and ready:  # ready to arm (pre-arm checks and GPS healthy): what `groundstation fly` waits for first
             ready = D.MAV_SYS_STATUS_PREARM_CHECK | D.MAV_SYS_STATUS_SENSOR_GPS
             batch.append(mav.sys_status_encode(ready, ready, ready, 0, 12000, 0, 100, 0, 0, 0, 0, 0, 0))
-        if k % RATE_HZ == 0 or not armed:
+        if k % RATE_HZ == 0 or t >= LANDED_S:
             batch.append(mav.heartbeat_encode(D.MAV_TYPE_QUADROTOR, D.MAV_AUTOPILOT_PX4,
                                               (128 if armed else 0) | 1, MISSION_MODE, 4))
         for seq, at in reach_at.items():
@@ -130,8 +130,9 @@ class ScriptedLink:
         return None
 
 
-def fly_scripted(tmp_path, monkeypatch, lost: set[tuple[str, int]], ready: bool = True) -> dict:
-    ScriptedLink.script = script(lost, ready)
+def fly_scripted(tmp_path, monkeypatch, lost: set[tuple[str, int]], ready: bool = True,
+                 disarmed_before_s: float = 0.0) -> dict:
+    ScriptedLink.script = script(lost, ready, disarmed_before_s)
     monkeypatch.setattr(fly_module, "VehicleLink", ScriptedLink)
 
     def recorder(path, helix, controller, via, rerun_url):
@@ -176,3 +177,27 @@ def test_fly_waits_for_ready_to_arm_in_vehicle_time_and_says_why_it_gave_up(tmp_
         fly_scripted(tmp_path, monkeypatch, set(), ready=False)
     assert "ready to arm" in str(err.value) and "5 s of vehicle time" in str(err.value), err.value
     assert D.MAV_CMD_COMPONENT_ARM_DISARM not in commands
+
+
+# Regression (a fault-proxy flight in a full-suite run, max cross-track 2.24 m): arming, then the mode change retried
+# on the lossy link took over 10 s of vehicle time at 10x, the vehicle disarmed itself (no takeoff), its mission
+# "reached" every item on the ground, and `fly` summarized a one-sample window at home as the flown helix.
+def test_a_vehicle_that_disarmed_before_the_mission_took_off_is_armed_again(tmp_path, monkeypatch):
+    """GIVEN a scripted vehicle whose first HEARTBEAT after the mission mode says disarmed (in AUTO.MISSION, nothing
+    reached) WHEN `groundstation fly` runs THEN it arms a second time and the helix is flown and summarized."""
+    commands = []
+    accepted = D.MAV_RESULT_ACCEPTED
+    monkeypatch.setattr(ScriptedLink, "command",
+                        lambda self, command, params, **_: commands.append(command) or accepted)
+    live = fly_scripted(tmp_path, monkeypatch, set(), disarmed_before_s=0.5)
+    assert commands.count(D.MAV_CMD_COMPONENT_ARM_DISARM) == 2, commands
+    assert live["ok"] and live["max_cross_track_m"] < 1e-3
+
+
+def test_a_helix_reached_too_fast_is_an_error_not_a_summary(tmp_path, monkeypatch):
+    """GIVEN a scripted flight WHEN its helix waypoints were reached in less than MIN_HELIX_FRACTION of the helix's
+    duration (here: the fraction raised above 1) THEN `fly` fails saying the helix was not flown."""
+    monkeypatch.setattr(fly_module, "MIN_HELIX_FRACTION", 1.5)
+    with pytest.raises(fly_module.FlightError) as err:
+        fly_scripted(tmp_path, monkeypatch, set())
+    assert "the helix was not flown" in str(err.value), err.value

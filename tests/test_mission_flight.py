@@ -111,6 +111,31 @@ def test_restart_from_an_item():
     assert v.mission.reached and v.mission.reached[0] == 5
 
 
+# Regression: a mission mode entered on a vehicle that had disarmed (PX4's no-takeoff auto-disarm on a slow link)
+# "reached" every item on the ground by time, and `groundstation fly` took that for a flown helix.
+def test_a_disarmed_vehicle_does_not_advance_its_mission_and_starts_it_once_armed():
+    """GIVEN a ready, disarmed vehicle with the helix mission WHEN AUTO.MISSION is entered and 30 s of sim time pass
+    THEN no item is reached, the current item stays 0 and the vehicle stays on the ground; WHEN it is armed THEN
+    the mission takes off and reaches its items in order from the first."""
+    items = mission_items(Helix(duration_s=20.0), 40)
+    params = ParamStore("tuned")
+    v = Vehicle(params)
+    v.mission.set_mission(items, PROJ)
+    step_until_ready(v)
+    assert v.set_mode("AUTO.MISSION") is None
+    for _ in range(3000):
+        v.step(10)
+    assert v.mission.reached == [] and v.mission.current_seq == 0
+    assert v.position_m[2] < 0.01 and not v.armed
+    assert v.arm() is None
+    reached = []
+    while v.now_s < 60.0 and len(reached) < 5:
+        v.step(10)
+        reached += v.mission.reached
+        v.mission.reached.clear()
+    assert reached[:5] == [0, 1, 2, 3, 4] and v.position_m[2] > 0.5
+
+
 def test_mission_without_items_is_refused():
     v = Vehicle(ParamStore("tuned"))
     step_until_ready(v)

@@ -51,6 +51,7 @@ class MissionMode(FlightMode):
         self._land = LandMode()
         self.plan_ids = {mi.TYPE_MISSION: 0, mi.TYPE_FENCE: 0, mi.TYPE_RALLY: 0}
         self.active = False
+        self._waiting_for_arming = False  # on_active ran disarmed: restart the legs from current_seq once armed
 
     def current_fields(self) -> tuple:
         """MISSION_CURRENT's (seq, total, mission_state, mission_mode, mission_id, fence_id, rally_points_id)."""
@@ -198,6 +199,15 @@ class MissionMode(FlightMode):
 
     # ----- flying -----
     def on_active(self, ctx, ref: np.ndarray) -> None:
+        if not ctx.armed:
+            # as PX4: a mission does not advance on a disarmed vehicle (no item is "reached" on the ground); once
+            # armed it starts again from its current item (the legs built before are stale in time)
+            self._waiting_for_arming = True
+            hold_reference(ctx.position_m, self._yaw, ref)
+            return
+        if self._waiting_for_arming:
+            self._waiting_for_arming = False
+            self._start_from(ctx, self.current_seq)
         if self._leg is None:
             self._next_leg(ctx)
         kind, traj, seqs, extra = self._leg
