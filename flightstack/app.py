@@ -46,6 +46,11 @@ MAX_WAIT_WALL_S = 0.002
 #: loop polls its sockets without sleeping for this long after each: waking a sleeping process costs more than
 #: that on a virtual machine. Streams (setpoints, heartbeats: tens of ms apart) and idle links cost no CPU.
 SPIN_AFTER_RX_WALL_S = 0.002
+#: For SPIN_AFTER_RX_WALL_S after a reply, while the loop is behind the wall clock (a high speedup the machine
+#: cannot keep), the loop answers first and steps the physics at least this often (wall s): every I/O tick
+#: stepped in between is telemetry a lock-step client must read before its next reply. The vehicle flies slower
+#: than asked while the exchange lasts; what it does per sim tick is unchanged.
+ANSWER_FIRST_WALL_S = 0.002
 #: When the loop falls behind the wall clock by more than this (wall s), it stops trying to catch up.
 MAX_LAG_S = 0.25
 #: PX4 SITL's default home (Zurich, as in PX4's sitl_gazebo worlds).
@@ -236,6 +241,8 @@ class App:
         last_iteration = wall0
         last_rx_wall = -1.0  # wall s of the last datagram a wait found
         burst = False  # it came within SPIN_AFTER_RX_WALL_S of the one before
+        last_answer_wall = -1.0  # wall s of the last reply a wait sent
+        last_step_wall = wall0  # wall s of the last physics step
         last_cpu = time.process_time()
         while not self._stop:
             now_wall = time.monotonic()
@@ -255,9 +262,12 @@ class App:
                 wall0 = now_wall
                 sim0 = now_s
                 target = sim0
-            if now_s + IO_TICKS * dt > target + ahead_s + 1e-9:
+            ahead = now_s + IO_TICKS * dt > target + ahead_s + 1e-9
+            answering = (now_wall - last_answer_wall < SPIN_AFTER_RX_WALL_S
+                         and now_wall - last_step_wall < ANSWER_FIRST_WALL_S)
+            if ahead or answering:
                 # wait on the sockets, not in a sleep: a request is answered as it arrives
-                if burst and now_wall - last_rx_wall < SPIN_AFTER_RX_WALL_S:
+                if answering or (burst and now_wall - last_rx_wall < SPIN_AFTER_RX_WALL_S):
                     got = server.wait(0.0)
                 else:
                     got = server.wait(min(MAX_WAIT_WALL_S, max(0.0, (now_s + IO_TICKS * dt - target) / speedup)))
@@ -265,15 +275,20 @@ class App:
                     rx_wall = time.monotonic()
                     burst = rx_wall - last_rx_wall < SPIN_AFTER_RX_WALL_S
                     last_rx_wall = rx_wall
+                    if server.answered:
+                        last_answer_wall = rx_wall
                 if server.power_request is not None:
                     break
                 continue
             vehicle.step(IO_TICKS)
+            last_step_wall = time.monotonic()
             now_wall = time.monotonic()
             flush = now_wall - last_flush >= TELEMETRY_FLUSH_WALL_S
             if flush:
                 last_flush = now_wall
             server.io(flush)
+            if server.answered:
+                last_answer_wall = now_wall
             if self.state is not None:
                 self.state.flush()
             if self._counters_requested:

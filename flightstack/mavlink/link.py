@@ -279,17 +279,25 @@ class UdpLink:
             pending += buf
             self.stats.sent += 1
 
-    def flush(self, telemetry: bool = True) -> None:
+    def has_replies(self) -> bool:
+        """Whether replies are queued (sent by the next flush)."""
+        return any(self._pending.values())
+
+    def flush(self, telemetry: bool = True) -> bool:
         """Send every queued datagram: the replies first (an ACK before the STATUSTEXT its command caused), then,
-        unless telemetry is False, the frames for every destination (they also go out whenever a datagram fills)."""
+        unless telemetry is False, the frames for every destination (they also go out whenever a datagram fills).
+        True if a reply went out."""
+        replied = False
         for addr, pending in self._pending.items():
             if pending:
                 self._sendto(bytes(pending), addr)
                 pending.clear()
+                replied = True
         if telemetry and self._broadcast:
             self._flush_broadcast(self.destinations())
         if len(self._pending) > 4 * MAX_PEERS:
             self._pending = {a: p for a, p in self._pending.items() if p}
+        return replied
 
     def send_now(self, data: bytes, addr: tuple[str, int]) -> None:
         """Send one datagram to addr at once, bypassing the queues (a ground station's commands)."""

@@ -161,6 +161,8 @@ class MavlinkServer:
         self.links = [LinkState(link) for link in links]
         # one poll object for every socket (cheaper per I/O tick than building select()'s lists each time)
         self._poller = select.poll()
+        #: whether the last wait() or io() answered a request (an exchange, not a stream, junk or a parameter list)
+        self.answered = False
         for link in links:
             self._poller.register(link.sock, select.POLLIN)
         self._fds = [link.sock.fileno() for link in links]
@@ -211,12 +213,14 @@ class MavlinkServer:
     # ----- loop -----
     def io(self, flush_telemetry: bool = True) -> None:
         """Drain the links, handle what arrived, send due telemetry and queued STATUSTEXTs. Replies always go out
-        at once; with flush_telemetry False the telemetry frames wait to share a datagram with the next ones."""
+        at once (`answered` says whether there were any); with flush_telemetry False the telemetry frames wait to
+        share a datagram with the next ones."""
         now_s = self.vehicle.now_s
         self._snap = None
         if self.signing.enabled:
             self._lift_signing_timestamps()
         self._receive(self._poller.poll(0), now_s)
+        self.answered = any(ls.link.has_replies() for ls in self.links)
         self.missions.tick(now_s)
         vehicle = self.vehicle
         executor = vehicle.mission
@@ -259,8 +263,10 @@ class MavlinkServer:
 
     def wait(self, timeout_s: float) -> bool:
         """Wait up to timeout_s (wall s) for a datagram on any link and answer what arrived at once (replies sent,
-        telemetry queued before them sent first); True if anything arrived. What a message changes in the
-        vehicle's motion takes effect at its next physics tick, stamped in sim time."""
+        telemetry queued before them sent first); True if anything arrived (`answered` says whether a reply went
+        out). What a message changes in the vehicle's motion takes effect at its next physics tick, stamped in sim
+        time."""
+        self.answered = False
         ready = self._poller.poll(max(0.0, timeout_s) * 1000.0)
         if not ready:
             return False
@@ -268,8 +274,10 @@ class MavlinkServer:
         if self.signing.enabled:
             self._lift_signing_timestamps()
         self._receive(ready, self.vehicle.now_s)
+        answered = False
         for ls in self.links:
-            ls.link.flush()
+            answered |= ls.link.flush()
+        self.answered = answered
         return True
 
     def _receive(self, ready: list, now_s: float) -> None:
