@@ -4,6 +4,7 @@ compiled call (the attitude reference A_* is held constant over the chunk)."""
 import numpy as np
 from numba import njit
 
+from flightstack.control.common import record_applied_thrust
 from flightstack.control.pd import attitude_law as law  # LAW-IMPORT
 from sitl.dynamics import clip_command, observe, rk4_step
 
@@ -21,6 +22,7 @@ def run(x, aref, n, t0, dt, gains, model, plant, mem, wind, obs, out, applied, w
                 return k, clipped, thrust_sum, False
         if clip_command(out[0], out[1:4], plant, applied):
             clipped = True
+        record_applied_thrust(mem, applied[0])
         thrust_sum += applied[0]
         rk4_step(x, applied, t0 + k * dt, dt, wind, plant, work)
     return n, clipped, thrust_sum, True

@@ -3,6 +3,7 @@
 import numpy as np
 from numba import njit
 
+from flightstack.control.common import record_applied_thrust
 from flightstack.control.pd import law  # LAW-IMPORT
 from flightstack.reference.helix import helix_eval
 from flightstack.reference.layout import R_POS, R_SIZE, R_YAW
@@ -27,6 +28,7 @@ def run(x, gains, model, plant, mem, wind, hp, dt, n_steps, t_log, pos_log, ref_
         helix_eval(hp, t, ref)
         law(obs, ref, gains, model, mem, dt, out)
         clipped = clip_command(out[0], out[1:4], plant, applied)
+        record_applied_thrust(mem, applied[0])
         t_log[k] = t
         for i in range(3):
             pos_log[k, i] = obs[O_POS + i]

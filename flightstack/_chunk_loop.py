@@ -4,6 +4,7 @@ import numpy as np
 from numba import njit
 
 from flightstack.chunk import taylor_reference
+from flightstack.control.common import record_applied_thrust
 from flightstack.control.pd import law  # LAW-IMPORT
 from flightstack.reference.layout import R_SIZE
 from sitl.dynamics import clip_command, observe, rk4_step
@@ -24,6 +25,7 @@ def run(x, base, n, t0, dt, gains, model, plant, mem, wind, obs, out, applied, w
                 return k, clipped, thrust_sum, False
         if clip_command(out[0], out[1:4], plant, applied):
             clipped = True
+        record_applied_thrust(mem, applied[0])
         thrust_sum += applied[0]
         rk4_step(x, applied, t0 + k * dt, dt, wind, plant, work)
     return n, clipped, thrust_sum, True

@@ -14,7 +14,7 @@ import numpy as np
 
 from flightstack.chunk import attitude_chunk_runner, chunk_runner, compile_all, taylor_reference
 from flightstack.control import Controller, controller_module, controller_modules
-from flightstack.control.common import M_COMMON
+from flightstack.control.common import M_COMMON, record_applied_thrust
 from flightstack.failsafe import FailsafeManager
 from flightstack.modes import FlightMode, ManualInput, OffboardMode, all_modes
 from flightstack.params import ParamStore
@@ -91,6 +91,12 @@ class ControllerBank:
             self.blend_left_s = max(0.0, self.blend_left_s - dt_s)
         self.command = cmd
         return cmd
+
+    def record_applied_thrust(self, u1_applied_n: float) -> None:
+        """Feed the thrust actually applied (N, after the limits) to the loops that produced the last command."""
+        for name in (self.active, self.previous):
+            if name is not None:
+                record_applied_thrust(self.controllers[name].mem, u1_applied_n)
 
     def update_attitude(self, obs: np.ndarray, aref: np.ndarray, dt_s: float) -> np.ndarray:
         """The command of the active loop's attitude path for attitude reference aref (A_*), blended as update."""
@@ -416,7 +422,8 @@ class Vehicle:
                     self._nonfinite()
                     break
                 self.quad.step(self.command[0], self.command[1:4])
-                thrust_sum += self.command[0]
+                self.bank.record_applied_thrust(self.quad.applied_thrust_n)
+                thrust_sum += self.quad.applied_thrust_n
         else:
             active = self.bank.active
             ctrl = self.bank.controllers[active]
@@ -460,7 +467,8 @@ class Vehicle:
                     self._nonfinite()
                     break
                 self.quad.step(self.command[0], self.command[1:4])
-                thrust_sum += self.command[0]
+                self.bank.record_applied_thrust(self.quad.applied_thrust_n)
+                thrust_sum += self.quad.applied_thrust_n
             return thrust_sum
         active = self.bank.active
         ctrl = self.bank.controllers[active]

@@ -65,6 +65,11 @@ class Quadrotor:
         observe(self.x, self._obs)
         return self._obs.copy()
 
+    @property
+    def applied_thrust_n(self) -> float:
+        """The collective thrust of the last step after the limits, N."""
+        return float(self._cmd[0])
+
     def set_wind(self, wind: WindField) -> None:
         """Replace the wind field."""
         self.wind = wind

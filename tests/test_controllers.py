@@ -264,3 +264,35 @@ def test_exact_tilt_points_thrust_along_commanded_acceleration():
         euler_zxy_to_rotmat(phi, theta, psi, rot)
         f = np.array(acc) + [0, 0, GRAVITY_M_S2]
         assert np.allclose(rot[:, 2], f / np.linalg.norm(f), atol=1e-12)
+
+
+@pytest.mark.parametrize("name", ["pd", "smc", "bsc"])
+def test_regression_observer_fed_applied_thrust_not_command_under_saturation(name):
+    """Regression (issue 11, outside read): the disturbance observer was fed the thrust commanded before clipping,
+    so under saturation it blamed the missing thrust on the wind.
+    GIVEN a calm plant whose thrust limit is just above its weight and a reference climbing at 5 m/s^2
+    WHEN the tuned loop (observer on) flies it for 1 s in the compiled chunk loop and the thrust saturates
+    THEN the observer's vertical disturbance estimate stays near zero (it is calm), not near the clipped-away part
+    of the command (about (m (g + 5) - limit) / m = 4.3 m/s^2)."""
+    from flightstack.chunk import chunk_runner
+    from flightstack.control.common import M_DHAT
+    from flightstack.reference.layout import R_ACC, R_JERK, R_SNAP
+
+    module = controller_module(name)
+    plant = QuadrotorParams(thrust_max_n=1.05 * 0.18 * GRAVITY_M_S2)
+    ctrl = make_controller(name, "tuned", QuadrotorParams())
+    x = initial_state(position_m=(0.0, 0.0, 1.0))
+    base = np.zeros(R_SIZE)
+    base[R_POS + 2] = 1.0
+    base[R_ACC + 2] = 5.0
+    base[R_JERK:R_JERK + 3] = 0.0
+    base[R_SNAP:R_SNAP + 3] = 0.0
+    obs = np.zeros(O_SIZE)
+    out = np.zeros(4)
+    applied = np.zeros(4)
+    work = np.zeros((5, x.size))
+    done, clipped, _thrust, ok = chunk_runner(module)(
+        x, base, 1000, 0.0, 1e-3, ctrl.gains, ctrl.model, plant.packed(), ctrl.mem, WindField.none().packed(), obs,
+        out, applied, work)
+    assert ok and done == 1000 and clipped
+    assert abs(ctrl.mem[M_DHAT + 2]) < 0.5

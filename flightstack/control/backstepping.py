@@ -8,8 +8,9 @@ V = (z1^2 + z2^2) / 2 and the choice z2' = z1 - c2 z2 give V' = -c1 z1^2 - c2 z2
 
 with a1..a3, b1..b3 from the diagonal of the inertia (erratum 7: the plant's Ixz stays as model error).
 x, y come from the seed's PD outer loop (Table 4.1). Seed: body rates stand in for the Euler rates as in eq.
-4.1; `exact` = 1 uses the Euler rates and maps the Euler acceleration to the body frame. Tuned adds
-integral action and the disturbance observer (x, y through the outer loop, z inside the altitude law).
+4.1; `exact` = 1 uses the Euler rates and maps the Euler acceleration to the body frame. Tuned adds the
+disturbance observer (x, y through the outer loop, z inside the altitude law); integral action (ki_*) exists but
+every set here keeps ki = 0.
 """
 
 from __future__ import annotations

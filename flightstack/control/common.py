@@ -43,6 +43,13 @@ def direct_thrust(aref: np.ndarray, mem: np.ndarray, out: np.ndarray) -> None:
 
 
 @njit(cache=True)
+def record_applied_thrust(mem: np.ndarray, u1_applied_n: float) -> None:
+    """Tell the disturbance observer the thrust (N) actually applied after the actuator limits, not the command:
+    under saturation the command's missing thrust is not a disturbance (issue 11's outside read)."""
+    mem[M_U1] = u1_applied_n
+
+
+@njit(cache=True)
 def clamp(v: float, lo: float, hi: float) -> float:
     """v limited to [lo, hi]."""
     return lo if v < lo else (hi if v > hi else v)

@@ -4,8 +4,13 @@
     u2 = I [kp (W_c - W) + kd (w_c - w)]                (2.6), w_c = T(W) W'_c (eq. 1.6)
 
 The tuned set adds, with `exact` = 1, the angular-acceleration feedforward and gyroscopic compensation,
-u2 = I [w'_c + kp (W_c - W) + kd (w_c - w)] + w x I w, and the exact attitude inversion; and integral action
-plus a disturbance observer in the outer loop.
+u2 = I [w'_c + kp (W_c - W) + kd (w_c - w)] + w x I w, and the exact attitude inversion; and a disturbance
+observer in the outer loop. The outer loop has integral action too (ki_*), but every set here keeps ki = 0: the
+observer already removes the steady wind error.
+
+Interpretation (the thesis gives eq. 2.6 without saying how w_c is obtained): the commanded body rates are
+w_c = T(W) W'_c (eq. 1.6, T at the measured angles), W'_c the rate of the commanded attitude, a central difference
+of the tilt map along the reference's jerk and snap (flightstack.control.common.attitude_reference).
 """
 
 from __future__ import annotations

@@ -4,6 +4,9 @@ With the angle error e = W - W_c (erratum 5: the seed writes omega - W_c) and th
 s' = e'' + lambda e'. Asking s' = -K sw(s) gives W''_des = W''_c - lambda e' - K sw(s) and
 
     u2 = w x I w + I W''_des                              (seed: near hover, w ~ W', T ~ identity)
+
+(the thesis prints eq. 3.3 as u2 = -I(... - k sign s), which gives +K sign(s) and destabilises: DESIGN.md's
+erratum 8; this is the law of its derivation, u2 = beta^-1 (-alpha - K sign s))
     u2 = w x I w + I (T(W) W''_des + T'(W, W') W')        (exact = 1)
 
 sw is sign() in the seed set (the published, chattering law) and the boundary-layer saturation
