@@ -66,6 +66,9 @@ def build_parser() -> argparse.ArgumentParser:
                                      "wind step} in batch (no MAVLink) and print the comparison.")
     cmp.add_argument("--json", action="store_true", help='print one JSON object {"rows": [...]}')
     cmp.add_argument("--controllers", default="pd,smc,bsc", help="comma-separated subset of pd,smc,bsc")
+    cmp.add_argument("--gains", default="seed,tuned",
+                     help="comma-separated gain sets: seed, tuned, or FILE.json (the named gains of one controller, "
+                          '{"controller": "pd", "gains": {...}}; names left out keep the tuned value)')
     add_helix_arguments(cmp)
     cmp.add_argument("--wind", type=vector3, default=(5.0, 5.0, 5.0),
                      help="wind of the wind cases, VX,VY,VZ m/s in the z-up world (default 5,5,5)")
@@ -200,9 +203,21 @@ def cmd_compare(args: argparse.Namespace) -> int:
         raise CliError("--wind-at must be a non-negative time in seconds")
     if args.rate < 100 or args.rate > 100000 or 1e6 / args.rate != int(1e6 / args.rate):
         raise CliError("--rate must be between 100 and 100000 Hz and divide a second into whole microseconds")
+    gain_sets = tuple(g.strip() for g in args.gains.split(",") if g.strip())
+    if not gain_sets:
+        raise CliError("--gains needs at least one of seed, tuned or a FILE.json")
+    from flightstack.control.gains_file import GainsFileError, is_gains_file, load_gains_file
+    for spec in gain_sets:
+        if is_gains_file(spec):
+            try:
+                owner, _values = load_gains_file(spec)
+            except GainsFileError as exc:
+                raise CliError(str(exc)) from None
+            if owner not in controllers:
+                raise CliError(f"{spec} holds gains of {owner}, which --controllers does not fly")
     try:
         params = QuadrotorParams(drag_n_s_per_m=args.drag)
-        config = CompareConfig(controllers=controllers, helix=helix,
+        config = CompareConfig(controllers=controllers, gain_sets=gain_sets, helix=helix,
                                wind=WindField.step(args.wind, args.wind_at), params=params, rate_hz=args.rate)
         kept: list | None = [] if args.rerun else None
         outcome = compare(config, kept)

@@ -7,6 +7,7 @@ from collections.abc import Callable
 from dataclasses import dataclass, field
 
 from flightstack.control import GAIN_SETS, controller_modules
+from flightstack.control.gains_file import resolve_gains
 from flightstack.metrics import run_metrics
 from flightstack.reference.helix import Helix
 from flightstack.simulate import load_kernel, simulate
@@ -27,7 +28,8 @@ PUBLISHED = {
 
 @dataclass(frozen=True)
 class CompareConfig:
-    """What to compare: controllers, gain sets, the helix, the wind used for the wind cases, plant, rate."""
+    """What to compare: controllers, gain sets (names or gains files, flightstack.control.gains_file), the helix,
+    the wind used for the wind cases, plant, rate."""
 
     controllers: tuple[str, ...] = ("pd", "smc", "bsc")
     gain_sets: tuple[str, ...] = GAIN_SETS
@@ -63,11 +65,14 @@ def compare(config: CompareConfig, keep_results: list | None = None,
     rows = []
     for name in config.controllers:
         for gains in config.gain_sets:
+            values = resolve_gains(name, gains)
+            if values is None:
+                continue  # a gains file of another controller
             for windy in (False, True):
                 wind = config.wind if windy else WindField.none()
                 start = clock()
-                result = simulate(name, gains, helix=config.helix, wind=wind, params=config.params,
-                                  rate_hz=config.rate_hz)
+                result = simulate(name, values, helix=config.helix, wind=wind, params=config.params,
+                                  rate_hz=config.rate_hz, gains_label=gains)
                 metrics = run_metrics(result, config.wind.step_time_s if windy else None)
                 row = {"controller": name, "gains": gains, "wind": windy}
                 row.update(metrics.as_dict())

@@ -62,8 +62,9 @@ def _runner(module):
 
 def simulate(controller: str, gains: str | dict[str, float] = "tuned", helix: Helix | None = None,
              wind: WindField | None = None, params: QuadrotorParams | None = None,
-             rate_hz: float = 1000.0) -> SimResult:
-    """Fly the helix from a hover at its start point with one controller; physics and control at rate_hz."""
+             rate_hz: float = 1000.0, gains_label: str | None = None) -> SimResult:
+    """Fly the helix from a hover at its start point with one controller; physics and control at rate_hz (the
+    result's `gains` is the set's name, gains_label, or "custom" for explicit values)."""
     module = controller_module(controller)
     helix = helix or Helix()
     wind = wind or WindField.none()
@@ -71,7 +72,7 @@ def simulate(controller: str, gains: str | dict[str, float] = "tuned", helix: He
     if not rate_hz > 0:
         raise ValueError("rate must be positive")
     table = module.GAINS
-    gain_name = gains if isinstance(gains, str) else "custom"
+    gain_name = gains_label or (gains if isinstance(gains, str) else "custom")
     packed_gains = table.pack(table.values(gains) if isinstance(gains, str) else gains)
     dt = 1.0 / rate_hz
     n = int(round(helix.duration_s * rate_hz)) + 1
