@@ -238,6 +238,7 @@ class App:
         duration_s = self.config.duration_s
         ahead_s = PACE_AHEAD_WALL_S * speedup  # sim s
         server = self.server
+        state = self.state
         last_iteration = wall0
         last_rx_wall = -1.0  # wall s of the last datagram a wait found
         burst = False  # it came within SPIN_AFTER_RX_WALL_S of the one before
@@ -271,6 +272,12 @@ class App:
                     got = server.wait(0.0)
                 else:
                     got = server.wait(min(MAX_WAIT_WALL_S, max(0.0, (now_s + IO_TICKS * dt - target) / speedup)))
+                if got and state is not None and state.unsaved:
+                    # a PARAM_SET a wait answered is saved now, before the next request can be answered: else a
+                    # lock-step client's next set, answered by the next I/O tick, would share its save, and a kill -9
+                    # before that save lose two acknowledged sets (test_kill_9_at_random_moments_never_tears_the_state
+                    # failed so once the loop answered faster)
+                    state.flush()
                 if got:
                     rx_wall = time.monotonic()
                     burst = rx_wall - last_rx_wall < SPIN_AFTER_RX_WALL_S

@@ -389,6 +389,11 @@ class VehicleState:
     def _on_params_changed(self, _store: ParamStore, _names: frozenset[str]) -> None:
         self._params_dirty = True
 
+    @property
+    def unsaved(self) -> bool:
+        """True while a parameter change waits for the next save (flush)."""
+        return self._params_dirty and self._params is not None
+
     def flush(self) -> None:
         """Save the parameters if any changed since the last save (call at most once per I/O tick)."""
         if not self._params_dirty or self._params is None:
