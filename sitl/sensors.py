@@ -13,12 +13,13 @@ magnetometer at 50 Hz, barometer at 20 Hz); the IMU's densities come from the Bo
 PX4's Gazebo SITL used (RotorS ``gazebo_imu_plugin.h``, ADIS16448 defaults), since the data sheet gives no
 random walk.
 
-Kernels (numba, allocation-free) sample only on their own ticks: a sensor of rate f takes a sample at the
-first call with t >= n / f (n = 0, 1, ...), so at a 1 kHz loop a 120 Hz sensor averages 120 Hz with one tick
-of jitter, like an asynchronous real one. Each returns True when it produced (delivered) a new reading, which
-it writes into its block of the `out` array; readings persist until the next one. GPS and motion capture
-deliver a measurement taken at t at t + latency (a small ring buffer in the state array); their time stamp
-(`*_TIME` in `out`) is the measurement time, not the delivery time. A suite is five float64/uint64 arrays:
+One kernel (numba, allocation-free) ticks the whole suite; each sensor samples only on its own ticks: a
+sensor of rate f takes a sample at the first call with t >= n / f (n = 0, 1, ...), so at a 1 kHz loop a
+120 Hz sensor averages 120 Hz with one tick of jitter, like an asynchronous real one. A new reading is written
+into the sensor's block of the `out` array and flagged in the returned mask; readings persist until the next
+one. GPS and motion capture deliver a measurement taken at t at t + latency (a small ring buffer in the state
+array); their time stamp (`*_TIME` in `out`) is the measurement time, not the delivery time. An absent
+sensor (spec block all zero) costs one comparison. A suite is five float64/uint64 arrays:
 
     spec  (SPEC_SIZE, float64)   SensorSuite.packed(): the blocks ImuSpec / MagSpec / ... .packed() at SP_*
     state (STATE_SIZE, float64)  schedules, biases, ring buffers, at ST_*
@@ -27,9 +28,11 @@ deliver a measurement taken at t at t + latency (a small ring buffer in the stat
     out   (OUT_SIZE, float64)    the latest readings, at OUT_* (times NaN until the first reading)
     rot   (3, 3, float64)        scratch for the attitude matrix
 
-``suite_step(spec, state, rng, out, rot, x, dx, t_s, g_m_s2)`` runs all five and returns a bit mask of the
-sensors that produced a reading (NEW_*). ``dx`` is the state derivative (``sitl.dynamics.derivative``) at the
-same instant: the accelerometer measures the specific force f_b = R^T (a_world + g e_z), +g on body z at rest.
+``suite_step(spec, state, rng, out, rot, x, dx, t_s, g_m_s2)`` ticks all five and returns a bit mask of the
+sensors that produced a reading (NEW_*); ``suite_init(spec, state, rng, out)`` (re)initialises a suite whose
+rng is seeded (``SensorSuite.arrays(seed)`` does both). ``dx`` is the state derivative
+(``sitl.dynamics.derivative``) at the same instant: the accelerometer measures the specific force
+f_b = R^T (a_world + g e_z), so +g on body z at rest.
 """
 
 from __future__ import annotations
@@ -42,7 +45,7 @@ import numpy as np
 from numba import njit
 
 from sitl.dynamics import X_OMEGA, X_POS, X_QUAT, X_VEL
-from sitl.noise import NOISE_STATE_SIZE, gauss, gauss_pair, noise_seed
+from sitl.noise import NOISE_STATE_SIZE, gauss, noise_seed
 from sitl.rotation import quat_to_rotmat
 
 _DEG = math.pi / 180.0
@@ -122,15 +125,14 @@ MST_SIZE = 1
 BST_NEXT_T = 0
 BST_BIAS_M = 1
 BST_SIZE = 2
-GST_NEXT_T = 0
-GST_HEAD = 1
-GST_COUNT = 2
-GST_RING = 3
+# the delayed sensors' (GPS, mocap) common block: schedule, ring head index, ring fill, ring slots
+RST_NEXT_T = 0
+RST_HEAD = 1
+RST_COUNT = 2
+RST_RING = 3
+GST_NEXT_T, GST_HEAD, GST_COUNT, GST_RING = RST_NEXT_T, RST_HEAD, RST_COUNT, RST_RING
 GST_SIZE = GST_RING + RING_CAPACITY * GPS_SLOT
-CST_NEXT_T = 0
-CST_HEAD = 1
-CST_COUNT = 2
-CST_RING = 3
+CST_NEXT_T, CST_HEAD, CST_COUNT, CST_RING = RST_NEXT_T, RST_HEAD, RST_COUNT, RST_RING
 CST_SIZE = CST_RING + RING_CAPACITY * MOCAP_SLOT
 
 # output blocks
@@ -451,333 +453,207 @@ def _next_due(t: float, rate_hz: float) -> float:
     return (math.floor((t + TIME_EPS_S) * rate_hz) + 1.0) / rate_hz
 
 
-@njit(cache=True)
-def imu_init(spec: np.ndarray, state: np.ndarray, rng: np.ndarray, out: np.ndarray) -> None:
-    """Draw the IMU's turn-on biases (layout IST_*) from its generator, schedule the first sample at t = 0."""
-    state[IST_NEXT_T] = 0.0
-    for i in range(3):
-        a, b = gauss_pair(rng)
-        state[IST_GYRO_BIAS + i] = spec[IS_GYRO_BIAS0_SIGMA] * a
-        state[IST_ACCEL_BIAS + i] = spec[IS_ACCEL_BIAS0_SIGMA] * b
-    for i in range(IO_SIZE):
-        out[i] = np.nan
-
-
-# Each *_step gates on "enabled and due" and hands the work to a branch-free _*_sample: numba's reference-count
-# pruning fails on arrays first touched after an early return (~25 ns of atomic increments per array per call).
 @njit(cache=True, inline="always")
-def _imu_sample(spec: np.ndarray, state: np.ndarray, rng: np.ndarray, out: np.ndarray, rot: np.ndarray,
-                x: np.ndarray, dx: np.ndarray, t: float, g: float) -> None:
-    """Write the IMU sample at t (s) into out and walk the biases (imu_step's body)."""
-    rate = spec[IS_RATE_HZ]
-    state[IST_NEXT_T] = _next_due(t, rate)
-    root_rate = math.sqrt(rate)
-    white_g = spec[IS_GYRO_DENSITY] * root_rate
-    white_a = spec[IS_ACCEL_DENSITY] * root_rate
-    walk_g = spec[IS_GYRO_WALK] / root_rate
-    walk_a = spec[IS_ACCEL_WALK] / root_rate
-    quat_to_rotmat(x[X_QUAT], x[X_QUAT + 1], x[X_QUAT + 2], x[X_QUAT + 3], rot)
-    ax = dx[X_VEL]
-    ay = dx[X_VEL + 1]
-    az = dx[X_VEL + 2] + g
-    for i in range(3):
-        ng, na = gauss_pair(rng)
-        f_b = rot[0, i] * ax + rot[1, i] * ay + rot[2, i] * az  # (R^T f_world)_i
-        out[IO_GYRO + i] = x[X_OMEGA + i] + spec[IS_GYRO_OFFSET + i] + state[IST_GYRO_BIAS + i] + white_g * ng
-        out[IO_ACCEL + i] = f_b + spec[IS_ACCEL_OFFSET + i] + state[IST_ACCEL_BIAS + i] + white_a * na
-        wg, wa = gauss_pair(rng)
-        state[IST_GYRO_BIAS + i] += walk_g * wg
-        state[IST_ACCEL_BIAS + i] += walk_a * wa
-    out[IO_TIME] = t
-
-
-@njit(cache=True, inline="always")
-def imu_step(spec: np.ndarray, state: np.ndarray, rng: np.ndarray, out: np.ndarray, rot: np.ndarray,
-             x: np.ndarray, dx: np.ndarray, t: float, g: float) -> bool:
-    """One IMU tick at sim time t (s): when due, gyro = omega + bias + white, accel = R^T (a + g e_z) + bias + white.
-
-    x, dx: truth state and its derivative (sitl.dynamics X_*); g: gravity, m/s^2; rot: 3x3 scratch. The biases
-    walk by sigma_rw sqrt(1 / rate) after each sample. Returns True when a sample was written to out (IO_*).
-    """
-    if spec[IS_ENABLED] != 0.0 and _due(state[IST_NEXT_T], t):
-        _imu_sample(spec, state, rng, out, rot, x, dx, t, g)
-        return True
-    return False
-
-
-@njit(cache=True)
-def mag_init(spec: np.ndarray, state: np.ndarray, rng: np.ndarray, out: np.ndarray) -> None:
-    """Schedule the magnetometer's first sample at t = 0 and clear its output."""
-    state[MST_NEXT_T] = 0.0
-    for i in range(MO_SIZE):
-        out[i] = np.nan
-
-
-@njit(cache=True, inline="always")
-def _mag_sample(spec: np.ndarray, state: np.ndarray, rng: np.ndarray, out: np.ndarray, rot: np.ndarray,
-                x: np.ndarray, t: float) -> None:
-    """Write the magnetometer sample at t (s) into out (mag_step's body)."""
-    state[MST_NEXT_T] = _next_due(t, spec[MS_RATE_HZ])
-    quat_to_rotmat(x[X_QUAT], x[X_QUAT + 1], x[X_QUAT + 2], x[X_QUAT + 3], rot)
-    n0, n1 = gauss_pair(rng)
-    n2 = gauss(rng)
-    fx = spec[MS_FIELD]
-    fy = spec[MS_FIELD + 1]
-    fz = spec[MS_FIELD + 2]
-    for i in range(3):  # (R^T field_world)_i
-        out[MO_FIELD + i] = rot[0, i] * fx + rot[1, i] * fy + rot[2, i] * fz + spec[MS_OFFSET + i]
-    out[MO_FIELD] += spec[MS_NOISE] * n0
-    out[MO_FIELD + 1] += spec[MS_NOISE + 1] * n1
-    out[MO_FIELD + 2] += spec[MS_NOISE + 2] * n2
-    out[MO_TIME] = t
-
-
-@njit(cache=True, inline="always")
-def mag_step(spec: np.ndarray, state: np.ndarray, rng: np.ndarray, out: np.ndarray, rot: np.ndarray,
-             x: np.ndarray, t: float) -> bool:
-    """One magnetometer tick at sim time t (s): when due, R^T field_world + offset + white (body FLU, gauss)."""
-    if spec[MS_ENABLED] != 0.0 and _due(state[MST_NEXT_T], t):
-        _mag_sample(spec, state, rng, out, rot, x, t)
-        return True
-    return False
-
-
-@njit(cache=True)
-def baro_init(spec: np.ndarray, state: np.ndarray, rng: np.ndarray, out: np.ndarray) -> None:
-    """Draw the barometer's initial bias, schedule its first sample at t = 0 and clear its output."""
-    state[BST_NEXT_T] = 0.0
-    state[BST_BIAS_M] = spec[BS_BIAS0_SIGMA_M] * gauss(rng)
-    for i in range(BO_SIZE):
-        out[i] = np.nan
-
-
-@njit(cache=True, inline="always")
-def _baro_sample(spec: np.ndarray, state: np.ndarray, rng: np.ndarray, out: np.ndarray, x: np.ndarray,
-                 t: float) -> None:
-    """Write the barometer sample at t (s) into out and walk its bias (baro_step's body)."""
-    rate = spec[BS_RATE_HZ]
-    state[BST_NEXT_T] = _next_due(t, rate)
-    n, w = gauss_pair(rng)
-    out[BO_ALT_M] = x[X_POS + 2] + spec[BS_OFFSET_M] + state[BST_BIAS_M] + spec[BS_NOISE_M] * n
-    out[BO_TIME] = t
-    state[BST_BIAS_M] += spec[BS_BIAS_WALK] / math.sqrt(rate) * w
-
-
-@njit(cache=True, inline="always")
-def baro_step(spec: np.ndarray, state: np.ndarray, rng: np.ndarray, out: np.ndarray, x: np.ndarray,
-              t: float) -> bool:
-    """One barometer tick at sim time t (s): when due, altitude z + offset + bias + white (m, up)."""
-    if spec[BS_ENABLED] != 0.0 and _due(state[BST_NEXT_T], t):
-        _baro_sample(spec, state, rng, out, x, t)
-        return True
-    return False
-
-
-@njit(cache=True, inline="always")
-def _ring_push(state: np.ndarray, head_i: int, count_i: int, ring_i: int, slot: int) -> int:
-    """Reserve the next slot of a ring (dropping the oldest when full); returns the slot's index in state."""
-    head = int(state[head_i])
-    count = int(state[count_i])
-    if count == RING_CAPACITY:
-        head = (head + 1) % RING_CAPACITY
-        count -= 1
-    idx = (head + count) % RING_CAPACITY
-    state[head_i] = head
-    state[count_i] = count + 1
-    return ring_i + idx * slot
-
-
-@njit(cache=True, inline="always")
-def _ring_due(state: np.ndarray, head_i: int, count_i: int, ring_i: int, slot: int, delay: float,
-              t: float) -> bool:
-    """True when a ring's oldest entry, taken at state[slot start], is due for delivery at t (s) after delay."""
-    return state[count_i] > 0.0 and _due(state[ring_i + int(state[head_i]) * slot] + delay, t)
-
-
-@njit(cache=True, inline="always")
-def _ring_pop(state: np.ndarray, head_i: int, count_i: int, ring_i: int, slot: int, out: np.ndarray) -> None:
-    """Copy a ring's oldest entry into out[0:slot] and drop it."""
-    head = int(state[head_i])
-    j = ring_i + head * slot
-    for k in range(slot):
-        out[k] = state[j + k]
-    state[head_i] = (head + 1) % RING_CAPACITY
-    state[count_i] -= 1.0
-
-
-@njit(cache=True)
-def gps_init(spec: np.ndarray, state: np.ndarray, rng: np.ndarray, out: np.ndarray) -> None:
-    """Schedule the GPS's first measurement at t = 0, empty its ring and clear its output."""
-    state[GST_NEXT_T] = 0.0
-    state[GST_HEAD] = 0.0
-    state[GST_COUNT] = 0.0
-    for i in range(RING_CAPACITY * GPS_SLOT):
-        state[GST_RING + i] = 0.0
-    for i in range(GO_SIZE):
-        out[i] = np.nan
-
-
-@njit(cache=True, inline="always")
-def _gps_measure(spec: np.ndarray, state: np.ndarray, rng: np.ndarray, x: np.ndarray, t: float) -> None:
-    """Queue the GPS measurement of t (s): truth + white noise, into the ring."""
-    state[GST_NEXT_T] = _next_due(t, spec[GS_RATE_HZ])
-    j = _ring_push(state, GST_HEAD, GST_COUNT, GST_RING, GPS_SLOT)
-    sh = spec[GS_POS_SIGMA_H]
-    sv = spec[GS_POS_SIGMA_V]
-    vh = spec[GS_VEL_SIGMA_H]
-    vv = spec[GS_VEL_SIGMA_V]
-    n0, n1 = gauss_pair(rng)
-    n2, n3 = gauss_pair(rng)
-    n4, n5 = gauss_pair(rng)
-    state[j] = t
-    state[j + 1] = x[X_POS] + sh * n0
-    state[j + 2] = x[X_POS + 1] + sh * n1
-    state[j + 3] = x[X_POS + 2] + sv * n2
-    state[j + 4] = x[X_VEL] + vh * n3
-    state[j + 5] = x[X_VEL + 1] + vh * n4
-    state[j + 6] = x[X_VEL + 2] + vv * n5
-
-
-@njit(cache=True, inline="always")
-def _gps_quality(spec: np.ndarray, out: np.ndarray) -> None:
-    """Fill the delivered reading's fix fields: a 3D fix if it was measured at or after fix_after_s."""
-    fixed = out[GO_TIME] + TIME_EPS_S >= spec[GS_FIX_AFTER_S]
-    nan = np.nan
-    for k in range(6):
-        out[GO_POS + k] = out[GO_POS + k] if fixed else nan
-    out[GO_FIX_TYPE] = GPS_FIX_TYPE_3D_FIX if fixed else GPS_FIX_TYPE_NO_FIX
-    out[GO_SATELLITES] = spec[GS_SATELLITES] if fixed else 0.0
-    out[GO_H_ACC_M] = spec[GS_H_ACC_M] if fixed else GPS_NO_FIX_ACCURACY
-    out[GO_V_ACC_M] = spec[GS_V_ACC_M] if fixed else GPS_NO_FIX_ACCURACY
-    out[GO_S_ACC_M_S] = spec[GS_S_ACC_M_S] if fixed else GPS_NO_FIX_ACCURACY
-    out[GO_HDOP] = spec[GS_HDOP] if fixed else GPS_NO_FIX_ACCURACY
-    out[GO_VDOP] = spec[GS_VDOP] if fixed else GPS_NO_FIX_ACCURACY
-
-
-@njit(cache=True, inline="always")
-def gps_step(spec: np.ndarray, state: np.ndarray, rng: np.ndarray, out: np.ndarray, x: np.ndarray,
-             t: float) -> bool:
-    """One GPS tick at sim time t (s): measure when due, deliver what was measured latency_s ago.
-
-    A measurement taken at t_m is delivered at the first tick with t >= t_m + latency; it has a 3D fix when
-    t_m >= fix_after_s, otherwise fix type 1 with NaN position and velocity (the noise is drawn either way,
-    so the fix time never shifts the sequence). Returns True when a reading was written to out (GO_*).
-    """
-    if spec[GS_ENABLED] == 0.0:
-        return False
-    if _due(state[GST_NEXT_T], t):
-        _gps_measure(spec, state, rng, x, t)
-    delivered = False
-    while _ring_due(state, GST_HEAD, GST_COUNT, GST_RING, GPS_SLOT, spec[GS_LATENCY_S], t):
-        _ring_pop(state, GST_HEAD, GST_COUNT, GST_RING, GPS_SLOT, out)
-        delivered = True
-    if delivered:
-        _gps_quality(spec, out)
-    return delivered
-
-
-@njit(cache=True)
-def mocap_init(spec: np.ndarray, state: np.ndarray, rng: np.ndarray, out: np.ndarray) -> None:
-    """Schedule the motion capture's first frame at t = 0, empty its ring and clear its output."""
-    state[CST_NEXT_T] = 0.0
-    state[CST_HEAD] = 0.0
-    state[CST_COUNT] = 0.0
-    for i in range(RING_CAPACITY * MOCAP_SLOT):
-        state[CST_RING + i] = 0.0
-    for i in range(CO_SIZE):
-        out[i] = np.nan
-
-
-@njit(cache=True, inline="always")
-def _mocap_measure(spec: np.ndarray, state: np.ndarray, rng: np.ndarray, x: np.ndarray, t: float) -> None:
-    """Queue the motion-capture frame of t (s): noisy position and body-frame-perturbed attitude."""
-    state[CST_NEXT_T] = _next_due(t, spec[CS_RATE_HZ])
-    j = _ring_push(state, CST_HEAD, CST_COUNT, CST_RING, MOCAP_SLOT)
-    sp = spec[CS_POS_SIGMA_M]
-    sa = spec[CS_ATT_SIGMA_RAD]
-    n0, n1 = gauss_pair(rng)
-    n2, n3 = gauss_pair(rng)
-    n4, n5 = gauss_pair(rng)
-    state[j] = t
-    state[j + 1] = x[X_POS] + sp * n0
-    state[j + 2] = x[X_POS + 1] + sp * n1
-    state[j + 3] = x[X_POS + 2] + sp * n2
-    ex = sa * n3
-    ey = sa * n4
-    ez = sa * n5
+def _perturb(qw: float, qx: float, qy: float, qz: float, ex: float, ey: float,
+             ez: float) -> tuple[float, float, float, float]:
+    """q (x) exp(e / 2): the unit quaternion q rotated by the small body-frame rotation vector e (rad), w >= 0."""
     angle = math.sqrt(ex * ex + ey * ey + ez * ez)
     pw = math.cos(0.5 * angle)
     s = math.sin(0.5 * angle) / angle if angle > 1e-12 else 0.5
     px = s * ex
     py = s * ey
     pz = s * ez
-    qw, qx, qy, qz = x[X_QUAT], x[X_QUAT + 1], x[X_QUAT + 2], x[X_QUAT + 3]
-    # Hamilton product q (x) p: the perturbation acts in the body frame
-    rw = qw * pw - qx * px - qy * py - qz * pz
+    rw = qw * pw - qx * px - qy * py - qz * pz  # Hamilton product q (x) p
     rx = qw * px + qx * pw + qy * pz - qz * py
     ry = qw * py - qx * pz + qy * pw + qz * px
     rz = qw * pz + qx * py - qy * px + qz * pw
-    norm = math.copysign(math.sqrt(rw * rw + rx * rx + ry * ry + rz * rz), rw)  # w >= 0
-    state[j + 4] = rw / norm
-    state[j + 5] = rx / norm
-    state[j + 6] = ry / norm
-    state[j + 7] = rz / norm
-
-
-@njit(cache=True, inline="always")
-def mocap_step(spec: np.ndarray, state: np.ndarray, rng: np.ndarray, out: np.ndarray, x: np.ndarray,
-               t: float) -> bool:
-    """One motion-capture tick at sim time t (s): capture when due, deliver the frame taken delay_s ago.
-
-    Position: truth + white noise per world axis. Attitude: q_true (x) exp(d/2) with d a white body-frame
-    rotation vector of sigma attitude_sigma_rad per axis, renormalised, w >= 0. Returns True on delivery (CO_*).
-    """
-    if spec[CS_ENABLED] == 0.0:
-        return False
-    if _due(state[CST_NEXT_T], t):
-        _mocap_measure(spec, state, rng, x, t)
-    delivered = False
-    while _ring_due(state, CST_HEAD, CST_COUNT, CST_RING, MOCAP_SLOT, spec[CS_DELAY_S], t):
-        _ring_pop(state, CST_HEAD, CST_COUNT, CST_RING, MOCAP_SLOT, out)
-        delivered = True
-    return delivered
+    norm = math.copysign(math.sqrt(rw * rw + rx * rx + ry * ry + rz * rz), rw)
+    return rw / norm, rx / norm, ry / norm, rz / norm
 
 
 @njit(cache=True)
 def suite_init(spec: np.ndarray, state: np.ndarray, rng: np.ndarray, out: np.ndarray) -> None:
-    """Initialise every sensor's state and output block (biases drawn from the already seeded rng)."""
-    imu_init(spec[SP_IMU:SP_IMU + IS_SIZE], state[ST_IMU:ST_IMU + IST_SIZE], rng[R_IMU:R_IMU + NOISE_STATE_SIZE],
-             out[OUT_IMU:OUT_IMU + IO_SIZE])
-    mag_init(spec[SP_MAG:SP_MAG + MS_SIZE], state[ST_MAG:ST_MAG + MST_SIZE], rng[R_MAG:R_MAG + NOISE_STATE_SIZE],
-             out[OUT_MAG:OUT_MAG + MO_SIZE])
-    baro_init(spec[SP_BARO:SP_BARO + BS_SIZE], state[ST_BARO:ST_BARO + BST_SIZE],
-              rng[R_BARO:R_BARO + NOISE_STATE_SIZE], out[OUT_BARO:OUT_BARO + BO_SIZE])
-    gps_init(spec[SP_GPS:SP_GPS + GS_SIZE], state[ST_GPS:ST_GPS + GST_SIZE], rng[R_GPS:R_GPS + NOISE_STATE_SIZE],
-             out[OUT_GPS:OUT_GPS + GO_SIZE])
-    mocap_init(spec[SP_MOCAP:SP_MOCAP + CS_SIZE], state[ST_MOCAP:ST_MOCAP + CST_SIZE],
-               rng[R_MOCAP:R_MOCAP + NOISE_STATE_SIZE], out[OUT_MOCAP:OUT_MOCAP + CO_SIZE])
+    """Initialise every sensor's state and output block: turn-on biases drawn from the (seeded) rng, first
+    samples due at t = 0, rings empty, readings NaN."""
+    for i in range(STATE_SIZE):
+        state[i] = 0.0
+    for i in range(OUT_SIZE):
+        out[i] = np.nan
+    for i in range(6):  # gyro x, y, z then accel x, y, z (IST_GYRO_BIAS + 3 == IST_ACCEL_BIAS)
+        sigma = spec[SP_IMU + (IS_GYRO_BIAS0_SIGMA if i < 3 else IS_ACCEL_BIAS0_SIGMA)]
+        state[ST_IMU + IST_GYRO_BIAS + i] = sigma * gauss(rng, R_IMU)
+    state[ST_BARO + BST_BIAS_M] = spec[SP_BARO + BS_BIAS0_SIGMA_M] * gauss(rng, R_BARO)
 
 
 @njit(cache=True)
 def suite_step(spec: np.ndarray, state: np.ndarray, rng: np.ndarray, out: np.ndarray, rot: np.ndarray,
                x: np.ndarray, dx: np.ndarray, t: float, g: float) -> int:
-    """Tick every sensor of a suite at sim time t (s); the bit mask (NEW_*) of those that wrote a reading."""
+    """Tick every sensor of a suite at sim time t (s); the bit mask (NEW_*) of those that wrote a reading.
+
+    x, dx: truth state and its derivative (sitl.dynamics X_*); g: gravity, m/s^2; rot: 3x3 scratch. A sensor
+    samples when enabled and due (t >= its next due time); GPS and mocap queue the measurement and deliver
+    what is due after their latency. One function on purpose: numba's reference-count pruning fails on arrays
+    handed to inlined helpers inside conditional blocks (~7 ns of atomics per array per helper per tick), and
+    on read-only arrays read inside a conditional block, so the truth is read into locals first.
+    """
+    px, py, pz = x[X_POS], x[X_POS + 1], x[X_POS + 2]
+    vx, vy, vz = x[X_VEL], x[X_VEL + 1], x[X_VEL + 2]
+    qw, qx, qy, qz = x[X_QUAT], x[X_QUAT + 1], x[X_QUAT + 2], x[X_QUAT + 3]
+    wx, wy, wz = x[X_OMEGA], x[X_OMEGA + 1], x[X_OMEGA + 2]
+    fx, fy, fz = dx[X_VEL], dx[X_VEL + 1], dx[X_VEL + 2] + g  # specific force, world frame, m/s^2
     mask = 0
-    if imu_step(spec[SP_IMU:SP_IMU + IS_SIZE], state[ST_IMU:ST_IMU + IST_SIZE],
-                rng[R_IMU:R_IMU + NOISE_STATE_SIZE], out[OUT_IMU:OUT_IMU + IO_SIZE], rot, x, dx, t, g):
+    have_rot = False
+
+    # IMU: gyro = omega + bias + white, accel = R^T f + bias + white; the biases walk after the sample
+    if spec[SP_IMU + IS_ENABLED] != 0.0 and _due(state[ST_IMU + IST_NEXT_T], t):
+        rate = spec[SP_IMU + IS_RATE_HZ]
+        state[ST_IMU + IST_NEXT_T] = _next_due(t, rate)
+        root_rate = math.sqrt(rate)
+        white_g = spec[SP_IMU + IS_GYRO_DENSITY] * root_rate
+        white_a = spec[SP_IMU + IS_ACCEL_DENSITY] * root_rate
+        walk_g = spec[SP_IMU + IS_GYRO_WALK] / root_rate
+        walk_a = spec[SP_IMU + IS_ACCEL_WALK] / root_rate
+        quat_to_rotmat(qw, qx, qy, qz, rot)
+        have_rot = True
+        for i in range(3):
+            w_i = wx if i == 0 else (wy if i == 1 else wz)
+            f_b = rot[0, i] * fx + rot[1, i] * fy + rot[2, i] * fz  # (R^T f)_i
+            out[OUT_IMU + IO_GYRO + i] = w_i + spec[SP_IMU + IS_GYRO_OFFSET + i] + state[ST_IMU + IST_GYRO_BIAS + i]
+            out[OUT_IMU + IO_ACCEL + i] = (f_b + spec[SP_IMU + IS_ACCEL_OFFSET + i]
+                                           + state[ST_IMU + IST_ACCEL_BIAS + i])
+        for d in range(12):  # white noise on gyro and accel, then the bias walks (one draw site: compile time)
+            n = gauss(rng, R_IMU)
+            i = d % 3
+            if d < 3:
+                out[OUT_IMU + IO_GYRO + i] += white_g * n
+            elif d < 6:
+                out[OUT_IMU + IO_ACCEL + i] += white_a * n
+            elif d < 9:
+                state[ST_IMU + IST_GYRO_BIAS + i] += walk_g * n
+            else:
+                state[ST_IMU + IST_ACCEL_BIAS + i] += walk_a * n
+        out[OUT_IMU + IO_TIME] = t
         mask |= NEW_IMU
-    if mag_step(spec[SP_MAG:SP_MAG + MS_SIZE], state[ST_MAG:ST_MAG + MST_SIZE],
-                rng[R_MAG:R_MAG + NOISE_STATE_SIZE], out[OUT_MAG:OUT_MAG + MO_SIZE], rot, x, t):
+
+    # magnetometer: R^T field_world + hard iron + white (body FLU, gauss)
+    if spec[SP_MAG + MS_ENABLED] != 0.0 and _due(state[ST_MAG + MST_NEXT_T], t):
+        state[ST_MAG + MST_NEXT_T] = _next_due(t, spec[SP_MAG + MS_RATE_HZ])
+        if not have_rot:
+            quat_to_rotmat(qw, qx, qy, qz, rot)
+        bx = spec[SP_MAG + MS_FIELD]
+        by = spec[SP_MAG + MS_FIELD + 1]
+        bz = spec[SP_MAG + MS_FIELD + 2]
+        for i in range(3):
+            noise = spec[SP_MAG + MS_NOISE + i] * gauss(rng, R_MAG)
+            out[OUT_MAG + MO_FIELD + i] = (rot[0, i] * bx + rot[1, i] * by + rot[2, i] * bz
+                                           + spec[SP_MAG + MS_OFFSET + i] + noise)
+        out[OUT_MAG + MO_TIME] = t
         mask |= NEW_MAG
-    if baro_step(spec[SP_BARO:SP_BARO + BS_SIZE], state[ST_BARO:ST_BARO + BST_SIZE],
-                 rng[R_BARO:R_BARO + NOISE_STATE_SIZE], out[OUT_BARO:OUT_BARO + BO_SIZE], x, t):
+
+    # barometer: altitude z + offset + bias + white (m, up); the bias walks after the sample
+    if spec[SP_BARO + BS_ENABLED] != 0.0 and _due(state[ST_BARO + BST_NEXT_T], t):
+        rate = spec[SP_BARO + BS_RATE_HZ]
+        state[ST_BARO + BST_NEXT_T] = _next_due(t, rate)
+        out[OUT_BARO + BO_ALT_M] = pz + spec[SP_BARO + BS_OFFSET_M] + state[ST_BARO + BST_BIAS_M]
+        out[OUT_BARO + BO_TIME] = t
+        for d in range(2):  # white noise, then the bias walk
+            n = gauss(rng, R_BARO)
+            if d == 0:
+                out[OUT_BARO + BO_ALT_M] += spec[SP_BARO + BS_NOISE_M] * n
+            else:
+                state[ST_BARO + BST_BIAS_M] += spec[SP_BARO + BS_BIAS_WALK] / math.sqrt(rate) * n
         mask |= NEW_BARO
-    if gps_step(spec[SP_GPS:SP_GPS + GS_SIZE], state[ST_GPS:ST_GPS + GST_SIZE],
-                rng[R_GPS:R_GPS + NOISE_STATE_SIZE], out[OUT_GPS:OUT_GPS + GO_SIZE], x, t):
-        mask |= NEW_GPS
-    if mocap_step(spec[SP_MOCAP:SP_MOCAP + CS_SIZE], state[ST_MOCAP:ST_MOCAP + CST_SIZE],
-                  rng[R_MOCAP:R_MOCAP + NOISE_STATE_SIZE], out[OUT_MOCAP:OUT_MOCAP + CO_SIZE], x, t):
-        mask |= NEW_MOCAP
+
+    # GPS: queue truth + white noise when due; deliver what was measured latency_s ago with its fix fields
+    if spec[SP_GPS + GS_ENABLED] != 0.0:
+        if _due(state[ST_GPS + RST_NEXT_T], t):
+            state[ST_GPS + RST_NEXT_T] = _next_due(t, spec[SP_GPS + GS_RATE_HZ])
+            head = int(state[ST_GPS + RST_HEAD])
+            count = int(state[ST_GPS + RST_COUNT])
+            if count == RING_CAPACITY:  # full: drop the oldest
+                head = (head + 1) % RING_CAPACITY
+                count -= 1
+            state[ST_GPS + RST_HEAD] = head
+            state[ST_GPS + RST_COUNT] = count + 1
+            j = ST_GPS + RST_RING + ((head + count) % RING_CAPACITY) * GPS_SLOT
+            state[j] = t
+            state[j + 1] = px
+            state[j + 2] = py
+            state[j + 3] = pz
+            state[j + 4] = vx
+            state[j + 5] = vy
+            state[j + 6] = vz
+            for d in range(6):  # position x, y (h), z (v); velocity x, y (h), z (v)
+                sigma = spec[SP_GPS + (GS_POS_SIGMA_H, GS_POS_SIGMA_H, GS_POS_SIGMA_V, GS_VEL_SIGMA_H, GS_VEL_SIGMA_H,
+                                       GS_VEL_SIGMA_V)[d]]
+                state[j + 1 + d] += sigma * gauss(rng, R_GPS)
+        delivered = False
+        delay = spec[SP_GPS + GS_LATENCY_S]
+        while state[ST_GPS + RST_COUNT] > 0.0:
+            head = int(state[ST_GPS + RST_HEAD])
+            j = ST_GPS + RST_RING + head * GPS_SLOT
+            if not _due(state[j] + delay, t):
+                break
+            for k in range(GPS_SLOT):
+                out[OUT_GPS + k] = state[j + k]
+            state[ST_GPS + RST_HEAD] = (head + 1) % RING_CAPACITY
+            state[ST_GPS + RST_COUNT] -= 1.0
+            delivered = True
+        if delivered:
+            fixed = out[OUT_GPS + GO_TIME] + TIME_EPS_S >= spec[SP_GPS + GS_FIX_AFTER_S]
+            for k in range(6):
+                out[OUT_GPS + GO_POS + k] = out[OUT_GPS + GO_POS + k] if fixed else np.nan
+            out[OUT_GPS + GO_FIX_TYPE] = GPS_FIX_TYPE_3D_FIX if fixed else GPS_FIX_TYPE_NO_FIX
+            out[OUT_GPS + GO_SATELLITES] = spec[SP_GPS + GS_SATELLITES] if fixed else 0.0
+            out[OUT_GPS + GO_H_ACC_M] = spec[SP_GPS + GS_H_ACC_M] if fixed else GPS_NO_FIX_ACCURACY
+            out[OUT_GPS + GO_V_ACC_M] = spec[SP_GPS + GS_V_ACC_M] if fixed else GPS_NO_FIX_ACCURACY
+            out[OUT_GPS + GO_S_ACC_M_S] = spec[SP_GPS + GS_S_ACC_M_S] if fixed else GPS_NO_FIX_ACCURACY
+            out[OUT_GPS + GO_HDOP] = spec[SP_GPS + GS_HDOP] if fixed else GPS_NO_FIX_ACCURACY
+            out[OUT_GPS + GO_VDOP] = spec[SP_GPS + GS_VDOP] if fixed else GPS_NO_FIX_ACCURACY
+            mask |= NEW_GPS
+
+    # motion capture: queue position + white and attitude (x) exp(white / 2) when due; deliver after delay_s
+    if spec[SP_MOCAP + CS_ENABLED] != 0.0:
+        if _due(state[ST_MOCAP + RST_NEXT_T], t):
+            state[ST_MOCAP + RST_NEXT_T] = _next_due(t, spec[SP_MOCAP + CS_RATE_HZ])
+            head = int(state[ST_MOCAP + RST_HEAD])
+            count = int(state[ST_MOCAP + RST_COUNT])
+            if count == RING_CAPACITY:  # full: drop the oldest
+                head = (head + 1) % RING_CAPACITY
+                count -= 1
+            state[ST_MOCAP + RST_HEAD] = head
+            state[ST_MOCAP + RST_COUNT] = count + 1
+            j = ST_MOCAP + RST_RING + ((head + count) % RING_CAPACITY) * MOCAP_SLOT
+            state[j] = t
+            state[j + 1] = px
+            state[j + 2] = py
+            state[j + 3] = pz
+            for d in range(6):  # position noise in place; the attitude's rotation vector parked in the slot
+                sigma = spec[SP_MOCAP + (CS_POS_SIGMA_M if d < 3 else CS_ATT_SIGMA_RAD)]
+                n = sigma * gauss(rng, R_MOCAP)
+                if d < 3:
+                    state[j + 1 + d] += n
+                else:
+                    state[j + 2 + d] = n
+            mw, mx, my, mz = _perturb(qw, qx, qy, qz, state[j + 5], state[j + 6], state[j + 7])
+            state[j + 4] = mw
+            state[j + 5] = mx
+            state[j + 6] = my
+            state[j + 7] = mz
+        delivered = False
+        delay = spec[SP_MOCAP + CS_DELAY_S]
+        while state[ST_MOCAP + RST_COUNT] > 0.0:
+            head = int(state[ST_MOCAP + RST_HEAD])
+            j = ST_MOCAP + RST_RING + head * MOCAP_SLOT
+            if not _due(state[j] + delay, t):
+                break
+            for k in range(MOCAP_SLOT):
+                out[OUT_MOCAP + k] = state[j + k]
+            state[ST_MOCAP + RST_HEAD] = (head + 1) % RING_CAPACITY
+            state[ST_MOCAP + RST_COUNT] -= 1.0
+            delivered = True
+        if delivered:
+            mask |= NEW_MOCAP
     return mask
 
 
@@ -840,6 +716,6 @@ class SensorSuite:
         base = vehicle * STREAMS_PER_VEHICLE
         for offset, stream in ((R_IMU, STREAM_IMU), (R_MAG, STREAM_MAG), (R_BARO, STREAM_BARO), (R_GPS, STREAM_GPS),
                                (R_MOCAP, STREAM_MOCAP)):
-            noise_seed(rng[offset:offset + NOISE_STATE_SIZE], seed, base + stream)
+            noise_seed(rng, seed, base + stream, offset)
         suite_init(spec, state, rng, out)
         return SensorArrays(spec=spec, state=state, rng=rng, out=out, rot=np.zeros((3, 3)))

@@ -46,7 +46,7 @@ from dataclasses import dataclass
 import numpy as np
 from numba import njit
 
-from sitl.noise import NOISE_STATE_SIZE, _check_id, gauss, gauss_pair, noise_seed
+from sitl.noise import NOISE_STATE_SIZE, _check_id, gauss, noise_seed
 
 FT_M = 0.3048  # metres per foot
 KNOT_M_S = 1852.0 / 3600.0  # metres per second per knot
@@ -203,7 +203,7 @@ def dryden_scales(intensity: str, altitude_m: float) -> tuple[float, float, floa
     return sigma_w / k**0.4, sigma_w, h_ft / k**1.2 * FT_M, h_ft * FT_M
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _exp_moments(h: float) -> tuple[float, float, float]:
     """(I0, I1, I2) with I_n = integral_0^h s^n exp(-2 s) ds, accurate for small h too."""
     if h < _SERIES_BELOW:
@@ -224,9 +224,9 @@ def _exp_moments(h: float) -> tuple[float, float, float]:
     return 0.5 * m, 0.25 * (m - e * 2.0 * h), 0.25 * (m - e * (2.0 * h + 2.0 * h * h))
 
 
-@njit(cache=True)
-def _second_order(state: np.ndarray, i1_: int, i2_: int, h: float, n1: float, n2: float) -> None:
-    """Advance the normalised Dryden v/w cascade (states at i1_, i2_) exactly by h = dt / T with normals n1, n2."""
+@njit(cache=True, inline="always")
+def _cascade(z1: float, z2: float, h: float, n1: float, n2: float) -> tuple[float, float]:
+    """The normalised Dryden v/w cascade (z1, z2) advanced exactly by h = dt / T with standard normals n1, n2."""
     a = math.exp(-h)
     i0, i1, i2 = _exp_moments(h)
     q11 = 2.0 * i0
@@ -234,43 +234,46 @@ def _second_order(state: np.ndarray, i1_: int, i2_: int, h: float, n1: float, n2
     l21 = 2.0 * _SQRT2 * i1 / l11
     det = 8.0 * (i0 * i2 - i1 * i1)
     l22 = math.sqrt(det / q11) if det > 0.0 else 0.0
-    z1 = state[i1_]
-    z2 = state[i2_]
-    state[i1_] = a * z1 + l11 * n1
-    state[i2_] = a * z2 + _SQRT2 * h * a * z1 + l21 * n1 + l22 * n2
+    return a * z1 + l11 * n1, a * z2 + _SQRT2 * h * a * z1 + l21 * n1 + l22 * n2
 
 
 @njit(cache=True)
 def turbulence_init(state: np.ndarray, rng: np.ndarray, spec: np.ndarray) -> None:
     """Draw the normalised filter states from their stationary law (no start-up transient); time 0."""
     state[TT_TIME_S] = 0.0
-    a, b = gauss_pair(rng)
-    c, d = gauss_pair(rng)
-    e = gauss(rng)
-    state[TT_U] = a
-    state[TT_V1] = b
-    state[TT_V2] = _R12 * b + _R12 * c  # sqrt(1 - r^2) = r for r = 1/sqrt(2)
-    state[TT_W1] = d
-    state[TT_W2] = _R12 * d + _R12 * e
+    for i in range(5):  # u, v1, (v2 part), w1, (w2 part)
+        state[TT_U + i] = gauss(rng)
+    state[TT_V2] = _R12 * state[TT_V1] + _R12 * state[TT_V2]  # corr(z1, z2) = r, sqrt(1 - r^2) = r = 1/sqrt(2)
+    state[TT_W2] = _R12 * state[TT_W1] + _R12 * state[TT_W2]
     for i in range(3):
         state[TT_DRYDEN + i] = 0.0
+
+
+@njit(cache=True, inline="always")
+def _gust_sum(spec: np.ndarray, t: float) -> tuple[float, float, float]:
+    """Sum of the spec's 1-cosine gusts at time t (s), world ENU, m/s."""
+    gx = 0.0
+    gy = 0.0
+    gz = 0.0
+    for i in range(int(spec[TS_N_GUSTS])):
+        b = TS_GUSTS + i * GUST_SIZE
+        tau = t - spec[b + G_START_S]
+        dur = spec[b + G_DURATION_S]
+        if tau >= 0.0 and tau <= dur:
+            v = 0.5 * spec[b + G_AMPLITUDE_M_S] * (1.0 - math.cos(2.0 * math.pi * tau / dur))
+            gx += v * spec[b + G_DIRECTION]
+            gy += v * spec[b + G_DIRECTION + 1]
+            gz += v * spec[b + G_DIRECTION + 2]
+    return gx, gy, gz
 
 
 @njit(cache=True)
 def gust_wind(spec: np.ndarray, t: float, out_wind3: np.ndarray) -> None:
     """Sum of the spec's 1-cosine gusts at time t (s) into out_wind3 (world ENU, m/s; overwritten)."""
-    out_wind3[0] = 0.0
-    out_wind3[1] = 0.0
-    out_wind3[2] = 0.0
-    for i in range(int(spec[TS_N_GUSTS])):
-        b = TS_GUSTS + i * GUST_SIZE
-        tau = t - spec[b + G_START_S]
-        dur = spec[b + G_DURATION_S]
-        if tau < 0.0 or tau > dur:
-            continue
-        v = 0.5 * spec[b + G_AMPLITUDE_M_S] * (1.0 - math.cos(2.0 * math.pi * tau / dur))
-        for k in range(3):
-            out_wind3[k] += v * spec[b + G_DIRECTION + k]
+    gx, gy, gz = _gust_sum(spec, t)
+    out_wind3[0] = gx
+    out_wind3[1] = gy
+    out_wind3[2] = gz
 
 
 @njit(cache=True)
@@ -282,9 +285,12 @@ def turbulence_step(state: np.ndarray, rng: np.ndarray, spec: np.ndarray, altitu
     """
     t = state[TT_TIME_S] + dt
     state[TT_TIME_S] = t
-    gust_wind(spec, t, out_wind3)
+    gx, gy, gz = _gust_sum(spec, t)
     sigma_w = spec[TS_SIGMA_W]
     if sigma_w <= 0.0:
+        out_wind3[0] = gx
+        out_wind3[1] = gy
+        out_wind3[2] = gz
         return
     h_m = altitude_m
     if not (h_m >= spec[TS_H_MIN_M]):  # also NaN
@@ -294,28 +300,40 @@ def turbulence_step(state: np.ndarray, rng: np.ndarray, spec: np.ndarray, altitu
     v = airspeed_m_s
     if not (v >= spec[TS_V_MIN_M_S]):
         v = spec[TS_V_MIN_M_S]
-    h_ft = h_m / FT_M
-    k = 0.177 + 0.000823 * h_ft
-    lk = math.log(k)
+    lk = math.log(0.177 + 0.000823 * h_m / FT_M)
     sigma_u = sigma_w * math.exp(-0.4 * lk)
-    l_u = h_m * math.exp(-1.2 * lk)  # (h_ft / k^1.2) ft in m
+    l_u = h_m * math.exp(-1.2 * lk)  # (h_ft / k^1.2) ft, in m
     hu = v * dt / l_u
     hw = v * dt / h_m  # L_w = h
-    nu, nv1 = gauss_pair(rng)
-    nv2, nw1 = gauss_pair(rng)
-    nw2 = gauss(rng)
-    au = math.exp(-hu)
-    state[TT_U] = au * state[TT_U] + math.sqrt(-math.expm1(-2.0 * hu)) * nu
-    _second_order(state, TT_V1, TT_V2, hu, nv1, nv2)
-    _second_order(state, TT_W1, TT_W2, hw, nw1, nw2)
-    u = sigma_u * state[TT_U]
-    vv = sigma_u * (_C1 * state[TT_V1] + _C2 * state[TT_V2])
-    w = sigma_w * (_C1 * state[TT_W1] + _C2 * state[TT_W2])
+    nu = nv1 = nv2 = nw1 = nw2 = 0.0
+    for d in range(5):  # one draw site: each inlined ziggurat costs compile time
+        n = gauss(rng)
+        if d == 0:
+            nu = n
+        elif d == 1:
+            nv1 = n
+        elif d == 2:
+            nv2 = n
+        elif d == 3:
+            nw1 = n
+        else:
+            nw2 = n
+    zu = math.exp(-hu) * state[TT_U] + math.sqrt(-math.expm1(-2.0 * hu)) * nu
+    zv1, zv2 = _cascade(state[TT_V1], state[TT_V2], hu, nv1, nv2)
+    zw1, zw2 = _cascade(state[TT_W1], state[TT_W2], hw, nw1, nw2)
+    state[TT_U] = zu
+    state[TT_V1] = zv1
+    state[TT_V2] = zv2
+    state[TT_W1] = zw1
+    state[TT_W2] = zw2
+    u = sigma_u * zu
+    vv = sigma_u * (_C1 * zv1 + _C2 * zv2)
+    w = sigma_w * (_C1 * zw1 + _C2 * zw2)
     state[TT_DRYDEN] = u
     state[TT_DRYDEN + 1] = vv
     state[TT_DRYDEN + 2] = w
     c = spec[TS_COS_AZ]
     s = spec[TS_SIN_AZ]
-    out_wind3[0] += c * u - s * vv
-    out_wind3[1] += s * u + c * vv
-    out_wind3[2] += w
+    out_wind3[0] = gx + c * u - s * vv
+    out_wind3[1] = gy + s * u + c * vv
+    out_wind3[2] = gz + w
