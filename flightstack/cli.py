@@ -76,6 +76,11 @@ def build_parser() -> argparse.ArgumentParser:
     cmp.add_argument("--drag", type=finite_float, default=QuadrotorParams().drag_n_s_per_m,
                      help="translational drag coefficient, N s/m")
     cmp.add_argument("--rate", type=finite_float, default=1000.0, help="physics and control rate, Hz")
+    cmp.add_argument("--profile", default="seed",
+                     help="vehicle profile: seed (the thesis's ideal model, Table 4.3), lab or field (rotors, "
+                          "sensors, estimator, model error; see flightstack.profiles)")
+    cmp.add_argument("--seeds", type=int, default=10, help="realistic profiles: how many seeds to fly (default 10)")
+    cmp.add_argument("--seed", type=int, default=1, help="realistic profiles: the first seed (default 1)")
     cmp.add_argument("--rerun", default=None, metavar="FILE.rrd",
                      help="also write every run to one .rrd, one recording per run, to compare in the viewer")
     cmp.set_defaults(func=cmd_compare)
@@ -215,9 +220,17 @@ def cmd_compare(args: argparse.Namespace) -> int:
                 raise CliError(str(exc)) from None
             if owner not in controllers:
                 raise CliError(f"{spec} holds gains of {owner}, which --controllers does not fly")
+    from flightstack.profiles import PROFILES
+    if args.profile not in PROFILES:
+        raise CliError(f"unknown profile {args.profile!r} (choose from {', '.join(PROFILES)})")
+    if not 1 <= args.seeds <= 100000:
+        raise CliError("--seeds must be between 1 and 100000")
+    if not 0 <= args.seed < 2**62:
+        raise CliError("--seed must be a non-negative integer")
     try:
         params = QuadrotorParams(drag_n_s_per_m=args.drag)
-        config = CompareConfig(controllers=controllers, gain_sets=gain_sets, helix=helix,
+        config = CompareConfig(controllers=controllers, gain_sets=gain_sets, helix=helix, profile=args.profile,
+                               seeds=tuple(range(args.seed, args.seed + args.seeds)),
                                wind=WindField.step(args.wind, args.wind_at), params=params, rate_hz=args.rate)
         kept: list | None = [] if args.rerun else None
         outcome = compare(config, kept)

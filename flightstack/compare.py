@@ -6,11 +6,14 @@ import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
 
+import numpy as np
+
 from flightstack.control import GAIN_SETS, controller_modules
+from flightstack.control.common import wrap_pi_array
 from flightstack.control.gains_file import resolve_gains
 from flightstack.metrics import run_metrics
 from flightstack.reference.helix import Helix
-from flightstack.simulate import load_kernel, simulate
+from flightstack.simulate import load_kernel, load_profile_kernel, simulate, simulate_case
 from sitl.params import QuadrotorParams
 from sitl.wind import WindField
 
@@ -37,6 +40,9 @@ class CompareConfig:
     wind: WindField = WindField.seed_step()
     params: QuadrotorParams = QuadrotorParams()
     rate_hz: float = 1000.0
+    #: flightstack.profiles name; a realistic profile flies every seed in `seeds` and reports the worst
+    profile: str = "seed"
+    seeds: tuple[int, ...] = tuple(range(1, 11))
 
 
 @dataclass
@@ -61,7 +67,13 @@ def compare(config: CompareConfig, keep_results: list | None = None,
     for name in config.controllers:
         start = clock()
         load_kernel(name)
+        load_profile_kernel(name, config.profile)
         loads[name] = clock() - start
+    from flightstack.profiles import profile as profile_named
+
+    prof = profile_named(config.profile)
+    if prof.realistic:
+        return CompareOutcome(_profile_rows(config, prof, keep_results), sum(loads.values()), loads)
     rows = []
     for name in config.controllers:
         for gains in config.gain_sets:
@@ -87,6 +99,67 @@ def compare(config: CompareConfig, keep_results: list | None = None,
     return CompareOutcome(rows, sum(loads.values()), loads)
 
 
+def estimator_errors(result) -> tuple[float, float]:
+    """(RMS position error of the estimate to the truth, m; largest Euler-angle error of the estimate, deg)."""
+    err = result.estimate_m - result.position_m
+    rms = float(np.sqrt(np.mean(np.sum(err * err, axis=1)))) if err.size else 0.0
+    att = wrap_pi_array(result.estimate_euler_rad - result.euler_rad)
+    return rms, float(np.degrees(np.abs(att).max())) if att.size else 0.0
+
+
+def _worst(values: list) -> float | None:
+    finite = [v for v in values if v is not None]
+    return max(finite) if finite else None
+
+
+def _profile_rows(config: CompareConfig, prof, keep_results: list | None) -> list[dict]:
+    """One row per controller x gains x {no wind, wind} over every seed of a realistic profile: the worst seed's
+    figures (errors to the truth), how many diverged, and the estimator's own error."""
+    from flightstack.profiles import draw_case
+
+    rows = []
+    for name in config.controllers:
+        for gains in config.gain_sets:
+            values = resolve_gains(name, gains)
+            if values is None:
+                continue
+            for windy in (False, True):
+                wind = config.wind if windy else WindField.none()
+                start = time.perf_counter()
+                per_seed, est_rms, est_att, diverged = [], [], [], 0
+                for seed in config.seeds:
+                    case = draw_case(prof, seed, config.params)
+                    result = simulate_case(name, values, case, helix=config.helix, wind=wind,
+                                           rate_hz=config.rate_hz, gains_label=gains)
+                    metrics = run_metrics(result, config.wind.step_time_s if windy else None)
+                    per_seed.append(metrics)
+                    diverged += metrics.status != "complete"
+                    rms, att = estimator_errors(result)
+                    est_rms.append(rms)
+                    est_att.append(att)
+                    if keep_results is not None:
+                        keep_results.append((result, windy))
+                row = {"controller": name, "gains": gains, "wind": windy, "profile": prof.name,
+                       "seeds": list(config.seeds), "diverged": diverged}
+                row["max_abs_error_m"] = [_worst([m.max_abs_error_m[i] for m in per_seed]) for i in range(3)]
+                row["max_abs_yaw_error_rad"] = max(m.max_abs_yaw_error_rad for m in per_seed)
+                row["rms_error_m"] = max(m.rms_error_m for m in per_seed)
+                row["max_abs_error_after_settle_m"] = [
+                    _worst([m.max_abs_error_after_settle_m[i] for m in per_seed]) for i in range(3)]
+                row["settle_from_s"] = per_seed[0].settle_from_s
+                row["thrust_variation_n_per_s"] = max(m.thrust_variation_n_per_s for m in per_seed)
+                row["torque_variation_n_m_per_s"] = max(m.torque_variation_n_m_per_s for m in per_seed)
+                row["saturation_s"] = max(m.saturation_s for m in per_seed)
+                row["sim_seconds"] = min(m.sim_seconds for m in per_seed)
+                row["estimator_rms_error_m"] = max(est_rms)
+                row["estimator_max_attitude_error_deg"] = max(est_att)
+                row["status"] = ("complete" if not diverged else
+                                 f"{diverged} of {len(config.seeds)} seeds diverged or crashed")
+                row["wall_seconds"] = time.perf_counter() - start
+                rows.append(row)
+    return rows
+
+
 def run_compare(config: CompareConfig, keep_results: list | None = None) -> list[dict]:
     """compare()'s rows only."""
     return compare(config, keep_results).rows
@@ -100,11 +173,21 @@ def _fmt(v, width: int = 9, missing: str = "diverges") -> str:
     return " " + f"{v:.3g}".rjust(width - 1)
 
 
+def _seed_text(seeds: tuple[int, ...]) -> str:
+    seeds = tuple(seeds)
+    if len(seeds) > 2 and seeds == tuple(range(seeds[0], seeds[0] + len(seeds))):
+        return f"{seeds[0]}..{seeds[-1]}"
+    return ",".join(map(str, seeds))
+
+
 def format_table(rows: list[dict], config: CompareConfig) -> str:
     """A text table in the shape of Table 4.3, the thesis's figures above ours for each case."""
     h = config.helix
     w = config.wind
-    lines = [
+    realistic = bool(rows) and "profile" in rows[0]
+    lines = [f"Profile {config.profile}: worst of seeds {_seed_text(config.seeds)}; errors to the truth, est = the "
+             "estimator's RMS position error (m) and largest attitude error (deg)"] if realistic else []
+    lines += [
         f"Helix: R = {h.radius_m:g} m, period {h.period_s:g} s, climb {h.climb_m_s:g} m/s, z0 {h.z0_m:g} m, "
         f"{h.duration_s:g} s at {config.rate_hz:g} Hz; wind case: {tuple(w.after_m_s)} m/s from "
         f"{w.step_time_s:g} s; drag {config.params.drag_n_s_per_m:g} N s/m",
@@ -112,7 +195,8 @@ def format_table(rows: list[dict], config: CompareConfig) -> str:
         "TV = total variation per second; sat = time with a clipped command",
         "",
         f"{'case':<26}{'|e_x| m':>9}{'|e_y| m':>9}{'|e_z| m':>9}{'|e_psi|':>9}{'RMS m':>9}"
-        f"{'settled m':>10}{'TV u1':>9}{'TV u2':>9}{'sat s':>7}  control / status",
+        f"{'settled m':>10}{'TV u1':>9}{'TV u2':>9}{'sat s':>7}"
+        + (f"{'est RMS':>9}{'est deg':>9}" if realistic else "") + "  control / status",
     ]
     for row in rows:
         case = f"{'wind' if row['wind'] else 'no wind'} {row['controller'].upper()}"
@@ -129,5 +213,7 @@ def format_table(rows: list[dict], config: CompareConfig) -> str:
             f"{case + ' ' + row['gains']:<26}{_fmt(e[0])}{_fmt(e[1])}{_fmt(e[2])}"
             f"{_fmt(row['max_abs_yaw_error_rad'])}{_fmt(row['rms_error_m'])}{_fmt(settled_max, 10, 'n/a')}"
             f"{_fmt(row['thrust_variation_n_per_s'])}{_fmt(row['torque_variation_n_m_per_s'])}"
-            f"{row['saturation_s']:7.2f}  {row['status']}")
+            f"{row['saturation_s']:7.2f}"
+            + (f"{_fmt(row['estimator_rms_error_m'])}{_fmt(row['estimator_max_attitude_error_deg'])}" if realistic
+               else "") + f"  {row['status']}")
     return "\n".join(lines)

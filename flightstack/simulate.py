@@ -7,6 +7,7 @@ one step. It stops with a named exit reason (ExitStatus), never by raising.
 
 from __future__ import annotations
 
+import dataclasses
 import enum
 import time
 from dataclasses import dataclass
@@ -28,6 +29,7 @@ class ExitStatus(enum.IntEnum):
     COMPLETE = 0
     NONFINITE = 1  # the controller or the physics produced NaN / inf
     DIVERGED = 2  # left the envelope around the reference
+    CRASHED = 3  # touched the ground during the flight (realistic profiles' loop)
 
 
 @dataclass
@@ -103,4 +105,109 @@ def load_kernel(controller: str) -> None:
     simulate(controller, "tuned", helix=_LOAD_HELIX)
 
 
-__all__ = ["ExitStatus", "SimResult", "load_kernel", "simulate"]
+@dataclass
+class ProfileResult(SimResult):
+    """A realistic-profile run: SimResult's logs (position and attitude are the truth) plus what the controller
+    read (the estimate), the estimator's horizontal accuracy, and the case."""
+
+    estimate_m: np.ndarray = None  # type: ignore[assignment]  (n, 3) world z-up
+    estimate_euler_rad: np.ndarray = None  # type: ignore[assignment]  (n, 3) ZXY
+    estimate_eph_m: np.ndarray = None  # type: ignore[assignment]  (n,) ESTIMATOR_STATUS pos_horiz_accuracy
+    profile: str = "seed"
+    seed: int = 0
+    mass_scale: float = 1.0
+    inertia_scale: float = 1.0
+
+
+def _profile_runner(module):
+    """The compiled realistic loop for one controller module (a cached specialisation of _profile_loop)."""
+    from flightstack import _profile_loop
+    from flightstack.control.specialize import specialized
+
+    return specialized(_profile_loop, module).run
+
+
+#: Initial estimate errors the EKF starts from (1 sigma, drawn per case): position m (mocap, gps), yaw rad.
+INITIAL_ESTIMATE_SIGMA = {"mocap": (0.01, 0.02), "gps": (1.0, 0.1)}
+
+
+def simulate_case(controller: str, gains: str | dict[str, float], case, helix: Helix | None = None,
+                  wind: WindField | None = None, rate_hz: float = 1000.0,
+                  gains_label: str | None = None) -> SimResult:
+    """Fly the helix with one controller on a case of a profile (flightstack.profiles.draw_case); the seed profile
+    is simulate() exactly. Physics, control and the IMU at rate_hz; the other sensors at their own rates."""
+    from flightstack import _profile_loop as loop
+    from flightstack.estimation import ST_SIZE, ekf_arrays, ekf_init
+    from flightstack.profiles import SENSING_MOCAP, SENSING_TRUTH
+    from sitl.rotation import euler_zxy_to_quat, quat_to_euler_zxy
+    from sitl.sensors import SensorSuite
+
+    prof = case.profile
+    helix = helix or Helix()
+    wind = wind or WindField.none()
+    if not prof.realistic:
+        return simulate(controller, gains, helix=helix, wind=wind, params=case.plant, rate_hz=rate_hz,
+                        gains_label=gains_label)
+    module = controller_module(controller)
+    if not rate_hz > 0:
+        raise ValueError("rate must be positive")
+    table = module.GAINS
+    gain_name = gains_label or (gains if isinstance(gains, str) else "custom")
+    packed_gains = table.pack(table.values(gains) if isinstance(gains, str) else gains)
+    dt = 1.0 / rate_hz
+    n = int(round(helix.duration_s * rate_hz)) + 1
+    n_pre = int(round(prof.preflight_s * rate_hz))
+    x = initial_state(position_m=helix.start_m())
+    mem = np.zeros(module.MEMORY_SIZE)
+    plant = case.plant
+    af = prof.airframe.packed()
+    rotor_f = np.full(4, plant.hover_thrust_n / 4.0)
+    sensors = prof.sensors or SensorSuite(imu=None, mag=None, baro=None, gps=None, mocap=None)
+    sens = sensors.arrays(case.sensor_seed)
+    turb_spec, turb_state, turb_rng = case.turbulence.arrays()
+    ekf_x, ekf_p, ekf_work = ekf_arrays()
+    ekf_spec = prof.ekf.packed() if prof.ekf is not None else np.zeros(1)
+    options = 0
+    if prof.sensing != SENSING_TRUTH:
+        options |= loop.OPT_ESTIMATOR
+        pos_sigma, yaw_sigma = INITIAL_ESTIMATE_SIGMA[prof.sensing]
+        rng = np.random.default_rng([case.seed, 0x12])  # stream 0x12: the estimate's initial error
+        start = np.asarray(helix.start_m()) + rng.normal(0.0, pos_sigma, 3)
+        phi, theta, psi = quat_to_euler_zxy(*x[6:10])
+        quat = np.array(euler_zxy_to_quat(phi, theta, psi + float(rng.normal(0.0, yaw_sigma))))
+        ekf_init(ekf_x, ekf_p, ekf_spec, start, np.zeros(3), quat)
+    if prof.sensing == SENSING_MOCAP:
+        options |= loop.OPT_MOCAP
+    if prof.turbulence != "none":
+        options |= loop.OPT_TURBULENCE
+    logs = dict(t=np.zeros(n), pos=np.zeros((n, 3)), est=np.zeros((n, 3)), ref=np.zeros((n, 3)),
+                eul=np.zeros((n, 3)), est_eul=np.zeros((n, 3)), yref=np.zeros(n), cmd=np.zeros((n, 4)),
+                sat=np.zeros(n, dtype=np.bool_), eph=np.zeros(n))
+    run = _profile_runner(module)
+    wall_start = time.perf_counter()
+    steps, status = run(x, packed_gains, case.nominal.packed(), plant.packed(),
+                        mem, wind.packed(), helix.packed(), dt, n_pre, n, af, rotor_f, options, sens.spec,
+                        sens.state, sens.rng, sens.out, sens.rot, turb_spec, turb_state, turb_rng, ekf_x, ekf_p,
+                        ekf_spec, ekf_work, np.zeros(ST_SIZE), logs["t"], logs["pos"], logs["est"], logs["ref"],
+                        logs["eul"], logs["est_eul"], logs["yref"], logs["cmd"], logs["sat"], logs["eph"])
+    wall = time.perf_counter() - wall_start
+    s = slice(0, steps)
+    return ProfileResult(module.NAME, gain_name, ExitStatus(status), logs["t"][s], logs["pos"][s], logs["ref"][s],
+                         logs["eul"][s], logs["yref"][s], logs["cmd"][s], logs["sat"][s], wall,
+                         estimate_m=logs["est"][s], estimate_euler_rad=logs["est_eul"][s],
+                         estimate_eph_m=logs["eph"][s], profile=prof.name, seed=case.seed,
+                         mass_scale=case.mass_scale, inertia_scale=case.inertia_scale)
+
+
+def load_profile_kernel(controller: str, profile_name: str) -> None:
+    """Compile or load a controller's realistic loop (as load_kernel does for the seed's) by flying three ticks."""
+    from flightstack.profiles import draw_case, profile
+
+    prof = profile(profile_name)
+    if prof.realistic:
+        quick = dataclasses.replace(prof, preflight_s=0.002)
+        simulate_case(controller, "tuned", draw_case(quick, 0), helix=_LOAD_HELIX)
+
+
+__all__ = ["ExitStatus", "ProfileResult", "SimResult", "load_kernel", "load_profile_kernel", "simulate",
+           "simulate_case"]
