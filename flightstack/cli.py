@@ -66,9 +66,10 @@ def build_parser() -> argparse.ArgumentParser:
                                      "wind step} in batch (no MAVLink) and print the comparison.")
     cmp.add_argument("--json", action="store_true", help='print one JSON object {"rows": [...]}')
     cmp.add_argument("--controllers", default="pd,smc,bsc", help="comma-separated subset of pd,smc,bsc")
-    cmp.add_argument("--gains", default="seed,tuned",
-                     help="comma-separated gain sets: seed, tuned, or FILE.json (the named gains of one controller, "
-                          '{"controller": "pd", "gains": {...}}; names left out keep the tuned value)')
+    cmp.add_argument("--gains", default=None,
+                     help="comma-separated gain sets: seed, tuned, robust, or FILE.json (the named gains of one "
+                          'controller, {"controller": "pd", "gains": {...}}; names left out keep the tuned value); '
+                          "default seed,tuned for the seed profile, seed,tuned,robust for lab and field")
     add_helix_arguments(cmp)
     cmp.add_argument("--wind", type=vector3, default=(5.0, 5.0, 5.0),
                      help="wind of the wind cases, VX,VY,VZ m/s in the z-up world (default 5,5,5)")
@@ -79,6 +80,10 @@ def build_parser() -> argparse.ArgumentParser:
     cmp.add_argument("--profile", default="seed",
                      help="vehicle profile: seed (the thesis's ideal model, Table 4.3), lab or field (rotors, "
                           "sensors, estimator, model error; see flightstack.profiles)")
+    cmp.add_argument("--plant-mass-scale", type=finite_float, default=1.0,
+                     help="the plant's mass over the controllers' model of it (model error; default 1)")
+    cmp.add_argument("--plant-inertia-scale", type=finite_float, default=1.0,
+                     help="the plant's inertia over the controllers' model of it (model error; default 1)")
     cmp.add_argument("--seeds", type=int, default=10, help="realistic profiles: how many seeds to fly (default 10)")
     cmp.add_argument("--seed", type=int, default=1, help="realistic profiles: the first seed (default 1)")
     cmp.add_argument("--rerun", default=None, metavar="FILE.rrd",
@@ -92,7 +97,8 @@ def build_parser() -> argparse.ArgumentParser:
     run.add_argument("--controller", default=None,
                      help="inner loop: pd, smc or bsc (parameter CTRL_TYPE; default pd, or the stored value)")
     run.add_argument("--gains", default=None,
-                     help="gain set: seed or tuned (the gain parameters' defaults; default tuned, or the stored set)")
+                     help="gain set: seed, tuned or robust (the gain parameters' defaults; default tuned, or the "
+                          "stored set)")
     run.add_argument("--speedup", type=finite_float, default=1.0, help="sim time per wall time (1 = real time)")
     run.add_argument("--mavlink", action="append", default=[], metavar="URL",
                      help="udpin:HOST:PORT or udpout:HOST:PORT[,onboard]; repeatable")
@@ -112,7 +118,8 @@ def build_parser() -> argparse.ArgumentParser:
     run.set_defaults(func=cmd_run)
     prm = sub.add_parser("params", help="write the parameter metadata (QGroundControl's JSON, as served over FTP)")
     prm.add_argument("--metadata", required=True, metavar="FILE", help="write the parameter metadata JSON to FILE")
-    prm.add_argument("--gains", default="tuned", choices=("seed", "tuned"), help="gain set of the defaults")
+    prm.add_argument("--gains", default="tuned", choices=("seed", "tuned", "robust"),
+                     help="gain set of the defaults")
     prm.set_defaults(func=cmd_params)
     sup = sub.add_parser("support", help="print the MAVLink support table (messages, commands, streams) as Markdown")
     sup.set_defaults(func=cmd_support)
@@ -152,8 +159,9 @@ def cmd_run(args: argparse.Namespace) -> int:
     args.sysid = 1 if args.sysid is None else args.sysid
     if args.controller not in CONTROLLER_ORDER:
         raise CliError(f"unknown controller {args.controller!r} (choose from {', '.join(CONTROLLER_ORDER)})")
-    if args.gains not in ("seed", "tuned"):
-        raise CliError(f"unknown gain set {args.gains!r} (choose from seed, tuned)")
+    from flightstack.control import GAIN_SETS
+    if args.gains not in GAIN_SETS:
+        raise CliError(f"unknown gain set {args.gains!r} (choose from {', '.join(GAIN_SETS)})")
     if not 0.01 <= args.speedup <= 10000:
         raise CliError("--speedup must be between 0.01 and 10000")
     if not 0 <= args.instance <= 99:
@@ -208,9 +216,11 @@ def cmd_compare(args: argparse.Namespace) -> int:
         raise CliError("--wind-at must be a non-negative time in seconds")
     if args.rate < 100 or args.rate > 100000 or 1e6 / args.rate != int(1e6 / args.rate):
         raise CliError("--rate must be between 100 and 100000 Hz and divide a second into whole microseconds")
+    if args.gains is None:
+        args.gains = "seed,tuned" if args.profile == "seed" else "seed,tuned,robust"
     gain_sets = tuple(g.strip() for g in args.gains.split(",") if g.strip())
     if not gain_sets:
-        raise CliError("--gains needs at least one of seed, tuned or a FILE.json")
+        raise CliError("--gains needs at least one of seed, tuned, robust or a FILE.json")
     from flightstack.control.gains_file import GainsFileError, is_gains_file, load_gains_file
     for spec in gain_sets:
         if is_gains_file(spec):
@@ -223,6 +233,10 @@ def cmd_compare(args: argparse.Namespace) -> int:
     from flightstack.profiles import PROFILES
     if args.profile not in PROFILES:
         raise CliError(f"unknown profile {args.profile!r} (choose from {', '.join(PROFILES)})")
+    for option, value in (("--plant-mass-scale", args.plant_mass_scale),
+                          ("--plant-inertia-scale", args.plant_inertia_scale)):
+        if not 0.1 <= value <= 10.0:
+            raise CliError(f"{option} must be between 0.1 and 10")
     if not 1 <= args.seeds <= 100000:
         raise CliError("--seeds must be between 1 and 100000")
     if not 0 <= args.seed < 2**62:
@@ -231,6 +245,7 @@ def cmd_compare(args: argparse.Namespace) -> int:
         params = QuadrotorParams(drag_n_s_per_m=args.drag)
         config = CompareConfig(controllers=controllers, gain_sets=gain_sets, helix=helix, profile=args.profile,
                                seeds=tuple(range(args.seed, args.seed + args.seeds)),
+                               plant_mass_scale=args.plant_mass_scale, plant_inertia_scale=args.plant_inertia_scale,
                                wind=WindField.step(args.wind, args.wind_at), params=params, rate_hz=args.rate)
         kept: list | None = [] if args.rerun else None
         outcome = compare(config, kept)

@@ -8,7 +8,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from flightstack.control import GAIN_SETS, controller_modules
+from flightstack.control import controller_modules
 from flightstack.control.common import wrap_pi_array
 from flightstack.control.gains_file import resolve_gains
 from flightstack.metrics import run_metrics
@@ -35,7 +35,7 @@ class CompareConfig:
     the wind used for the wind cases, plant, rate."""
 
     controllers: tuple[str, ...] = ("pd", "smc", "bsc")
-    gain_sets: tuple[str, ...] = GAIN_SETS
+    gain_sets: tuple[str, ...] = ("seed", "tuned")
     helix: Helix = Helix()
     wind: WindField = WindField.seed_step()
     params: QuadrotorParams = QuadrotorParams()
@@ -43,6 +43,9 @@ class CompareConfig:
     #: flightstack.profiles name; a realistic profile flies every seed in `seeds` and reports the worst
     profile: str = "seed"
     seeds: tuple[int, ...] = tuple(range(1, 11))
+    #: the plant's mass and inertia over the controllers' model (params); a realistic profile's draw on top
+    plant_mass_scale: float = 1.0
+    plant_inertia_scale: float = 1.0
 
 
 @dataclass
@@ -70,8 +73,10 @@ def compare(config: CompareConfig, keep_results: list | None = None,
         load_profile_kernel(name, config.profile)
         loads[name] = clock() - start
     from flightstack.profiles import profile as profile_named
+    from flightstack.profiles import scaled_plant
 
     prof = profile_named(config.profile)
+    plant = scaled_plant(config.params, config.plant_mass_scale, config.plant_inertia_scale)
     if prof.realistic:
         return CompareOutcome(_profile_rows(config, prof, keep_results), sum(loads.values()), loads)
     rows = []
@@ -83,7 +88,7 @@ def compare(config: CompareConfig, keep_results: list | None = None,
             for windy in (False, True):
                 wind = config.wind if windy else WindField.none()
                 start = clock()
-                result = simulate(name, values, helix=config.helix, wind=wind, params=config.params,
+                result = simulate(name, values, helix=config.helix, wind=wind, params=plant, model=config.params,
                                   rate_hz=config.rate_hz, gains_label=gains)
                 metrics = run_metrics(result, config.wind.step_time_s if windy else None)
                 row = {"controller": name, "gains": gains, "wind": windy}
@@ -128,7 +133,7 @@ def _profile_rows(config: CompareConfig, prof, keep_results: list | None) -> lis
                 start = time.perf_counter()
                 per_seed, est_rms, est_att, diverged = [], [], [], 0
                 for seed in config.seeds:
-                    case = draw_case(prof, seed, config.params)
+                    case = draw_case(prof, seed, config.params, config.plant_mass_scale, config.plant_inertia_scale)
                     result = simulate_case(name, values, case, helix=config.helix, wind=wind,
                                            rate_hz=config.rate_hz, gains_label=gains)
                     metrics = run_metrics(result, config.wind.step_time_s if windy else None)

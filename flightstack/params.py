@@ -202,12 +202,13 @@ def _ctrl_type(modules) -> ParamDef:
 def _gain_defs(modules, gain_set: str) -> list[ParamDef]:
     defs = []
     for module in modules.values():
+        values = module.GAINS.values(gain_set)
         for gain in module.GAINS.gains:
             name = gain_param_name(module.NAME, gain.name)
             if len(name) > PARAM_ID_LEN:
                 raise ValueError(f"controller {module.NAME!r}: gain {gain.name!r} gives parameter {name!r}, "
                                  f"longer than {PARAM_ID_LEN} chars; shorten the gain name")
-            defs.append(_f(name, float(getattr(gain, gain_set)), gain.minimum, gain.maximum, gain.unit,
+            defs.append(_f(name, values[gain.name], gain.minimum, gain.maximum, gain.unit,
                            gain.description))
     return defs
 
@@ -216,7 +217,7 @@ def _gain_defs(modules, gain_set: str) -> list[ParamDef]:
 def declarations(gain_set: str = "tuned") -> tuple[ParamDef, ...]:
     """The whole parameter table, sorted by name (a parameter's MAVLink index is its position here).
 
-    gain_set (``seed`` or ``tuned``) chooses the defaults of the controller-gain parameters.
+    gain_set (``seed``, ``tuned`` or ``robust``) chooses the defaults of the controller-gain parameters.
     """
     from flightstack.control import GAIN_SETS
 

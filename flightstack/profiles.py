@@ -151,16 +151,18 @@ class Case:
         return TurbulenceSpec(intensity=self.profile.turbulence, seed=self.seed)
 
 
-def draw_case(prof: Profile, seed: int, nominal: QuadrotorParams | None = None) -> Case:
+def draw_case(prof: Profile, seed: int, nominal: QuadrotorParams | None = None, mass_scale: float = 1.0,
+              inertia_scale: float = 1.0) -> Case:
     """Case `seed` of a profile: the plant's mass and inertia scales drawn from the profile's model error with a
-    generator of this seed alone (case k is the same whatever else is flown)."""
+    generator of this seed alone (case k is the same whatever else is flown), times the given scales
+    (`--plant-mass-scale`, `--plant-inertia-scale`)."""
     if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or not 0 <= int(seed) < 2**63:
         raise ValueError(f"a case seed must be an integer in 0 .. 2^63 - 1, got {seed!r}")
     nominal = nominal or QuadrotorParams()
     rng = np.random.default_rng([int(seed), 0x11])  # stream 0x11: the plant draw (sensors use sitl.noise)
-    mass_scale = 1.0 + prof.mass_error * float(rng.uniform(-1.0, 1.0))
-    inertia_scale = 1.0 + prof.inertia_error * float(rng.uniform(-1.0, 1.0))
-    plant = scaled_plant(nominal, mass_scale, inertia_scale) if prof.mass_error or prof.inertia_error else nominal
+    mass_scale *= 1.0 + prof.mass_error * float(rng.uniform(-1.0, 1.0))
+    inertia_scale *= 1.0 + prof.inertia_error * float(rng.uniform(-1.0, 1.0))
+    plant = nominal if mass_scale == inertia_scale == 1.0 else scaled_plant(nominal, mass_scale, inertia_scale)
     return Case(profile=prof, seed=int(seed), mass_scale=mass_scale, inertia_scale=inertia_scale, plant=plant,
                 nominal=nominal)
 

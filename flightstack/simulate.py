@@ -64,9 +64,11 @@ def _runner(module):
 
 def simulate(controller: str, gains: str | dict[str, float] = "tuned", helix: Helix | None = None,
              wind: WindField | None = None, params: QuadrotorParams | None = None,
-             rate_hz: float = 1000.0, gains_label: str | None = None) -> SimResult:
+             rate_hz: float = 1000.0, gains_label: str | None = None,
+             model: QuadrotorParams | None = None) -> SimResult:
     """Fly the helix from a hover at its start point with one controller; physics and control at rate_hz (the
-    result's `gains` is the set's name, gains_label, or "custom" for explicit values)."""
+    result's `gains` is the set's name, gains_label, or "custom" for explicit values). params is the plant, model
+    the controller's nominal model of it (default: the plant itself, the seed's assumption)."""
     module = controller_module(controller)
     helix = helix or Helix()
     wind = wind or WindField.none()
@@ -84,9 +86,9 @@ def simulate(controller: str, gains: str | dict[str, float] = "tuned", helix: He
                 yref=np.zeros(n), cmd=np.zeros((n, 4)), clip=np.zeros(n, dtype=np.bool_))
     run = _runner(module)
     start = time.perf_counter()
-    steps, status = run(x, packed_gains, params.packed(), params.packed(), mem, wind.packed(), helix.packed(),
-                        dt, n, logs["t"], logs["pos"], logs["ref"], logs["eul"], logs["yref"], logs["cmd"],
-                        logs["clip"])
+    steps, status = run(x, packed_gains, (model or params).packed(), params.packed(), mem, wind.packed(),
+                        helix.packed(), dt, n, logs["t"], logs["pos"], logs["ref"], logs["eul"], logs["yref"],
+                        logs["cmd"], logs["clip"])
     wall = time.perf_counter() - start
     s = slice(0, steps)
     return SimResult(module.NAME, gain_name, ExitStatus(status), logs["t"][s], logs["pos"][s], logs["ref"][s],
@@ -147,7 +149,7 @@ def simulate_case(controller: str, gains: str | dict[str, float], case, helix: H
     wind = wind or WindField.none()
     if not prof.realistic:
         return simulate(controller, gains, helix=helix, wind=wind, params=case.plant, rate_hz=rate_hz,
-                        gains_label=gains_label)
+                        gains_label=gains_label, model=case.nominal)
     module = controller_module(controller)
     if not rate_hz > 0:
         raise ValueError("rate must be positive")

@@ -52,7 +52,7 @@ def test_compare_flies_a_gains_file_for_its_controller_only(tmp_path, capsys):
     assert rows[4]["max_abs_error_m"][0] > rows[2]["max_abs_error_m"][0]
 
 
-@pytest.mark.parametrize("gains,needle", [("robust", "unknown gain set"), ("missing.json", "cannot read"),
+@pytest.mark.parametrize("gains,needle", [("fastest", "unknown gain set"), ("missing.json", "cannot read"),
                                          ("", "at least one")])
 def test_compare_refuses_bad_gains_in_one_line(tmp_path, capsys, gains, needle):
     assert main(["compare", "--gains", gains if gains != "missing.json" else str(tmp_path / gains)]) == 2

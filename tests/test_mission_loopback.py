@@ -151,6 +151,10 @@ def test_interrupted_upload_is_re_requested_then_fails_and_keeps_the_previous_mi
     old, old_id = previous_plan(gcs)
     new = [waypoint(k, k, 4.0) for k in range(20)]
     client.drain()
+    # a time stamp before the upload: a vehicle behind the wall clock answers the lock-step burst before it steps
+    # (app.ANSWER_FIRST_WALL_S), so no time-stamped telemetry need come between the drain and request 10 (the
+    # gaps below then met a None: a fresh-clone run on a loaded machine)
+    client.wait_sim(0.0)
     gcs.send_count(len(new))
     first = gcs.answer(new, stop_after=10)
     assert [s for _, s in first.requests] == list(range(10))

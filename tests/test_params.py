@@ -155,10 +155,11 @@ def test_gain_params_follow_the_gain_tables(controller, gain_set):
     unit, and gains_for returns exactly the table's values."""
     module = controller_modules()[controller]
     s = ParamStore(gain_set)
+    values = module.GAINS.values(gain_set)
     for g in module.GAINS.gains:
         d = s.definition(f"{controller.upper()}_{g.name.upper()}")
         assert d.type is REAL32
-        assert d.default == getattr(g, gain_set)
+        assert d.default == values[g.name]
         assert (d.minimum, d.maximum, d.unit, d.description) == (g.minimum, g.maximum, g.unit, g.description)
     assert s.gains_for(controller) == module.GAINS.values(gain_set)
 

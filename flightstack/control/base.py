@@ -31,7 +31,9 @@ from flightstack.reference.layout import A_SIZE, R_SIZE
 from sitl.dynamics import O_SIZE
 from sitl.params import QuadrotorParams
 
-GAIN_SETS = ("seed", "tuned")
+#: seed: the thesis's published gains; tuned: our optimum on the seed's ideal model; robust: tuned across the
+#: realistic profiles (lab, field) with tools/tune.py --profile, the tuned set with the searched gains replaced.
+GAIN_SETS = ("seed", "tuned", "robust")
 
 
 @dataclass(frozen=True)
@@ -48,22 +50,31 @@ class Gain:
 
 
 class GainTable:
-    """The ordered gains of one controller; the packed vector follows this order."""
+    """The ordered gains of one controller; the packed vector follows this order. `robust` names the gains whose
+    robust value differs from the tuned one (the others are the tuned set's)."""
 
-    def __init__(self, gains: list[Gain]) -> None:
+    def __init__(self, gains: list[Gain], robust: dict[str, float] | None = None) -> None:
         names = [g.name for g in gains]
         if len(set(names)) != len(names):
             raise ValueError("duplicate gain names")
         self.gains = tuple(gains)
         self.index = {g.name: i for i, g in enumerate(gains)}
+        self.robust = dict(robust or {})
+        unknown = set(self.robust) - set(self.index)
+        if unknown:
+            raise ValueError(f"robust values for unknown gains {sorted(unknown)}")
 
     def __len__(self) -> int:
         return len(self.gains)
 
     def values(self, gain_set: str) -> dict[str, float]:
-        """The named values of one gain set (``seed`` or ``tuned``)."""
+        """The named values of one gain set (``seed``, ``tuned`` or ``robust``)."""
         if gain_set not in GAIN_SETS:
             raise ValueError(f"unknown gain set {gain_set!r} (choose from {', '.join(GAIN_SETS)})")
+        if gain_set == "robust":
+            values = {g.name: float(g.tuned) for g in self.gains}
+            values.update({k: float(v) for k, v in self.robust.items()})
+            return values
         return {g.name: float(getattr(g, gain_set)) for g in self.gains}
 
     def pack(self, values: dict[str, float]) -> np.ndarray:

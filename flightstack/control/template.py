@@ -1,7 +1,9 @@
 """Template of a controller module (copy it to ``<name>.py`` and fill in the laws; see ``base.py``).
 
 This file is not a controller (``controller_modules()`` skips it). A module declares ``NAME``, ``TITLE``,
-``GAINS`` (the shared position block from ``common.position_gains`` first, then its own gains), ``MEMORY_SIZE``
+``GAINS`` (the shared position block from ``common.position_gains`` first, then its own gains; its ``robust``
+argument names the gains whose robust value, from ``tools/tune.py --profile lab,field``, differs from the tuned
+one), ``MEMORY_SIZE``
 and two numba-compiled pure functions with the signatures below: ``law`` (position reference R_* -> [u1, tau])
 and ``attitude_law`` (attitude / body-rate reference A_* -> [u1, tau]), both built on the module's own
 ``attitude_torques`` and ``rate_torques``. The contract tests in ``tests/test_controllers.py`` run on every
@@ -42,7 +44,8 @@ GAINS = GainTable(
     position_gains(seed_kp=(4.0, 4.0, 25.0), seed_kd=(4.0, 4.0, 10.0), tuned_kp=(4.0, 4.0, 25.0),
                    tuned_kd=(4.0, 4.0, 10.0), tuned_ki=(0.0, 0.0, 0.0), tuned_int_limit=1.0, tuned_dob=0.0)
     + [Gain(f"kp_{a}", 625.0, 625.0, "1/s^2", f"{a} angle error gain") for a in ("phi", "theta", "psi")]
-    + [Gain(f"kd_{a}", 50.0, 50.0, "1/s", f"{a} rate error gain") for a in ("phi", "theta", "psi")]
+    + [Gain(f"kd_{a}", 50.0, 50.0, "1/s", f"{a} rate error gain") for a in ("phi", "theta", "psi")],
+    robust={},  # the tuned set holds across the realistic profiles here (a real controller's search result)
 )
 
 MEMORY_SIZE = M_COMMON
