@@ -17,9 +17,11 @@ import math
 import numpy as np
 from numba import njit
 
+from flightstack._batch_loop import ENVELOPE_POSITION_M, ENVELOPE_RATE_RAD_S
 from flightstack.control.common import record_applied_thrust
 from flightstack.control.pd import law  # LAW-IMPORT
 from flightstack.estimation.ekf import (
+    ST_EPH,
     ekf_fuse_baro,
     ekf_fuse_gps_pos,
     ekf_fuse_gps_vel,
@@ -33,6 +35,7 @@ from flightstack.estimation.ekf import (
 from flightstack.reference.helix import helix_eval
 from flightstack.reference.layout import R_POS, R_SIZE, R_YAW
 from sitl.dynamics import O_EULER, O_POS, O_SIZE, X_OMEGA, X_POS, X_SIZE, X_VEL, derivative, observe, rk4_step
+from sitl.params import P_GRAVITY
 from sitl.rotors import allocate, rotor_lag_step, wrench
 from sitl.sensors import (
     BO_ALT_M,
@@ -64,8 +67,6 @@ from sitl.sensors import (
 from sitl.turbulence import turbulence_step
 from sitl.wind import W_AFTER, W_BEFORE, W_SIZE, W_T_STEP, wind_component
 
-ENVELOPE_POSITION_M = 100.0
-ENVELOPE_RATE_RAD_S = 200.0
 #: The helix flies at 1 m and above: touching the ground during the flight is a crash (exit status 3).
 CRASH_HEIGHT_M = 0.0
 #: Zero-velocity updates while standing (s between two; EKF2 fuses one every 200 ms at rest).
@@ -104,7 +105,7 @@ def run(x, gains, model, plant, mem, wind, hp, dt, n_pre, n_steps, af, rotor_f, 
     use_mocap = (options & OPT_MOCAP) != 0
     for i in range(3):
         field[i] = sens_spec[SP_MAG + MS_FIELD + i]
-    g = plant[1]
+    g = plant[P_GRAVITY]
     wrench(rotor_f, af, applied)
     last_imu_t = -1.0
     next_zero_vel_t = 0.0
@@ -195,7 +196,7 @@ def run(x, gains, model, plant, mem, wind, hp, dt, n_pre, n_steps, af, rotor_f, 
         sat_log[j] = saturated
         if use_ekf:
             ekf_status(ekf_x, ekf_p, ekf_spec, ekf_st)
-            est_std_log[j] = ekf_st[9]  # ST_EPH
+            est_std_log[j] = ekf_st[ST_EPH]
         for i in range(4):
             if not np.isfinite(out[i]):
                 return j + 1, 1

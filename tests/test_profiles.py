@@ -78,11 +78,9 @@ def test_compare_reports_a_realistic_profile_worst_over_its_seeds():
     for r in rows:
         assert r["diverged"] == 0 and r["status"] == "complete"
         assert 0 < r["estimator_rms_error_m"] < 0.01 and r["estimator_max_attitude_error_deg"] < 1.0
-        worst = max(np.abs(simulate_case("pd", "seed", draw_case(profile("lab"), s), helix=SHORT,
-                                         wind=config.wind if r["wind"] else WindField.none()).reference_m
-                           - simulate_case("pd", "seed", draw_case(profile("lab"), s), helix=SHORT,
-                                           wind=config.wind if r["wind"] else WindField.none()).position_m).max()
-                    for s in (1, 2))
+        wind = config.wind if r["wind"] else WindField.none()
+        runs = [simulate_case("pd", "seed", draw_case(profile("lab"), s), helix=SHORT, wind=wind) for s in (1, 2)]
+        worst = max(np.abs(run.reference_m - run.position_m).max() for run in runs)
         assert max(r["max_abs_error_m"]) == pytest.approx(worst)
 
 
