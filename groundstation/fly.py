@@ -265,9 +265,9 @@ class Flight:
                 self._arm()
             # MISSION_ITEM_REACHED is not repeated: on a lossy link one can be lost, so an item also counts as
             # reached (at that time) once MISSION_CURRENT has moved past it or the mission is COMPLETE
-            for msg in list(self._reached_queue):
+            for msg, received_s in list(self._reached_queue):
                 if msg.get_type() == "MISSION_ITEM_REACHED":
-                    reached.setdefault(msg.seq, self.link.sim_time_s)
+                    reached.setdefault(msg.seq, received_s)
                 else:
                     done = msg.seq if getattr(msg, "mission_state", 0) != 5 else len(items)
                     for seq, point in ((start_seq, helix_start), (last_seq, helix_end)):
@@ -292,7 +292,10 @@ class Flight:
         def hook(msg):
             previous(msg)
             if msg.get_type() in ("MISSION_ITEM_REACHED", "MISSION_CURRENT"):
-                self._reached_queue.append(msg)
+                # stamped as it is parsed: one pump can take up to MAX_MESSAGES_PER_PUMP frames (seconds of
+                # vehicle time when the ground station runs behind), and the link's clock at the pump's end would
+                # move the item's time by that much (regression: a loaded CI machine measured a 39.9 s helix)
+                self._reached_queue.append((msg, self.link.sim_time_s))
 
         self.link.on_message = hook
         budget = 3.0 * self.helix.duration_s + 120.0

@@ -113,8 +113,10 @@ class ScriptedLink:
     def command(self, command: int, params, **_ignored) -> int:
         return D.MAV_RESULT_ACCEPTED
 
+    per_pump = 1  # script batches one pump delivers (a ground station running behind gets many at once)
+
     def pump(self, timeout_s: float = 0.05) -> list:
-        batch = next(self.batches, [])
+        batch = [msg for _ in range(self.per_pump) for msg in next(self.batches, [])]
         for msg in batch:
             stamp = getattr(msg, "time_boot_ms", None)
             if stamp is not None:
@@ -164,6 +166,18 @@ def test_regression_a_lost_item_reached_does_not_put_the_takeoff_into_the_helix_
     logged = summarize(live["log"])
     assert live["ok"] and logged["max_cross_track_m"] == live["max_cross_track_m"] < 1e-3
     assert logged["duration_s"] >= HELIX.duration_s * (1 - 1 / (POINTS - 1)) - 0.1
+
+
+def test_regression_a_ground_station_running_behind_stamps_each_reached_item_when_it_was_parsed(tmp_path,
+                                                                                               monkeypatch):
+    """Regression (a fault-proxy flight in a CI run measured a 39.9 s window of the 50 s helix: at 10x a loaded
+    machine let one pump take up to 2000 frames, seconds of vehicle time, and each MISSION_ITEM_REACHED got the
+    link's clock at the end of the pump). GIVEN a ground station that receives two seconds of vehicle time per
+    pump WHEN the scripted helix is flown THEN the window still covers the helix within one waypoint."""
+    monkeypatch.setattr(ScriptedLink, "per_pump", 2 * RATE_HZ)
+    live = fly_scripted(tmp_path, monkeypatch, set())
+    assert live["ok"] and live["max_cross_track_m"] < 1e-3
+    assert live["duration_s"] >= HELIX.duration_s * (1 - 1 / (POINTS - 1)) - 0.1
 
 
 def test_fly_waits_for_ready_to_arm_in_vehicle_time_and_says_why_it_gave_up(tmp_path, monkeypatch):
