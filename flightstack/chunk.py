@@ -57,6 +57,16 @@ def attitude_chunk_runner(module):
     return specialized(_attitude_chunk_loop, module, "attitude_law").run
 
 
+@functools.cache
+def realistic_chunk_runner(module):
+    """The compiled n-tick loop of one controller on the realistic plant (a cached specialisation of
+    _realistic_chunk_loop)."""
+    from flightstack import _realistic_chunk_loop
+    from flightstack.control.specialize import specialized
+
+    return specialized(_realistic_chunk_loop, module).run
+
+
 def compile_all(modules) -> None:
     """Load (compile or read from the cache) every controller's loops now, so a switch in flight never stalls."""
     for module in modules:

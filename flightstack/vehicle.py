@@ -12,7 +12,13 @@ from collections import deque
 
 import numpy as np
 
-from flightstack.chunk import attitude_chunk_runner, chunk_runner, compile_all, taylor_reference
+from flightstack.chunk import (
+    attitude_chunk_runner,
+    chunk_runner,
+    compile_all,
+    realistic_chunk_runner,
+    taylor_reference,
+)
 from flightstack.control import Controller, controller_module, controller_modules
 from flightstack.control.common import M_COMMON, record_applied_thrust
 from flightstack.failsafe import FailsafeManager
@@ -35,6 +41,8 @@ LANDED_UNDEFINED, LANDED_ON_GROUND, LANDED_IN_AIR, LANDED_TAKEOFF, LANDED_LANDIN
 #: Why arming is refused before the simulated GPS fix (STATUSTEXT, < 50 chars; the ACK says TEMPORARILY_REJECTED,
 #: as PX4 answers an arming its health checks refuse).
 ARM_DENIED_NOT_READY = "Arming denied: no GPS fix, home not set"
+#: Why arming is refused while the estimator is not healthy (realistic profiles; EKF ST_HEALTHY clear).
+ARM_DENIED_EKF = "Arming denied: estimator not healthy"
 #: Why arming in a stick mode is refused without a manual-control source, by COM_RC_IN_MODE (STATUSTEXT < 50 chars):
 #: 0 RC only (this vehicle has no RC, MANUAL_CONTROL is ignored), 4 manual control disabled, else none came.
 ARM_DENIED_NO_MANUAL = {
@@ -154,11 +162,27 @@ class Vehicle:
     """The simulated quadrotor with its autopilot state; `step()` advances one physics tick."""
 
     def __init__(self, params: ParamStore, wind: WindField | None = None, rate_hz: float = 1000.0,
-                 plant: QuadrotorParams | None = None) -> None:
+                 plant: QuadrotorParams | None = None, profile: str = "seed", seed: int = 1) -> None:
+        """profile (flightstack.profiles: seed, lab, field) and seed pick the case: with a realistic profile the
+        plant is drawn with the profile's model error around the nominal model (plant, or SIM_DRAG's), which the
+        controllers keep, and the realistic plant (rotors, sensors, turbulence, EKF) runs every tick."""
+        from flightstack.profiles import draw_case
+        from flightstack.profiles import profile as profile_named
+
         self.params = params
-        self.plant = plant or QuadrotorParams(drag_n_s_per_m=float(params.get("SIM_DRAG")))
+        nominal = plant or QuadrotorParams(drag_n_s_per_m=float(params.get("SIM_DRAG")))
+        prof = profile_named(profile)
+        self.profile = prof
+        self.case = draw_case(prof, seed, nominal=nominal) if prof.realistic else None
+        self.plant = self.case.plant if self.case is not None else nominal
         self.quad = Quadrotor(self.plant, wind or WindField.none(), rate_hz, initial_state())
-        self.bank = ControllerBank(params, self.plant)
+        self.bank = ControllerBank(params, nominal)
+        #: the realistic plant's arrays (None for the seed profile: the exact state, instant actuators)
+        self.realistic = None
+        if self.case is not None:
+            from flightstack.realistic import RealisticPlant
+
+            self.realistic = RealisticPlant(self.case, self.quad.x)
         self.modes: dict[str, FlightMode] = all_modes()
         self.mode: FlightMode = self.modes["AUTO.LOITER"]
         self.armed = False
@@ -190,7 +214,10 @@ class Vehicle:
         #: DO_SET_HOME moves it; Return flies there. home_changes counts the moves (HOME_POSITION sent at once).
         self.home_position_m = np.zeros(3)
         self.home_changes = 0
-        observe(self.quad.x, self.obs)
+        if self.realistic is None:
+            observe(self.quad.x, self.obs)
+        else:
+            self.realistic.sense(self.quad.x, 0.0, self.quad._w, self.quad._p, True, self.obs)
         self.mode.on_activation(self)
         self._unsubscribe_params = params.subscribe(self._on_params)
         self._update_gps()  # SIM_GPS_FIX_T 0: fixed at boot
@@ -199,6 +226,8 @@ class Vehicle:
         #: each controller's compiled n-tick loop, looked up once (chunk_runner costs imports per call)
         self._runners = {name: chunk_runner(c.module) for name, c in self.bank.controllers.items()}
         self._attitude_runners = {name: attitude_chunk_runner(c.module) for name, c in self.bank.controllers.items()}
+        self._realistic_runners = ({name: realistic_chunk_runner(c.module) for name, c in self.bank.controllers.items()}
+                                   if self.realistic is not None else {})
 
     # ----- ModeContext -----
     @property
@@ -209,13 +238,36 @@ class Vehicle:
 
     @property
     def position_m(self) -> np.ndarray:
-        """Position, world z-up, m, relative to home."""
+        """Position, world z-up, m, relative to home: the estimate (the truth for the seed profile)."""
+        if self.realistic is not None:
+            return self.realistic.ekf_x[X_POS:X_POS + 3]
         return self.quad.x[X_POS:X_POS + 3]
 
     @property
     def velocity_m_s(self) -> np.ndarray:
-        """Velocity, world z-up, m/s."""
+        """Velocity, world z-up, m/s: the estimate (the truth for the seed profile)."""
+        if self.realistic is not None:
+            return self.realistic.ekf_x[X_VEL:X_VEL + 3]
         return self.quad.x[X_VEL:X_VEL + 3]
+
+    @property
+    def state_x(self) -> np.ndarray:
+        """The state the autopilot believes, layout sitl.dynamics X_*: position m and velocity m/s (world z-up,
+        relative to the local origin), quaternion (w, x, y, z) body FLU to world, body rates rad/s (gyro - bias).
+        The EKF's estimate on a realistic profile; `quad.x` itself (the truth) for the seed profile."""
+        if self.realistic is not None:
+            return self.realistic.estimated_x(self.obs)
+        return self.quad.x
+
+    @property
+    def truth_x(self) -> np.ndarray:
+        """The simulated truth, layout X_* (the plant's state; HIL_STATE_QUATERNION)."""
+        return self.quad.x
+
+    @property
+    def estimator_healthy(self) -> bool:
+        """The EKF's ST_HEALTHY flag (always True for the seed profile, which has no estimator)."""
+        return self.realistic is None or self.realistic.healthy
 
     @property
     def yaw_rad(self) -> float:
@@ -224,7 +276,7 @@ class Vehicle:
 
     @property
     def on_ground(self) -> bool:
-        """Touching the ground plane."""
+        """Touching the ground plane (the truth's contact: the land detector's stand-in on every profile)."""
         return self.quad.x[X_POS + 2] <= ON_GROUND_M
 
     @property
@@ -284,7 +336,7 @@ class Vehicle:
     @property
     def ready_to_arm(self) -> bool:
         """The pre-arm checks pass (SYS_STATUS MAV_SYS_STATUS_PREARM_CHECK): GPS fix and home set."""
-        return self.gps_fixed and not self.terminated
+        return self.gps_fixed and not self.terminated and self.estimator_healthy
 
     def _update_gps(self) -> None:
         """Latch the GPS fix once the sim time reaches SIM_GPS_FIX_T (s)."""
@@ -315,6 +367,8 @@ class Vehicle:
             return "arming denied: battery critical"
         if not force and not self.gps_fixed:
             return ARM_DENIED_NOT_READY
+        if not force and not self.estimator_healthy:
+            return ARM_DENIED_EKF
         if not force and self.mode.needs_manual and not self.manual_fresh:
             return ARM_DENIED_NO_MANUAL.get(int(self.param("COM_RC_IN_MODE")), ARM_DENIED_NO_MANUAL_INPUT)
         self.armed = True
@@ -397,13 +451,16 @@ class Vehicle:
     def step(self, n: int = 1) -> None:
         """Advance n physics ticks: the mode's reference once, then n ticks of inner loop and RK4."""
         dt = self.quad.dt_s
-        observe(self.quad.x, self.obs)
+        if self.realistic is None:
+            observe(self.quad.x, self.obs)
         self.mode.on_active(self, self.ref)
         aref = self.mode.attitude_target(self)
         self.active_aref = aref
         idle = (not self.armed) or (self.landed and not self.mode.flies_from_ground)
         thrust_sum = 0.0
-        if idle:
+        if self.realistic is not None:
+            thrust_sum = self._step_realistic(idle, aref, n, dt)
+        elif idle:
             self.bank.reset()
             self.command[:] = 0.0
             for _ in range(n):
@@ -454,6 +511,44 @@ class Vehicle:
         if not self.gps_fixed:
             self._update_gps()
         self.failsafes.update(self.now_s)
+
+    def _step_realistic(self, idle: bool, aref: np.ndarray | None, n: int, dt: float) -> float:
+        """n ticks on the realistic plant (flightstack.realistic): idle with the motors off, the compiled chunk on
+        the steady position path, else per tick (the attitude path, a crossfade); the sum of allocated u1 (N)."""
+        rp = self.realistic
+        q = self.quad
+        if idle:
+            self.bank.reset()
+            self.command[:] = 0.0
+            rp.idle(q.x, n, q.time_s, dt, q._w, q._p, not self.armed and self.on_ground, self.obs)
+            q.clock.ticks += n
+            return 0.0
+        if aref is None and self.bank.blend_left_s <= 0.0:
+            active = self.bank.active
+            ctrl = self.bank.controllers[active]
+            done, thrust_sum, ok = self._realistic_runners[active](
+                q.x, self.ref, n, q.time_s, dt, ctrl.gains, ctrl.model, q._p, ctrl.mem, q._w, self.obs, self._out,
+                self.command, rp.arrays, rp.options)
+            q.clock.ticks += done
+            if not ok:
+                self._nonfinite()
+            return thrust_sum
+        thrust_sum = 0.0
+        for k in range(n):
+            if aref is not None:
+                cmd = self.bank.update_attitude(self.obs, aref, dt)
+            else:
+                taylor_reference(self.ref, k * dt, self._ref_k)
+                cmd = self.bank.update(self.obs, self._ref_k, dt)
+            if not np.all(np.isfinite(cmd)):
+                self._nonfinite()
+                break
+            u1 = rp.tick(q.x, cmd, q.time_s, dt, q._w, q._p, True, False, self.obs)
+            q.clock.ticks += 1
+            self.command[:] = rp.allocated
+            self.bank.record_applied_thrust(u1)
+            thrust_sum += u1
+        return thrust_sum
 
     def _step_attitude(self, aref: np.ndarray, n: int, dt: float) -> float:
         """n ticks of the active loop's attitude path on aref (A_*, held over the chunk); the sum of u1 (N)."""

@@ -37,7 +37,7 @@ from flightstack.modes import (
 )
 from flightstack.param_metadata import GENERAL_PATH, metadata_fs, mftp_uri, param_hash
 from flightstack.params import ParamStore, normalize_param_id
-from flightstack.vehicle import ARM_DENIED_NOT_READY, SEVERITY_CRITICAL, Vehicle
+from flightstack.vehicle import ARM_DENIED_EKF, ARM_DENIED_NOT_READY, SEVERITY_CRITICAL, Vehicle
 from sitl.rotation import euler_rates_from_body
 
 FLIGHT_SW_VERSION = 0x010F00FF  # 1.15.0 release, PX4's encoding
@@ -565,7 +565,7 @@ class MavlinkServer:
             return d.MAV_RESULT_DENIED
         force = int(p[1]) in FORCE_ARM_MAGIC if math.isfinite(p[1]) else False
         why = v.arm(force) if p[0] == 1.0 else v.disarm("commanded", force)
-        if why == ARM_DENIED_NOT_READY:  # PX4: health checks failing, CRITICAL text, TEMPORARILY_REJECTED
+        if why in (ARM_DENIED_NOT_READY, ARM_DENIED_EKF):  # PX4: health checks failing, CRITICAL text, TEMPORARILY_REJECTED
             v.say(why, SEVERITY_CRITICAL)
             return d.MAV_RESULT_TEMPORARILY_REJECTED
         if why:

@@ -1,0 +1,297 @@
+"""The MAVLink vehicle's realistic plant (`flightstack run --profile lab|field`): rotors, sensors, turbulence, EKF.
+
+What one tick does is the batch loop's (flightstack/_profile_loop.py), split at the controller so that the state
+lives across the vehicle's chunks: `realistic_tick` takes the command [u1 N, tau N m body FLU] of sim time t,
+allocates it to the four rotors (sitl.rotors.allocate; all rotors stopped while the motors are off), lags each
+rotor, advances the plant by RK4 under the rotors' wrench and the wind (the vehicle's mean wind plus Dryden
+turbulence), and then `realistic_sense` samples the sensors on the new truth at t + dt, predicts and fuses the EKF,
+and writes the estimate in the controllers' observation layout (sitl.dynamics O_*). Standing disarmed on the
+ground the EKF aligns with zero-velocity updates every ZERO_VELOCITY_PERIOD_S (as EKF2 at rest and the batch
+loop's preflight). `RealisticPlant` owns every array; the compiled chunk loop (_realistic_chunk_loop.py) and the
+per-tick paths of the vehicle share them. World z-up, body FLU, SI units throughout.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import njit
+
+from flightstack.estimation.ekf import (
+    E_GBIAS,
+    E_POS,
+    E_QUAT,
+    E_VEL,
+    ST_HEALTHY,
+    ST_SIZE,
+    ekf_arrays,
+    ekf_fuse_baro,
+    ekf_fuse_gps_pos,
+    ekf_fuse_gps_vel,
+    ekf_fuse_mag,
+    ekf_fuse_mocap,
+    ekf_fuse_zero_velocity,
+    ekf_init,
+    ekf_observe,
+    ekf_predict,
+    ekf_status,
+)
+from sitl.dynamics import GROUND_EPS_M, X_POS, X_SIZE, X_VEL, _resting, derivative, rk4_step
+from sitl.rotors import allocate, rotor_lag_step, wrench
+from sitl.sensors import (
+    BO_ALT_M,
+    BO_TIME,
+    CO_POS,
+    CO_QUAT,
+    CO_TIME,
+    GO_POS,
+    GO_TIME,
+    GO_VEL,
+    IO_ACCEL,
+    IO_GYRO,
+    IO_TIME,
+    MO_FIELD,
+    MS_FIELD,
+    NEW_BARO,
+    NEW_GPS,
+    NEW_IMU,
+    NEW_MAG,
+    NEW_MOCAP,
+    OUT_BARO,
+    OUT_GPS,
+    OUT_IMU,
+    OUT_MAG,
+    OUT_MOCAP,
+    SP_MAG,
+    SensorSuite,
+    suite_step,
+)
+from sitl.turbulence import TT_TIME_S, turbulence_step
+from sitl.wind import W_AFTER, W_BEFORE, W_SIZE, W_T_STEP, wind_component
+
+#: Zero-velocity updates while standing disarmed on the ground (s between two; EKF2 fuses one every 200 ms).
+ZERO_VELOCITY_PERIOD_S = 0.2
+# options (bit flags)
+OPT_ESTIMATOR = 1
+OPT_TURBULENCE = 2
+OPT_MOCAP = 4
+# the aux array: scalars and small vectors carried across ticks
+AUX_LAST_IMU_T = 0  # time of the last IMU sample the EKF predicted with, s (-1: none yet)
+AUX_NEXT_ZV_T = 1  # when the next zero-velocity update is due, s
+AUX_GYRO = 2  # 3: the latest gyro sample, rad/s, body
+AUX_GUST = 5  # 3: the turbulence velocity of this tick, m/s, world
+AUX_FIELD = 8  # 3: the magnetometer's earth field, gauss, world (the EKF's reference)
+AUX_U1 = 11  # the allocated collective thrust of the last tick, N
+AUX_SIZE = 12
+# the scratch array (rows of length X_SIZE)
+S_FCMD = 0  # rotor thrust commands [0:4], N
+S_ALLOC = 1  # the allocated wrench [u1, tau] [0:4]
+S_APPLIED = 2  # the rotors' wrench [0:4] (what the plant feels)
+S_DX = 3  # the truth's derivative (the IMU's specific force)
+S_WIND = 4  # the wind of this tick (sitl.wind W_* layout, step folded in) [0:W_SIZE]
+S_VEC = 5  # two 3-vectors [0:3], [3:6] and a quaternion [6:10] for the fusions
+S_RK = 6  # 5 rows of RK4 work
+S_ROWS = 11
+
+#: Initial estimate errors the EKF starts from (1 sigma, drawn per seed): position m, yaw rad (simulate.py's).
+INITIAL_ESTIMATE_SIGMA = {"mocap": (0.01, 0.02), "gps": (1.0, 0.1)}
+
+
+@njit(cache=True)
+def realistic_sense(x, t, wind, plant, rp, options, at_rest, obs):
+    """Sensors on truth x at sim time t (s), EKF predict and fusions, and the estimate into obs (O_*).
+
+    wind: the vehicle's packed mean wind (sitl.wind); plant: packed QuadrotorParams of the truth; rp: the
+    RealisticPlant's arrays; at_rest: fuse zero-velocity updates (standing disarmed on the ground)."""
+    af, rotor_f, sens_spec, sens_state, sens_rng, sens_out, sens_rot, turb_spec, turb_state, turb_rng, \
+        ekf_x, ekf_p, ekf_spec, ekf_work, aux, s = rp
+    wind_now = s[S_WIND]
+    applied = s[S_APPLIED]
+    dx = s[S_DX]
+    vec = s[S_VEC]
+    # the wind of this tick: the mean field plus the turbulence
+    if (options & OPT_TURBULENCE) != 0:
+        last = turb_state[TT_TIME_S]
+        dt = t - last if t > last else 0.0
+        airspeed = 0.0
+        for i in range(3):
+            v = x[X_VEL + i] - wind_component(wind, t, i)
+            airspeed += v * v
+        gust = aux[AUX_GUST:AUX_GUST + 3]
+        if dt > 0.0:
+            turbulence_step(turb_state, turb_rng, turb_spec, max(x[X_POS + 2], 0.0), math.sqrt(airspeed), dt, gust)
+    wind_now[W_T_STEP] = 0.0
+    for i in range(3):
+        w = wind_component(wind, t, i) + aux[AUX_GUST + i]
+        wind_now[W_BEFORE + i] = w
+        wind_now[W_AFTER + i] = w
+    # the truth's derivative (what the accelerometer feels); standing on the ground nothing accelerates
+    if x[X_POS + 2] <= GROUND_EPS_M and _resting(x, applied, plant):
+        for i in range(X_SIZE):
+            dx[i] = 0.0
+    else:
+        derivative(x, applied, t, wind_now, plant, dx)
+    mask = suite_step(sens_spec, sens_state, sens_rng, sens_out, sens_rot, x, dx, t, plant[1])
+    if (options & OPT_ESTIMATOR) == 0:
+        return
+    if mask & NEW_IMU:
+        for i in range(3):
+            aux[AUX_GYRO + i] = sens_out[OUT_IMU + IO_GYRO + i]
+            vec[3 + i] = sens_out[OUT_IMU + IO_ACCEL + i]
+        t_imu = sens_out[OUT_IMU + IO_TIME]
+        if aux[AUX_LAST_IMU_T] >= 0.0:
+            ekf_predict(ekf_x, ekf_p, aux[AUX_GYRO:AUX_GYRO + 3], vec[3:6], t_imu - aux[AUX_LAST_IMU_T], ekf_spec,
+                        ekf_work)
+        aux[AUX_LAST_IMU_T] = t_imu
+    if at_rest and t >= aux[AUX_NEXT_ZV_T]:
+        ekf_fuse_zero_velocity(ekf_x, ekf_p, ekf_spec, ekf_work)
+        aux[AUX_NEXT_ZV_T] = t + ZERO_VELOCITY_PERIOD_S
+    if (options & OPT_MOCAP) != 0:
+        if mask & NEW_MOCAP:
+            for i in range(3):
+                vec[i] = sens_out[OUT_MOCAP + CO_POS + i]
+            for i in range(4):
+                vec[6 + i] = sens_out[OUT_MOCAP + CO_QUAT + i]
+            ekf_fuse_mocap(ekf_x, ekf_p, vec[0:3], vec[6:10], t - sens_out[OUT_MOCAP + CO_TIME], ekf_spec, ekf_work)
+    else:
+        if (mask & NEW_GPS) and np.isfinite(sens_out[OUT_GPS + GO_POS]):
+            delay = t - sens_out[OUT_GPS + GO_TIME]
+            for i in range(3):
+                vec[i] = sens_out[OUT_GPS + GO_POS + i]
+                vec[3 + i] = sens_out[OUT_GPS + GO_VEL + i]
+            ekf_fuse_gps_pos(ekf_x, ekf_p, vec[0:3], delay, ekf_spec, ekf_work)
+            ekf_fuse_gps_vel(ekf_x, ekf_p, vec[3:6], delay, ekf_spec, ekf_work)
+        if mask & NEW_BARO:
+            ekf_fuse_baro(ekf_x, ekf_p, sens_out[OUT_BARO + BO_ALT_M], t - sens_out[OUT_BARO + BO_TIME],
+                          ekf_spec, ekf_work)
+        if mask & NEW_MAG:
+            for i in range(3):
+                vec[i] = sens_out[OUT_MAG + MO_FIELD + i]
+            ekf_fuse_mag(ekf_x, ekf_p, vec[0:3], aux[AUX_FIELD:AUX_FIELD + 3], ekf_spec, ekf_work)
+    ekf_observe(ekf_x, aux[AUX_GYRO:AUX_GYRO + 3], obs)
+
+
+@njit(cache=True)
+def realistic_tick(x, cmd, t, dt, wind, plant, rp, options, motors_on, at_rest, obs):
+    """One tick of command cmd [u1 N, tau N m] from sim time t (s) to t + dt; the estimate at t + dt into obs.
+
+    The mixer allocates cmd to the rotors (all stopped when not motors_on), each rotor lags its command, RK4
+    advances the truth x under the rotors' wrench, the sensors and the EKF run at t + dt. Returns the allocated
+    collective thrust (N: what the disturbance observers are told, as in the batch loop)."""
+    af = rp[0]
+    rotor_f = rp[1]
+    aux = rp[14]
+    s = rp[15]
+    f_cmd = s[S_FCMD]
+    alloc = s[S_ALLOC]
+    applied = s[S_APPLIED]
+    if motors_on:
+        allocate(cmd[0], cmd[1:4], af, f_cmd)
+        wrench(f_cmd, af, alloc)
+        rotor_lag_step(rotor_f, f_cmd, af, dt)
+    else:
+        for i in range(4):
+            f_cmd[i] = 0.0
+            rotor_f[i] = 0.0
+            alloc[i] = 0.0
+    aux[AUX_U1] = alloc[0]
+    wrench(rotor_f, af, applied)
+    rk4_step(x, applied, t, dt, s[S_WIND], plant, s[S_RK:S_RK + 5])
+    realistic_sense(x, t + dt, wind, plant, rp, options, at_rest, obs)
+    return alloc[0]
+
+
+@njit(cache=True)
+def realistic_idle(x, n, t0, dt, wind, plant, rp, options, at_rest, obs, cmd):
+    """n ticks with the motors off from sim time t0 (s) (disarmed, or armed and waiting on the ground)."""
+    for k in range(n):
+        realistic_tick(x, cmd, t0 + k * dt, dt, wind, plant, rp, options, False, at_rest, obs)
+
+
+@njit(cache=True)
+def estimator_status(rp, out):
+    """The EKF's status (flightstack.estimation ST_* layout) into out."""
+    ekf_status(rp[10], rp[11], rp[12], out)
+
+
+class RealisticPlant:
+    """Every array a realistic vehicle carries across ticks: rotors, sensors, turbulence, EKF (one case).
+
+    Built from a case (flightstack.profiles.draw_case) standing at position_m (world z-up, m) with the vehicle's
+    truth state x; `arrays` is the tuple the compiled kernels take."""
+
+    def __init__(self, case, x: np.ndarray) -> None:
+        prof = case.profile
+        self.case = case
+        self.profile = prof
+        self.af = prof.airframe.packed()
+        self.rotor_f = np.zeros(4)
+        sensors = prof.sensors or SensorSuite(imu=None, mag=None, baro=None, gps=None, mocap=None)
+        sens = sensors.arrays(case.sensor_seed)
+        turb_spec, turb_state, turb_rng = case.turbulence.arrays()
+        self.ekf_x, self.ekf_p, ekf_work = ekf_arrays()
+        ekf_spec = prof.ekf.packed() if prof.ekf is not None else np.zeros(64)
+        self.aux = np.zeros(AUX_SIZE)
+        self.aux[AUX_LAST_IMU_T] = -1.0
+        self.aux[AUX_FIELD:AUX_FIELD + 3] = sens.spec[SP_MAG + MS_FIELD:SP_MAG + MS_FIELD + 3]
+        self.scratch = np.zeros((S_ROWS, X_SIZE))
+        assert W_SIZE <= X_SIZE
+        self.options = 0
+        if prof.sensing != "truth":
+            from sitl.rotation import euler_zxy_to_quat, quat_to_euler_zxy
+
+            self.options |= OPT_ESTIMATOR
+            pos_sigma, yaw_sigma = INITIAL_ESTIMATE_SIGMA[prof.sensing]
+            rng = np.random.default_rng([case.seed, 0x12])  # stream 0x12: the estimate's initial error
+            start = np.asarray(x[X_POS:X_POS + 3], dtype=float) + rng.normal(0.0, pos_sigma, 3)
+            phi, theta, psi = quat_to_euler_zxy(*x[6:10])
+            quat = np.array(euler_zxy_to_quat(phi, theta, psi + float(rng.normal(0.0, yaw_sigma))))
+            ekf_init(self.ekf_x, self.ekf_p, ekf_spec, start, np.zeros(3), quat)
+        if prof.sensing == "mocap":
+            self.options |= OPT_MOCAP
+        if prof.turbulence != "none":
+            self.options |= OPT_TURBULENCE
+        self.arrays = (self.af, self.rotor_f, sens.spec, sens.state, sens.rng, sens.out, sens.rot, turb_spec,
+                       turb_state, turb_rng, self.ekf_x, self.ekf_p, ekf_spec, ekf_work, self.aux, self.scratch)
+        self.status = np.zeros(ST_SIZE)
+        self._est_x = np.zeros(X_SIZE)
+        self._zero4 = np.zeros(4)
+
+    def sense(self, x: np.ndarray, t_s: float, wind: np.ndarray, plant: np.ndarray, at_rest: bool,
+              obs: np.ndarray) -> None:
+        """Sensors and EKF at sim time t_s (s) on truth x; the estimate into obs (the first tick, at boot)."""
+        realistic_sense(x, t_s, wind, plant, self.arrays, self.options, at_rest, obs)
+
+    def tick(self, x, cmd, t_s, dt_s, wind, plant, motors_on: bool, at_rest: bool, obs) -> float:
+        """realistic_tick on these arrays; the allocated collective thrust, N."""
+        return realistic_tick(x, cmd, t_s, dt_s, wind, plant, self.arrays, self.options, motors_on, at_rest, obs)
+
+    def idle(self, x, n: int, t0_s: float, dt_s: float, wind, plant, at_rest: bool, obs) -> None:
+        """n ticks with the motors off from sim time t0_s (s)."""
+        realistic_idle(x, n, t0_s, dt_s, wind, plant, self.arrays, self.options, at_rest, obs, self._zero4)
+
+    @property
+    def allocated(self) -> np.ndarray:
+        """The last tick's allocated wrench [u1 N, tau N m body FLU] (a view)."""
+        return self.scratch[S_ALLOC, :4]
+
+    @property
+    def healthy(self) -> bool:
+        """The EKF's ST_HEALTHY flag now."""
+        estimator_status(self.arrays, self.status)
+        return self.status[ST_HEALTHY] > 0.5
+
+    def estimated_x(self, obs: np.ndarray) -> np.ndarray:
+        """The estimate in the X_* layout: position m, velocity m/s (world z-up), quaternion (w, x, y, z) body to
+        world, body rates rad/s FLU (gyro - bias, from obs); one array refilled on each call."""
+        e = self._est_x
+        ex = self.ekf_x
+        e[0:3] = ex[E_POS:E_POS + 3]
+        e[3:6] = ex[E_VEL:E_VEL + 3]
+        e[6:10] = ex[E_QUAT:E_QUAT + 4]
+        e[10:13] = self.aux[AUX_GYRO:AUX_GYRO + 3] - ex[E_GBIAS:E_GBIAS + 3]
+        return e
+
+
+__all__ = ["RealisticPlant", "estimator_status", "realistic_idle", "realistic_sense", "realistic_tick"]
