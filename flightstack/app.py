@@ -81,6 +81,8 @@ class RunConfig:
     rate_hz: float = 1000.0
     signing_key: bytes | None = None  # MAVLink 2 signing enforced on every link when set (never logged)
     state_dir: str | None = None  # where parameters and plans persist; None: nothing is written
+    profile: str = "seed"  # vehicle profile (flightstack.profiles): seed (the thesis's ideal model), lab, field
+    seed: int = 1  # the case of a realistic profile (plant draw, every noise stream); same seed, same flight
     given: frozenset[str] = frozenset()  # options given on the command line: "controller", "gains", "sysid"
 
 
@@ -113,7 +115,7 @@ class App:
             config.controller = CONTROLLER_ORDER[int(self.params.get("CTRL_TYPE"))]
             config.system_id = int(self.params.get("MAV_SYS_ID"))
         self.projection = frames.LocalProjection(*config.home)
-        self.vehicle = Vehicle(self.params, wind=config.wind, rate_hz=config.rate_hz)
+        self.vehicle = self._new_vehicle()
         dialect = dialect_module.load()
         specs = config.links or default_links(config.instance)
         self.links: list[UdpLink] = []
@@ -148,6 +150,11 @@ class App:
         #: the CPU time this process used during that longest gap (s): near zero, the machine was busy elsewhere
         self.max_loop_gap_cpu_s = 0.0
 
+    def _new_vehicle(self) -> Vehicle:
+        """A vehicle booted on the ground at the local origin, of the configured profile and seed."""
+        c = self.config
+        return Vehicle(self.params, wind=c.wind, rate_hz=c.rate_hz, profile=c.profile, seed=c.seed)
+
     def warm_up(self) -> None:
         """Compile or load every kernel the vehicle can reach, before ready (saying so on a cold cache)."""
         cold = warmup.is_cold()
@@ -156,7 +163,7 @@ class App:
                   file=sys.stderr, flush=True)
         self._warming = True
         try:
-            took_s = warmup.warm_up(self.config.gains, self.projection)
+            took_s = warmup.warm_up(self.config.gains, self.projection, self.config.profile, self.config.seed)
         finally:
             self._warming = False
         if cold:
@@ -172,7 +179,7 @@ class App:
         if self.state is not None:
             self.state.flush()
         self.vehicle.close()
-        self.vehicle = Vehicle(self.params, wind=self.config.wind, rate_hz=self.config.rate_hz)
+        self.vehicle = self._new_vehicle()
         self.server.replace_vehicle(self.vehicle)
         SystemTimeStream.boot_unix_us = int(time.time() * 1e6)
         print("flightstack: rebooted", file=sys.stderr, flush=True)
@@ -214,9 +221,10 @@ class App:
         """One line naming the links, for the log and for tests to wait on."""
         parts = [f"{lk.profile}:{lk.url.mode}:{lk.url.host}:{lk.url.port} (local {lk.local_port})"
                  for lk in self.links]
-        return "flightstack ready: sysid {} controller {} gains {} speedup {:g} signing {}; links {}".format(
+        profile = "" if self.config.profile == "seed" else f" profile {self.config.profile} seed {self.config.seed}"
+        return "flightstack ready: sysid {} controller {} gains {} speedup {:g} signing {}{}; links {}".format(
             self.config.system_id, self.config.controller, self.config.gains, self.config.speedup,
-            "on" if self.server.signing.enabled else "off", ", ".join(parts))
+            "on" if self.server.signing.enabled else "off", profile, ", ".join(parts))
 
     def run(self) -> ExitReason:
         """The paced loop until a signal, the duration (sim s) or a shutdown command; a reboot command restarts the

@@ -97,8 +97,13 @@ def build_parser() -> argparse.ArgumentParser:
     run.add_argument("--controller", default=None,
                      help="inner loop: pd, smc or bsc (parameter CTRL_TYPE; default pd, or the stored value)")
     run.add_argument("--gains", default=None,
-                     help="gain set: seed, tuned or robust (the gain parameters' defaults; default tuned, or the "
-                          "stored set)")
+                     help="gain set: seed, tuned or robust (the gain parameters' defaults; default tuned on the seed "
+                          "profile and robust on lab / field, or the stored set)")
+    run.add_argument("--profile", default="seed",
+                     help="vehicle profile: seed (the thesis's ideal model, default), lab or field (rotors with lag, "
+                          "sensors, EKF, turbulence, model error; see flightstack.profiles)")
+    run.add_argument("--seed", type=int, default=1,
+                     help="case of a realistic profile: plant draw and every noise stream (default 1)")
     run.add_argument("--speedup", type=finite_float, default=1.0, help="sim time per wall time (1 = real time)")
     run.add_argument("--mavlink", action="append", default=[], metavar="URL",
                      help="udpin:HOST:PORT or udpout:HOST:PORT[,onboard]; repeatable")
@@ -155,7 +160,13 @@ def cmd_run(args: argparse.Namespace) -> int:
 
     given = frozenset(name for name in ("controller", "gains", "sysid") if getattr(args, name) is not None)
     args.controller = "pd" if args.controller is None else args.controller
-    args.gains = "tuned" if args.gains is None else args.gains
+    from flightstack.profiles import PROFILES
+    if args.profile not in PROFILES:
+        raise CliError(f"unknown profile {args.profile!r} (choose from {', '.join(PROFILES)})")
+    if not 0 <= args.seed < 2**62:
+        raise CliError("--seed must be a non-negative integer below 2^62")
+    # the tuned set is the ideal model's optimum and diverges behind the realistic rotors' lag (issue 11)
+    args.gains = ("tuned" if args.profile == "seed" else "robust") if args.gains is None else args.gains
     args.sysid = 1 if args.sysid is None else args.sysid
     if args.controller not in CONTROLLER_ORDER:
         raise CliError(f"unknown controller {args.controller!r} (choose from {', '.join(CONTROLLER_ORDER)})")
@@ -194,7 +205,8 @@ def cmd_run(args: argparse.Namespace) -> int:
         raise CliError(str(exc)) from None
     config = RunConfig(controller=args.controller, gains=args.gains, speedup=args.speedup, links=links,
                        instance=args.instance, system_id=args.sysid, home=home, wind=wind,
-                       duration_s=args.duration, signing_key=key, state_dir=args.state_dir, given=given)
+                       duration_s=args.duration, signing_key=key, state_dir=args.state_dir, given=given,
+                       profile=args.profile, seed=args.seed)
     if args.state_dir is not None and not args.state_dir.strip():
         raise CliError("--state-dir needs a directory")
     try:

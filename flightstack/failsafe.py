@@ -463,12 +463,14 @@ class FailsafeManager:
 
     def _fill(self, vehicle, now_s: float) -> FailsafeState:
         s = self.state
-        x = vehicle.quad.x.tolist()
+        # what the autopilot believes (the estimate on a realistic profile); touching the ground is the truth's contact
+        x = getattr(vehicle, "state_x", vehicle.quad.x).tolist()
         s.x = x
         s.command = vehicle.command.tolist()
         s.armed = vehicle.armed
         s.terminated = vehicle.terminated
-        s.landed = x[2] <= self._ground_m and x[3] * x[3] + x[4] * x[4] + x[5] * x[5] < self._landed_speed2
+        s.landed = (float(vehicle.quad.x[2]) <= self._ground_m
+                    and x[3] * x[3] + x[4] * x[4] + x[5] * x[5] < self._landed_speed2)
         s.mode = vehicle.mode.name
         s.battery_remaining = vehicle.battery.remaining
         s.gcs_heartbeat_s = vehicle.last_gcs_heartbeat_s

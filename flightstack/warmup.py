@@ -110,12 +110,14 @@ def _attitude_offboard(v: Vehicle, params: ParamStore) -> None:
             _run_until(v, lambda: False, CONTROLLER_BLEND_S / 2 + 0.1)
 
 
-def scripted_flight(gain_set: str, projection: frames.LocalProjection) -> Vehicle:
-    """Fly a scratch vehicle through every mode and controller (the warm-up's flight, a few sim seconds)."""
+def scripted_flight(gain_set: str, projection: frames.LocalProjection, profile: str = "seed",
+                    seed: int = 1) -> Vehicle:
+    """Fly a scratch vehicle of the profile (flightstack.profiles) through every mode and controller (the warm-up's
+    flight, a few sim seconds; on a realistic profile its kernels: the realistic tick, idle and chunk loops)."""
     from flightstack.modes import OffboardSetpoint
 
     params = ParamStore(gain_set)
-    v = Vehicle(params)
+    v = Vehicle(params, profile=profile, seed=seed)
     _streams(v, projection)
     _run_until(v, lambda: v.arm() is None)  # waits out any pre-arm condition (sim time)
     v.mission.set_mission(_mission(projection), projection)
@@ -141,9 +143,11 @@ def scripted_flight(gain_set: str, projection: frames.LocalProjection) -> Vehicl
     return v
 
 
-def warm_up(gain_set: str, projection: frames.LocalProjection) -> float:
-    """Compile or load every kernel the vehicle can reach and do its lazy imports; the wall time it took, s."""
+def warm_up(gain_set: str, projection: frames.LocalProjection, profile: str = "seed", seed: int = 1) -> float:
+    """Compile or load every kernel the vehicle can reach and do its lazy imports; the wall time it took, s. The
+    scripted flight is flown by a vehicle of the run's profile and seed (a realistic one reaches the realistic
+    kernels; its constructor loads the seed's chunk loops too)."""
     start = time.monotonic()
-    scripted_flight(gain_set, projection)
+    scripted_flight(gain_set, projection, profile, seed)
     _mark_warm()
     return time.monotonic() - start

@@ -21,7 +21,14 @@ import numpy as np
 from flightstack import frames
 from flightstack.mavlink import ftp, signing
 from flightstack.mavlink.link import UdpLink
-from flightstack.mavlink.streams import STREAM_CLASSES, Snapshot, default_interval_us, streams_for, take_snapshot
+from flightstack.mavlink.streams import (
+    STREAM_CLASSES,
+    TRUTH_STREAM_CLASSES,
+    Snapshot,
+    default_interval_us,
+    streams_for,
+    take_snapshot,
+)
 from flightstack.mission.protocol import MissionProtocol
 from flightstack.modes import (
     MAIN_AUTO,
@@ -565,7 +572,7 @@ class MavlinkServer:
             return d.MAV_RESULT_DENIED
         force = int(p[1]) in FORCE_ARM_MAGIC if math.isfinite(p[1]) else False
         why = v.arm(force) if p[0] == 1.0 else v.disarm("commanded", force)
-        if why in (ARM_DENIED_NOT_READY, ARM_DENIED_EKF):  # PX4: health checks failing, CRITICAL text, TEMPORARILY_REJECTED
+        if why in (ARM_DENIED_NOT_READY, ARM_DENIED_EKF):  # PX4: health checks failing, CRITICAL, TEMPORARILY_REJECTED
             v.say(why, SEVERITY_CRITICAL)
             return d.MAV_RESULT_TEMPORARILY_REJECTED
         if why:
@@ -820,19 +827,26 @@ class MavlinkServer:
                                                                      uri.encode(), 0, b""), addr)
         else:
             name = _message_name(d, msg_id)
-            if name not in STREAM_CLASSES:
+            if not self._streamable(name):
                 return d.MAV_RESULT_UNSUPPORTED
             stream = ls.streams[name]
             if not self._send_stream(ls, stream, addr):
                 return d.MAV_RESULT_DENIED  # nothing to send yet (HOME_POSITION before home is set), as PX4
         return d.MAV_RESULT_ACCEPTED
 
+    def _streamable(self, name: str) -> bool:
+        """A stream of that message exists here: every STREAM_CLASSES one, the truth's (HIL_STATE_QUATERNION) only
+        on a realistic profile."""
+        if name in TRUTH_STREAM_CLASSES:
+            return getattr(self.vehicle, "realistic", None) is not None
+        return name in STREAM_CLASSES
+
     def _set_interval(self, ls, p) -> int:
         d = self.dialect
         if not math.isfinite(p[0]) or not math.isfinite(p[1]):
             return d.MAV_RESULT_DENIED
         name = _message_name(d, int(p[0]))
-        if name not in STREAM_CLASSES:
+        if not self._streamable(name):
             return d.MAV_RESULT_UNSUPPORTED
         interval = int(p[1])
         if interval == 0:

@@ -13,7 +13,7 @@ from flightstack import frames
 from flightstack.control.common import tilt_from_acceleration
 from flightstack.reference.layout import A_BODY_RATE, A_EULER, A_RATE_ONLY, R_ACC, R_POS, R_VEL, R_YAW, R_YAW_RATE
 from flightstack.vehicle import Vehicle
-from sitl.dynamics import O_OMEGA, X_POS, X_QUAT, X_VEL
+from sitl.dynamics import O_OMEGA, X_OMEGA, X_POS, X_QUAT, X_VEL
 from sitl.params import GRAVITY_M_S2
 from sitl.rotation import euler_zxy_to_quat
 
@@ -37,6 +37,8 @@ SENSORS = (SENSOR_GYRO | SENSOR_ACCEL | SENSOR_MAG | SENSOR_ABS_PRESSURE | SENSO
            | SENSOR_ATTITUDE_STABILIZATION | SENSOR_YAW_POSITION | SENSOR_Z_ALTITUDE_CONTROL
            | SENSOR_XY_POSITION_CONTROL | SENSOR_MOTOR_OUTPUTS | SENSOR_GEOFENCE | SENSOR_AHRS | SENSOR_BATTERY
            | SENSOR_PREARM_CHECK)
+#: SYS_STATUS health bits cleared while the estimator (realistic profiles' EKF) is not healthy.
+SENSORS_ESTIMATE = SENSOR_AHRS | SENSOR_XY_POSITION_CONTROL | SENSOR_Z_ALTITUDE_CONTROL | SENSOR_PREARM_CHECK
 #: SYS_STATUS health before the simulated GPS fix: the GPS present but unhealthy, the pre-arm checks failing.
 SENSORS_NOT_READY = SENSORS & ~(SENSOR_GPS | SENSOR_PREARM_CHECK)
 # GPS_FIX_TYPE
@@ -81,7 +83,7 @@ class Snapshot:
         self.thrust_max_n = vehicle.plant.thrust_max_n
         #: The inner loop's body torques, FRD, N m.
         self.torque_frd_n_m = frames.flu_to_frd_xyz(command[1], command[2], command[3])
-        x = vehicle.quad.x.tolist()
+        x = vehicle.state_x.tolist()  # what the autopilot believes: the estimate (the truth on the seed profile)
         #: Local position, NED, m.
         self.position_ned_m = frames.enu_to_ned_xyz(x[X_POS], x[X_POS + 1], x[X_POS + 2])
         #: Velocity, NED, m/s.
@@ -171,6 +173,16 @@ class Snapshot:
         yaw = ref[R_YAW]
         phi_c, theta_c = tilt_from_acceleration(ref[R_ACC], ref[R_ACC + 1], ref[R_ACC + 2], yaw, GRAVITY_M_S2, True)
         return frames.quat_enu_flu_to_ned_frd_wxyz(*euler_zxy_to_quat(phi_c, theta_c, yaw))
+
+    @_lazy
+    def truth(self) -> tuple:
+        """The simulated truth (vehicle.truth_x) in MAVLink frames: (position NED m, velocity NED m/s, quaternion
+        (w, x, y, z) FRD to NED, body rates FRD rad/s), for HIL_STATE_QUATERNION."""
+        x = self.vehicle.truth_x.tolist()
+        return (frames.enu_to_ned_xyz(x[X_POS], x[X_POS + 1], x[X_POS + 2]),
+                frames.enu_to_ned_xyz(x[X_VEL], x[X_VEL + 1], x[X_VEL + 2]),
+                frames.quat_enu_flu_to_ned_frd_wxyz(x[X_QUAT], x[X_QUAT + 1], x[X_QUAT + 2], x[X_QUAT + 3]),
+                frames.flu_to_frd_xyz(x[X_OMEGA], x[X_OMEGA + 1], x[X_OMEGA + 2]))
 
     @_lazy
     def specific_force_frd_m_s2(self) -> tuple[float, float, float]:
@@ -277,7 +289,10 @@ class SysStatusStream(Stream):
     def fill(self, m, vehicle, snap):
         b = vehicle.battery
         m.onboard_control_sensors_present = m.onboard_control_sensors_enabled = SENSORS
-        m.onboard_control_sensors_health = SENSORS if vehicle.ready_to_arm else SENSORS_NOT_READY
+        health = SENSORS if vehicle.ready_to_arm else SENSORS_NOT_READY
+        if not vehicle.estimator_healthy:  # the EKF not (yet) good: no attitude/position estimate either
+            health &= ~SENSORS_ESTIMATE
+        m.onboard_control_sensors_health = health
         m.load = 100
         m.voltage_battery = min(int(b.voltage_v * 1000), 65534)
         m.current_battery = min(int(b.current_a * 100), 32767)
@@ -521,6 +536,25 @@ class OdometryStream(Stream):
         m.reset_counter, m.estimator_type, m.quality = 0, 0, 100
 
 
+class HilStateQuaternionStream(Stream):
+    """The simulated truth (as PX4 SIH sends it to its viewer), off unless a link asks (SET_MESSAGE_INTERVAL): the
+    other streams carry the estimate. Position through the home projection, velocity cm/s NED, rates FRD."""
+
+    message = "HIL_STATE_QUATERNION"
+
+    def fill(self, m, vehicle, snap):
+        pos, vel, q, rates = snap.truth
+        f = snap.specific_force_frd_m_s2
+        m.time_usec = snap.time_us
+        m.attitude_quaternion = q
+        m.rollspeed, m.pitchspeed, m.yawspeed = rates
+        m.lat, m.lon, m.alt = snap.projection.to_global_int(*pos)
+        m.vx, m.vy, m.vz = (max(-32768, min(32767, int(round(c * 100)))) for c in vel)
+        speed = int(round(math.sqrt(vel[0] ** 2 + vel[1] ** 2 + vel[2] ** 2) * 100))
+        m.ind_airspeed = m.true_airspeed = min(speed, 65535)
+        m.xacc, m.yacc, m.zacc = (max(-32768, min(32767, int(round(c / GRAVITY_M_S2 * 1000)))) for c in f)
+
+
 class MissionCurrentStream(Stream):
     """Current item, total, mission_state and the plan ids (also sent at once on every change)."""
 
@@ -555,6 +589,11 @@ STREAM_CLASSES = {cls.message: cls for cls in (
     AltitudeStream, VfrHudStream, BatteryStatusStream, HighresImuStream, SystemTimeStream, AttitudeTargetStream,
     PositionTargetLocalNedStream, ActuatorControlTargetStream)}
 
+#: Streams of the simulated truth: off on every link until asked (SET_MESSAGE_INTERVAL, REQUEST_MESSAGE), and only
+#: on a realistic vehicle profile (on `seed` the telemetry is the truth already, and MAVSDK's ground-truth calls
+#: stay unsupported as before). Kept out of STREAM_CLASSES, so the support table lists the seed vehicle's streams.
+TRUTH_STREAM_CLASSES = {cls.message: cls for cls in (HilStateQuaternionStream,)}
+
 #: Default rates (Hz) per link profile: PX4's, with PX4 SITL's 50 Hz raises on the GCS link (MAVLINK.md).
 RATES_HZ = {
     "normal": {
@@ -581,6 +620,8 @@ def streams_for(profile: str) -> dict[str, Stream]:
     for name, cls in STREAM_CLASSES.items():
         hz = rates.get(name, 0)
         out[name] = cls(int(round(1e6 / hz)) if hz > 0 else 0)
+    for name, cls in TRUTH_STREAM_CLASSES.items():
+        out[name] = cls(0)
     return out
 
 
