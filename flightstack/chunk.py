@@ -67,6 +67,16 @@ def realistic_chunk_runner(module):
     return specialized(_realistic_chunk_loop, module).run
 
 
+@functools.cache
+def realistic_attitude_chunk_runner(module):
+    """The compiled n-tick loop of one controller's attitude path on the realistic plant (a cached specialisation
+    of _realistic_attitude_chunk_loop with the module's `attitude_law`)."""
+    from flightstack import _realistic_attitude_chunk_loop
+    from flightstack.control.specialize import specialized
+
+    return specialized(_realistic_attitude_chunk_loop, module, "attitude_law").run
+
+
 def compile_all(modules) -> None:
     """Load (compile or read from the cache) every controller's loops now, so a switch in flight never stalls."""
     for module in modules:

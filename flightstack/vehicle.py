@@ -16,6 +16,7 @@ from flightstack.chunk import (
     attitude_chunk_runner,
     chunk_runner,
     compile_all,
+    realistic_attitude_chunk_runner,
     realistic_chunk_runner,
     taylor_reference,
 )
@@ -226,8 +227,12 @@ class Vehicle:
         #: each controller's compiled n-tick loop, looked up once (chunk_runner costs imports per call)
         self._runners = {name: chunk_runner(c.module) for name, c in self.bank.controllers.items()}
         self._attitude_runners = {name: attitude_chunk_runner(c.module) for name, c in self.bank.controllers.items()}
-        self._realistic_runners = ({name: realistic_chunk_runner(c.module) for name, c in self.bank.controllers.items()}
-                                   if self.realistic is not None else {})
+        self._realistic_runners = {}
+        self._realistic_attitude_runners = {}
+        if self.realistic is not None:
+            for name, c in self.bank.controllers.items():
+                self._realistic_runners[name] = realistic_chunk_runner(c.module)
+                self._realistic_attitude_runners[name] = realistic_attitude_chunk_runner(c.module)
 
     # ----- ModeContext -----
     @property
@@ -513,8 +518,8 @@ class Vehicle:
         self.failsafes.update(self.now_s)
 
     def _step_realistic(self, idle: bool, aref: np.ndarray | None, n: int, dt: float) -> float:
-        """n ticks on the realistic plant (flightstack.realistic): idle with the motors off, the compiled chunk on
-        the steady position path, else per tick (the attitude path, a crossfade); the sum of allocated u1 (N)."""
+        """n ticks on the realistic plant (flightstack.realistic): idle with the motors off, a compiled chunk on the
+        steady position or attitude path, else per tick (a crossfade); the sum of allocated u1 (N)."""
         rp = self.realistic
         q = self.quad
         if idle:
@@ -523,12 +528,13 @@ class Vehicle:
             rp.idle(q.x, n, q.time_s, dt, q._w, q._p, not self.armed and self.on_ground, self.obs)
             q.clock.ticks += n
             return 0.0
-        if aref is None and self.bank.blend_left_s <= 0.0:
+        if self.bank.blend_left_s <= 0.0:
             active = self.bank.active
             ctrl = self.bank.controllers[active]
-            done, thrust_sum, ok = self._realistic_runners[active](
-                q.x, self.ref, n, q.time_s, dt, ctrl.gains, ctrl.model, q._p, ctrl.mem, q._w, self.obs, self._out,
-                self.command, rp.arrays, rp.options)
+            run, target = ((self._realistic_runners[active], self.ref) if aref is None
+                           else (self._realistic_attitude_runners[active], aref))
+            done, thrust_sum, ok = run(q.x, target, n, q.time_s, dt, ctrl.gains, ctrl.model, q._p, ctrl.mem, q._w,
+                                       self.obs, self._out, self.command, rp.arrays, rp.options)
             q.clock.ticks += done
             if not ok:
                 self._nonfinite()

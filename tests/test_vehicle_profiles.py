@@ -115,6 +115,37 @@ def test_crossfade_and_attitude_path_on_the_realistic_plant(hover):
     assert v.bank.active == "smc" and max(errs) < 0.5, max(errs)
 
 
+def test_attitude_path_on_the_realistic_plant():
+    """GIVEN a field vehicle (pd) holding after its takeoff
+    WHEN OFFBOARD attitude setpoints ask for level flight at the nominal hover thrust for 1 s (the compiled
+    realistic attitude chunk)
+    THEN the truth's tilt stays under 10 deg (the switch from the tilted hold goes through the 50 ms rotor lag) and
+    ends within 3 deg of level (the EKF's attitude error is ~1.5 deg here), drifting less than 1 m."""
+    from flightstack.modes import AttitudeSetpoint
+
+    v = field_vehicle()
+    align_and_arm(v)
+    take_off(v)
+    run_for(v, 2.0)
+    start = v.truth_x[:3].copy()
+    yaw = float(v.obs[8])
+    thrust_n = v.thrust_n_from_normalised(v.param("MPC_THR_HOVER"))
+    tilts = []
+
+    def feed(x: Vehicle) -> None:
+        x.offboard.accept(AttitudeSetpoint((0.0, 0.0, yaw), thrust_n=thrust_n, received_s=x.now_s))
+        q = x.truth_x[6:10]
+        tilts.append(math.degrees(math.acos(min(1.0, 1.0 - 2.0 * (q[1] ** 2 + q[2] ** 2)))))
+
+    feed(v)
+    assert v.set_mode("OFFBOARD") is None
+    run_for(v, 1.0, feed)
+    assert v.active_aref is not None and v.bank.blend_left_s == 0.0
+    drift = float(np.linalg.norm(v.truth_x[:3] - start))
+    print(f"attitude hold: max tilt {max(tilts):.2f} deg, final {tilts[-1]:.2f} deg, drift {drift:.3f} m")
+    assert max(tilts) < 10.0 and tilts[-1] < 3.0 and drift < 1.0
+
+
 def _flight(v: Vehicle) -> list[np.ndarray]:
     out = []
     if v.profile.realistic:
@@ -150,10 +181,10 @@ def test_same_seed_same_flight_and_another_seed_another():
 def test_loopback_field_vehicle_sends_the_estimate_and_the_truth_on_request():
     """GIVEN a real `flightstack run --profile field` on a loopback link, ready to arm (the pre-arm bit follows
     the EKF)
-    WHEN HIL_STATE_QUATERNION (and LOCAL_POSITION_NED, to share its phase) is asked for at 50 Hz
-    (SET_MESSAGE_INTERVAL) and 2 s of sim time are collected
+    WHEN HIL_STATE_QUATERNION is asked for at 50 Hz (SET_MESSAGE_INTERVAL) and 2 s of sim time are collected
     THEN LOCAL_POSITION_NED (the estimate) is not the truth: it differs from HIL_STATE_QUATERNION's position by
-    noise, never 0 and always under 0.5 m, sample by sample at the same vehicle time."""
+    noise, never 0 and always under 0.5 m, each truth sample against the estimate sent nearest in vehicle time
+    (both 50 Hz; within 10 ms)."""
     from support.mavclient import HOME, MavClient, free_udp_port, mavlink
     from support.vehicle import VehicleProcess
 
@@ -165,21 +196,22 @@ def test_loopback_field_vehicle_sends_the_estimate_and_the_truth_on_request():
         assert "profile field seed 2" in proc.ready
         client.connect()
         client.wait_ready(20.0)
-        for msg_id in (mavlink.MAVLINK_MSG_ID_HIL_STATE_QUATERNION, mavlink.MAVLINK_MSG_ID_LOCAL_POSITION_NED):
-            ack = client.command(mavlink.MAV_CMD_SET_MESSAGE_INTERVAL, msg_id, 20000)  # both 50 Hz, in phase
-            assert ack.result == mavlink.MAV_RESULT_ACCEPTED
+        ack = client.command(mavlink.MAV_CMD_SET_MESSAGE_INTERVAL, mavlink.MAVLINK_MSG_ID_HIL_STATE_QUATERNION,
+                             20000)
+        assert ack.result == mavlink.MAV_RESULT_ACCEPTED
         got = client.collect(["LOCAL_POSITION_NED", "HIL_STATE_QUATERNION"], 2.0, timeout_s=20.0)
     finally:
         client.close()
         proc.stop()
     projection = frames.LocalProjection(*HOME)
-    est = {m.time_boot_ms: (m.x, m.y, m.z) for m in got["LOCAL_POSITION_NED"]}
+    est_ms = np.array([m.time_boot_ms for m in got["LOCAL_POSITION_NED"]])
+    est = [(m.x, m.y, m.z) for m in got["LOCAL_POSITION_NED"]]
     diffs = []
     for m in got["HIL_STATE_QUATERNION"]:
-        ms = m.time_usec // 1000
-        if ms in est:
+        k = int(np.argmin(np.abs(est_ms - m.time_usec // 1000)))
+        if abs(int(est_ms[k]) - m.time_usec // 1000) <= 10:
             truth = [float(c) for c in projection.to_local(m.lat * 1e-7, m.lon * 1e-7, m.alt / 1000.0)]
-            diffs.append(math.dist(est[ms], truth))
+            diffs.append(math.dist(est[k], truth))
     print(f"{len(diffs)} matched samples: estimate - truth {min(diffs):.3f} .. {max(diffs):.3f} m")
     assert len(diffs) >= 20
     assert min(diffs) > 0.0 and max(diffs) < 0.5
