@@ -19,25 +19,31 @@ import numpy as np
 from numba import njit
 
 from flightstack.estimation.ekf import (
+    D_VEL,
     E_GBIAS,
     E_POS,
     E_QUAT,
     E_VEL,
+    K_ZERO_VEL,
     ST_HEALTHY,
     ST_SIZE,
+    W_H,
+    W_TR,
+    W_Y,
+    _clear_rows,
+    _fuse,
     ekf_arrays,
     ekf_fuse_baro,
     ekf_fuse_gps_pos,
     ekf_fuse_gps_vel,
     ekf_fuse_mag,
     ekf_fuse_mocap,
-    ekf_fuse_zero_velocity,
     ekf_init,
     ekf_observe,
     ekf_predict,
     ekf_status,
 )
-from sitl.dynamics import GROUND_EPS_M, X_POS, X_SIZE, X_VEL, _resting, derivative, rk4_step
+from sitl.dynamics import GROUND_EPS_M, X_OMEGA, X_POS, X_QUAT, X_SIZE, X_VEL, _resting, derivative, rk4_step
 from sitl.rotors import allocate, rotor_lag_step, wrench
 from sitl.sensors import (
     BO_ALT_M,
@@ -92,18 +98,66 @@ S_DX = 3  # the truth's derivative (the IMU's specific force)
 S_WIND = 4  # the wind of this tick (sitl.wind W_* layout, step folded in) [0:W_SIZE]
 S_VEC = 5  # two 3-vectors [0:3], [3:6] and a quaternion [6:10] for the fusions
 S_RK = 6  # 5 rows of RK4 work
-S_ROWS = 11
+S_PREV = 11  # the truth before this tick's step (the ground contact's kinematics)
+S_XS = 12  # the truth the sensors sample on the ground: body rates replaced by the step's rotation rate
+S_ROWS = 13
+
+#: Gate (standard deviations) of the vehicle's zero-velocity updates: wide, since the truth is at rest for certain
+#: (the ground contact stops and levels the plant in one step, which no IMU sample shows: the touch-down's
+#: velocity and tilt errors must be taken out by the first update, not rejected by the GPS velocity gate).
+ZERO_VELOCITY_GATE_SD = 1e3
 
 #: Initial estimate errors the EKF starts from (1 sigma, drawn per seed): position m, yaw rad (simulate.py's).
 INITIAL_ESTIMATE_SIGMA = {"mocap": (0.01, 0.02), "gps": (1.0, 0.1)}
 
 
 @njit(cache=True)
-def realistic_sense(x, t, wind, plant, rp, options, at_rest, obs):
+def _contact_kinematics(prev, x, dt, xs, dx):
+    """What the IMU feels over a step of dt s from prev to x (X_*): xs = x with the body rates of the rotation
+    q_prev^-1 q (rad/s, body), dx's velocity part = (v - v_prev) / dt (m/s^2, world)."""
+    for i in range(X_SIZE):
+        xs[i] = x[i]
+        dx[i] = 0.0
+    aw, ax, ay, az = prev[X_QUAT], -prev[X_QUAT + 1], -prev[X_QUAT + 2], -prev[X_QUAT + 3]
+    bw, bx, by, bz = x[X_QUAT], x[X_QUAT + 1], x[X_QUAT + 2], x[X_QUAT + 3]
+    rw = aw * bw - ax * bx - ay * by - az * bz
+    rx = aw * bx + ax * bw + ay * bz - az * by
+    ry = aw * by - ax * bz + ay * bw + az * bx
+    rz = aw * bz + ax * by - ay * bx + az * bw
+    if rw < 0.0:
+        rw, rx, ry, rz = -rw, -rx, -ry, -rz
+    norm = math.sqrt(rx * rx + ry * ry + rz * rz)
+    scale = 2.0 * math.atan2(norm, rw) / (norm * dt) if norm > 0.0 else 2.0 / dt
+    xs[X_OMEGA] = rx * scale
+    xs[X_OMEGA + 1] = ry * scale
+    xs[X_OMEGA + 2] = rz * scale
+    for i in range(3):
+        dx[X_POS + i] = x[X_VEL + i]
+        dx[X_VEL + i] = (x[X_VEL + i] - prev[X_VEL + i]) / dt
+
+
+@njit(cache=True)
+def _fuse_at_rest(x, P, spec, work):
+    """ekf_fuse_zero_velocity with the gate ZERO_VELOCITY_GATE_SD (velocity 0 m/s, noise spec zero_vel_noise)."""
+    _clear_rows(work, 3)
+    y = work[W_Y]
+    for c in range(3):
+        work[W_H + c, D_VEL + c] = 1.0
+        y[c] = -x[E_VEL + c]
+        y[6 + c] = spec[K_ZERO_VEL] ** 2
+        work[W_TR, c] = ZERO_VELOCITY_GATE_SD
+    _fuse(x, P, 3, 0.0, spec, work)
+
+
+@njit(cache=True)
+def realistic_sense(x, t, wind, plant, rp, options, at_rest, obs, step_dt):
     """Sensors on truth x at sim time t (s), EKF predict and fusions, and the estimate into obs (O_*).
 
     wind: the vehicle's packed mean wind (sitl.wind); plant: packed QuadrotorParams of the truth; rp: the
-    RealisticPlant's arrays; at_rest: fuse zero-velocity updates (standing disarmed on the ground)."""
+    RealisticPlant's arrays; at_rest: fuse zero-velocity updates (also done whenever the truth rests on the
+    ground under a thrust that cannot lift it). step_dt > 0: x is the end of a step of step_dt s from the state
+    in scratch row S_PREV; touching the ground, the IMU then measures that step's kinematics (the contact stops
+    and levels the plant by constraint, not by a force the dynamics' derivative would show)."""
     af, rotor_f, sens_spec, sens_state, sens_rng, sens_out, sens_rot, turb_spec, turb_state, turb_rng, \
         ekf_x, ekf_p, ekf_spec, ekf_work, aux, s = rp
     wind_now = s[S_WIND]
@@ -126,13 +180,24 @@ def realistic_sense(x, t, wind, plant, rp, options, at_rest, obs):
         w = wind_component(wind, t, i) + aux[AUX_GUST + i]
         wind_now[W_BEFORE + i] = w
         wind_now[W_AFTER + i] = w
-    # the truth's derivative (what the accelerometer feels); standing on the ground nothing accelerates
-    if x[X_POS + 2] <= GROUND_EPS_M and _resting(x, applied, plant):
-        for i in range(X_SIZE):
-            dx[i] = 0.0
+    # the truth's derivative (what the accelerometer feels); standing on the ground nothing accelerates, and the
+    # EKF is told so (at rest, armed or not: the ground contact stops and levels the plant in one step, which no
+    # IMU sample shows, so without it the touch-down's velocity and tilt errors would gate GPS out for good)
+    xs = x
+    if x[X_POS + 2] <= GROUND_EPS_M:
+        if _resting(x, applied, plant):
+            at_rest = True
+        if step_dt > 0.0:
+            _contact_kinematics(s[S_PREV], x, step_dt, s[S_XS], dx)
+            xs = s[S_XS]
+        elif at_rest:
+            for i in range(X_SIZE):
+                dx[i] = 0.0
+        else:
+            derivative(x, applied, t, wind_now, plant, dx)
     else:
         derivative(x, applied, t, wind_now, plant, dx)
-    mask = suite_step(sens_spec, sens_state, sens_rng, sens_out, sens_rot, x, dx, t, plant[1])
+    mask = suite_step(sens_spec, sens_state, sens_rng, sens_out, sens_rot, xs, dx, t, plant[1])
     if (options & OPT_ESTIMATOR) == 0:
         return
     if mask & NEW_IMU:
@@ -145,7 +210,7 @@ def realistic_sense(x, t, wind, plant, rp, options, at_rest, obs):
                         ekf_work)
         aux[AUX_LAST_IMU_T] = t_imu
     if at_rest and t >= aux[AUX_NEXT_ZV_T]:
-        ekf_fuse_zero_velocity(ekf_x, ekf_p, ekf_spec, ekf_work)
+        _fuse_at_rest(ekf_x, ekf_p, ekf_spec, ekf_work)
         aux[AUX_NEXT_ZV_T] = t + ZERO_VELOCITY_PERIOD_S
     if (options & OPT_MOCAP) != 0:
         if mask & NEW_MOCAP:
@@ -197,8 +262,11 @@ def realistic_tick(x, cmd, t, dt, wind, plant, rp, options, motors_on, at_rest, 
             alloc[i] = 0.0
     aux[AUX_U1] = alloc[0]
     wrench(rotor_f, af, applied)
+    prev = s[S_PREV]
+    for i in range(X_SIZE):
+        prev[i] = x[i]
     rk4_step(x, applied, t, dt, s[S_WIND], plant, s[S_RK:S_RK + 5])
-    realistic_sense(x, t + dt, wind, plant, rp, options, at_rest, obs)
+    realistic_sense(x, t + dt, wind, plant, rp, options, at_rest, obs, dt)
     return alloc[0]
 
 
@@ -261,7 +329,7 @@ class RealisticPlant:
     def sense(self, x: np.ndarray, t_s: float, wind: np.ndarray, plant: np.ndarray, at_rest: bool,
               obs: np.ndarray) -> None:
         """Sensors and EKF at sim time t_s (s) on truth x; the estimate into obs (the first tick, at boot)."""
-        realistic_sense(x, t_s, wind, plant, self.arrays, self.options, at_rest, obs)
+        realistic_sense(x, t_s, wind, plant, self.arrays, self.options, at_rest, obs, 0.0)
 
     def tick(self, x, cmd, t_s, dt_s, wind, plant, motors_on: bool, at_rest: bool, obs) -> float:
         """realistic_tick on these arrays; the allocated collective thrust, N."""

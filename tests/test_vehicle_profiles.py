@@ -215,3 +215,31 @@ def test_loopback_field_vehicle_sends_the_estimate_and_the_truth_on_request():
     print(f"{len(diffs)} matched samples: estimate - truth {min(diffs):.3f} .. {max(diffs):.3f} m")
     assert len(diffs) >= 20
     assert min(diffs) > 0.0 and max(diffs) < 0.5
+
+
+@pytest.mark.timeout(600)
+def test_warm_up_reaches_the_realistic_kernels():
+    """GIVEN a fresh interpreter after warm_up of profile field (the robust set, as `flightstack run --profile
+    field` warms up)
+    WHEN a field vehicle flies test_warmup's flight (every mode, controller, crossfade, attitude path, stream)
+    THEN no kernel is compiled or loaded, and the flight ends landed and disarmed."""
+    import json
+    import os
+    import subprocess
+    import sys
+
+    from tests.test_warmup import ROOT, SCRIPT
+
+    script = SCRIPT
+    for old, new in (('warmup.warm_up("tuned", projection)', 'warmup.warm_up("robust", projection, "field", 1)'),
+                     ('params = ParamStore("tuned")\nv = Vehicle(params)',
+                      'params = ParamStore("robust")\nv = Vehicle(params, profile="field", seed=1)')):
+        assert old in script
+        script = script.replace(old, new)
+    env = dict(os.environ, MAVLINK20="1")
+    done = subprocess.run([sys.executable, "-c", script], cwd=ROOT, env=env, capture_output=True, text=True,
+                          timeout=580)
+    assert done.returncode == 0, done.stderr[-3000:]
+    result = json.loads(done.stdout.strip().splitlines()[-1])
+    assert result["loads"] == [], f"kernels the warm-up misses: {result['loads']}"
+    assert result["landed_disarmed"], result
