@@ -71,6 +71,25 @@ def test_field_vehicle_aligns_disarmed_and_refuses_arming_until_the_ekf_is_healt
     assert float(np.linalg.norm(v.state_x[:3] - v.truth_x[:3])) < 0.3
 
 
+def test_sys_status_health_follows_the_ekf():
+    """GIVEN a field vehicle at boot (the EKF not yet healthy)
+    WHEN SYS_STATUS is filled before and after the EKF turns healthy (standing disarmed)
+    THEN the AHRS, position-control and pre-arm health bits are clear before and set after; the other bits stay."""
+    from flightstack.mavlink import dialect
+    from flightstack.mavlink.streams import SENSOR_AHRS, SENSOR_PREARM_CHECK, SENSORS, SysStatusStream, take_snapshot
+
+    mav = dialect.load().MAVLink(None, srcSystem=1, srcComponent=1)
+    projection = frames.LocalProjection(47.397742, 8.545594, 488.0)
+    v = field_vehicle()
+    stream = SysStatusStream(1_000_000)
+    before = stream.build(mav, v, take_snapshot(v, projection)).onboard_control_sensors_health
+    align_and_arm(v, 10.0)
+    assert v.disarm() is None
+    after = stream.build(mav, v, take_snapshot(v, projection)).onboard_control_sensors_health
+    assert not before & (SENSOR_AHRS | SENSOR_PREARM_CHECK)
+    assert after == SENSORS
+
+
 @pytest.fixture(scope="module")
 def hover():
     """A field vehicle (seed 1) taken off to MIS_TAKEOFF_ALT and holding 10 s, sampled every I/O tick."""
