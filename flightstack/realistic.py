@@ -5,10 +5,14 @@ lives across the vehicle's chunks: `realistic_tick` takes the command [u1 N, tau
 allocates it to the four rotors (sitl.rotors.allocate; all rotors stopped while the motors are off), lags each
 rotor, advances the plant by RK4 under the rotors' wrench and the wind (the vehicle's mean wind plus Dryden
 turbulence), and then `realistic_sense` samples the sensors on the new truth at t + dt, predicts and fuses the EKF,
-and writes the estimate in the controllers' observation layout (sitl.dynamics O_*). Standing disarmed on the
-ground the EKF aligns with zero-velocity updates every ZERO_VELOCITY_PERIOD_S (as EKF2 at rest and the batch
-loop's preflight). `RealisticPlant` owns every array; the compiled chunk loop (_realistic_chunk_loop.py) and the
-per-tick paths of the vehicle share them. World z-up, body FLU, SI units throughout.
+and writes the estimate in the controllers' observation layout (sitl.dynamics O_*). At rest on the ground (disarmed,
+or under a thrust that cannot lift the plant) the EKF fuses zero-velocity updates every ZERO_VELOCITY_PERIOD_S: it
+aligns there before the take-off (as EKF2 at rest and the batch loop's preflight). Touching the ground, the IMU
+measures the step's kinematics (finite differences of velocity and attitude): sitl's ground contact stops and
+levels the plant by constraint, which the dynamics' derivative does not show, and an estimator blind to a
+touch-down's stop and tilt change would diverge after it. `RealisticPlant` owns every array; the compiled chunk
+loops (_realistic_chunk_loop.py, _realistic_attitude_chunk_loop.py) and the per-tick paths of the vehicle share
+them. World z-up, body FLU, SI units throughout.
 """
 
 from __future__ import annotations
@@ -325,6 +329,13 @@ class RealisticPlant:
         self.status = np.zeros(ST_SIZE)
         self._est_x = np.zeros(X_SIZE)
         self._zero4 = np.zeros(4)
+
+    def reset(self, x: np.ndarray, obs: np.ndarray) -> None:
+        """Restart the EKF at the truth x (X_*) and write its estimate into obs (the numerical guard's recovery)."""
+        ekf_init(self.ekf_x, self.ekf_p, self.arrays[12], x[X_POS:X_POS + 3].copy(), x[X_VEL:X_VEL + 3].copy(),
+                 x[X_QUAT:X_QUAT + 4].copy())
+        self.aux[AUX_GYRO:AUX_GYRO + 3] = 0.0
+        ekf_observe(self.ekf_x, self.aux[AUX_GYRO:AUX_GYRO + 3], obs)
 
     def sense(self, x: np.ndarray, t_s: float, wind: np.ndarray, plant: np.ndarray, at_rest: bool,
               obs: np.ndarray) -> None:

@@ -513,6 +513,10 @@ class Vehicle:
             x, y = (float(c) if math.isfinite(c) else 0.0 for c in self.quad.x[:2])
             self.quad.x[:] = initial_state(position_m=(x, y, 0.0))
             self.fault = self.fault or "physics not finite"
+        if self.realistic is not None and not (np.all(np.isfinite(self.state_x)) and np.all(np.isfinite(self.obs))):
+            # the same for the estimate the telemetry carries: restart the EKF at the truth (the guard terminates)
+            self.realistic.reset(self.quad.x, self.obs)
+            self.fault = self.fault or "estimate not finite"
         if not self.gps_fixed:
             self._update_gps()
         self.failsafes.update(self.now_s)
