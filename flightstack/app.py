@@ -157,7 +157,7 @@ class App:
 
     def warm_up(self) -> None:
         """Compile or load every kernel the vehicle can reach, before ready (saying so on a cold cache)."""
-        cold = warmup.is_cold()
+        cold = warmup.is_cold(self.config.profile)
         if cold:
             print(f"flightstack: compiling (first run after an install or edit, ~{warmup.COLD_ESTIMATE_S} s)",
                   file=sys.stderr, flush=True)

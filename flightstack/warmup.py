@@ -40,19 +40,25 @@ def cache_folder() -> Path | None:
     return Path(folder) if folder else None
 
 
-def is_cold() -> bool:
-    """True when no warm-up has completed with these sources (a fresh install or an edit)."""
+def _marker(profile: str) -> str:
+    """The marker's file name: MARKER for the seed profile, MARKER-<profile> for a realistic one (its kernels)."""
+    return MARKER if profile == "seed" else f"{MARKER}-{profile}"
+
+
+def is_cold(profile: str = "seed") -> bool:
+    """True when no warm-up of this vehicle profile has completed with these sources (a fresh install or an
+    edit; a realistic profile's kernels are their own)."""
     folder = cache_folder()
-    return folder is None or not (folder / MARKER).exists()
+    return folder is None or not (folder / _marker(profile)).exists()
 
 
-def _mark_warm() -> None:
+def _mark_warm(profile: str = "seed") -> None:
     folder = cache_folder()
     if folder is None:
         return
     try:
         folder.mkdir(parents=True, exist_ok=True)
-        (folder / MARKER).write_text(f"{time.time():.0f}\n")
+        (folder / _marker(profile)).write_text(f"{time.time():.0f}\n")
     except OSError:
         pass  # a read-only cache: every start is a cold one, and says so
 
@@ -149,5 +155,5 @@ def warm_up(gain_set: str, projection: frames.LocalProjection, profile: str = "s
     kernels; its constructor loads the seed's chunk loops too)."""
     start = time.monotonic()
     scripted_flight(gain_set, projection, profile, seed)
-    _mark_warm()
+    _mark_warm(profile)
     return time.monotonic() - start
