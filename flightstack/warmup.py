@@ -40,19 +40,25 @@ def cache_folder() -> Path | None:
     return Path(folder) if folder else None
 
 
-def is_cold() -> bool:
-    """True when no warm-up has completed with these sources (a fresh install or an edit)."""
+def _marker(profile: str) -> str:
+    """The marker's file name: MARKER for the seed profile, MARKER-<profile> for a realistic one (its kernels)."""
+    return MARKER if profile == "seed" else f"{MARKER}-{profile}"
+
+
+def is_cold(profile: str = "seed") -> bool:
+    """True when no warm-up of this vehicle profile has completed with these sources (a fresh install or an
+    edit; a realistic profile's kernels are their own)."""
     folder = cache_folder()
-    return folder is None or not (folder / MARKER).exists()
+    return folder is None or not (folder / _marker(profile)).exists()
 
 
-def _mark_warm() -> None:
+def _mark_warm(profile: str = "seed") -> None:
     folder = cache_folder()
     if folder is None:
         return
     try:
         folder.mkdir(parents=True, exist_ok=True)
-        (folder / MARKER).write_text(f"{time.time():.0f}\n")
+        (folder / _marker(profile)).write_text(f"{time.time():.0f}\n")
     except OSError:
         pass  # a read-only cache: every start is a cold one, and says so
 
@@ -110,12 +116,14 @@ def _attitude_offboard(v: Vehicle, params: ParamStore) -> None:
             _run_until(v, lambda: False, CONTROLLER_BLEND_S / 2 + 0.1)
 
 
-def scripted_flight(gain_set: str, projection: frames.LocalProjection) -> Vehicle:
-    """Fly a scratch vehicle through every mode and controller (the warm-up's flight, a few sim seconds)."""
+def scripted_flight(gain_set: str, projection: frames.LocalProjection, profile: str = "seed",
+                    seed: int = 1) -> Vehicle:
+    """Fly a scratch vehicle of the profile (flightstack.profiles) through every mode and controller (the warm-up's
+    flight, a few sim seconds; on a realistic profile its kernels: the realistic tick, idle and chunk loops)."""
     from flightstack.modes import OffboardSetpoint
 
     params = ParamStore(gain_set)
-    v = Vehicle(params)
+    v = Vehicle(params, profile=profile, seed=seed)
     _streams(v, projection)
     _run_until(v, lambda: v.arm() is None)  # waits out any pre-arm condition (sim time)
     v.mission.set_mission(_mission(projection), projection)
@@ -141,9 +149,11 @@ def scripted_flight(gain_set: str, projection: frames.LocalProjection) -> Vehicl
     return v
 
 
-def warm_up(gain_set: str, projection: frames.LocalProjection) -> float:
-    """Compile or load every kernel the vehicle can reach and do its lazy imports; the wall time it took, s."""
+def warm_up(gain_set: str, projection: frames.LocalProjection, profile: str = "seed", seed: int = 1) -> float:
+    """Compile or load every kernel the vehicle can reach and do its lazy imports; the wall time it took, s. The
+    scripted flight is flown by a vehicle of the run's profile and seed (a realistic one reaches the realistic
+    kernels; its constructor loads the seed's chunk loops too)."""
     start = time.monotonic()
-    scripted_flight(gain_set, projection)
-    _mark_warm()
+    scripted_flight(gain_set, projection, profile, seed)
+    _mark_warm(profile)
     return time.monotonic() - start
