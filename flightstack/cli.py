@@ -128,6 +128,9 @@ def build_parser() -> argparse.ArgumentParser:
     prm.set_defaults(func=cmd_params)
     sup = sub.add_parser("support", help="print the MAVLink support table (messages, commands, streams) as Markdown")
     sup.set_defaults(func=cmd_support)
+    from flightstack.study.command import add_parser as add_study_parser
+
+    add_study_parser(sub)
     return parser
 
 

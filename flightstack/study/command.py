@@ -1,0 +1,82 @@
+"""`flightstack study`: the command line of a robustness study (flightstack.study.runner does the work)."""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+from flightstack.study.cases import MAX_DURATION_S, MIN_DURATION_S
+
+#: Default study folder.
+DEFAULT_OUT = "study"
+
+
+def add_parser(sub) -> None:
+    """Register `flightstack study` on the subcommands of flightstack's parser."""
+    p = sub.add_parser("study", help="fly many cases x controllers x gain sets on Dask, rows to Parquet",
+                       description="Draw N cases of a profile (wind, turbulence, model error, sensor seed, helix "
+                                   "variations; flightstack.study.cases), fly each with every controller x gain set "
+                                   "in batch on a Dask cluster, write one Parquet file per finished batch under "
+                                   "--out, and print the summary (also summary.json and errors.png there).")
+    p.add_argument("--profile", default="lab", help="vehicle profile: seed, lab (default) or field")
+    p.add_argument("--cases", type=int, default=20, help="number of cases N (default 20)")
+    p.add_argument("--seed", type=int, default=1, help="study seed S: case k is drawn from (S, k) alone (default 1)")
+    p.add_argument("--controllers", default="pd,smc,bsc", help="comma-separated subset of pd,smc,bsc")
+    p.add_argument("--gains", default="seed,tuned,robust",
+                   help="comma-separated gain sets: seed, tuned, robust or FILE.json (default seed,tuned,robust)")
+    p.add_argument("--duration", type=float, default=None,
+                   help=f"flight time of every case, s ({MIN_DURATION_S:g} .. {MAX_DURATION_S:g}; default the "
+                        "helix's 50 s)")
+    p.add_argument("--scheduler", default="local",
+                   help="local (a cluster of worker processes on 127.0.0.1, default) or tcp://HOST:PORT of a "
+                        "running `dask scheduler`")
+    p.add_argument("--workers", type=int, default=None,
+                   help="worker processes of the local cluster (default: the CPU count)")
+    p.add_argument("--batch-runs", type=int, default=None,
+                   help="runs per Dask task (default: about 1000 simulated seconds, at least 4 tasks per worker)")
+    p.add_argument("--out", default=DEFAULT_OUT, help=f"study folder (default ./{DEFAULT_OUT})")
+    p.add_argument("--resume", action="store_true",
+                   help="finish the study in --out: fly only the runs without a row")
+    p.set_defaults(func=cmd_study)
+
+
+def _names(text: str) -> tuple[str, ...]:
+    return tuple(part.strip() for part in text.split(",") if part.strip())
+
+
+def cmd_study(args: argparse.Namespace) -> int:
+    """Run the study and print its summary."""
+    import os
+
+    from flightstack.cli import CliError
+    from flightstack.reference.helix import Helix
+    from flightstack.study import report
+    from flightstack.study.runner import StudyError, make_spec, run_study
+
+    def warn(text: str) -> None:
+        print(text, file=sys.stderr, flush=True)
+
+    def say(text: str) -> None:
+        print(text, flush=True)
+
+    try:
+        spec = make_spec(args.profile, args.cases, args.seed, _names(args.controllers), _names(args.gains),
+                         Helix().duration_s if args.duration is None else args.duration)
+        workers = args.workers if args.workers is not None else (os.cpu_count() or 1)
+        outcome = run_study(spec, Path(args.out), args.scheduler, workers, args.resume, args.batch_runs,
+                            say=say, warn=warn)
+    except StudyError as exc:
+        raise CliError(str(exc)) from None
+    summary = report.summarise(outcome.rows, spec.controllers, spec.gains)
+    out = Path(args.out)
+    report.write_summary(out, summary, spec.manifest())
+    report.draw_figure(out, outcome.rows, summary)
+    print(report.format_summary(summary))
+    runs_text = f"{outcome.flown} runs flown in this session" + (
+        f" ({outcome.already} were done before)" if outcome.already else "")
+    rate = outcome.flown / outcome.wall_s if outcome.wall_s > 0 else 0.0
+    print(f"\n{runs_text}, {outcome.wall_s:.1f} s wall ({rate:.1f} runs/s; engine start "
+          f"{outcome.engine_start_s:.1f} s; runs' own time {outcome.runs_wall_s:.1f} s)")
+    print(f"rows: {out}/rows-*.parquet; summary: {out / report.SUMMARY_FILE}; figure: {out / report.FIGURE_FILE}")
+    return 0
