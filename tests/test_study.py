@@ -23,7 +23,7 @@ import pytest
 from flightstack.cli import main
 from flightstack.study import progress as progress_module
 from flightstack.study.cases import BOUNDS, RUN_COLUMNS, CaseDescription, draw_case, fly
-from flightstack.study.runner import fly_batch, make_spec, plan
+from flightstack.study.runner import exposure_warning, fly_batch, make_spec, plan
 
 ROOT = Path(__file__).resolve().parents[1]
 #: Bounds of every wait on a process or a file, s (a cold numba cache compiles the kernels first).
@@ -161,7 +161,7 @@ def _wait_for_rows(out: Path, proc: subprocess.Popen) -> list[Path]:
 
 #: The interrupted studies: enough one-run tasks that they are still flying when the first file appears.
 LONG_STUDY = ("--profile", "lab", "--cases", "30", "--seed", "9", "--controllers", CONTROLLERS, "--gains", "robust",
-              "--duration", "20", "--batch-runs", "1")
+              "--duration", "10", "--batch-runs", "1")
 
 
 def test_kill_9_of_the_study_then_resume_flies_each_missing_run_once(scheduler, tmp_path):
@@ -298,6 +298,16 @@ def test_progress_line_has_rate_and_eta_and_is_silent_when_piped(tmp_path):
         bar.update(12)
         bar.close()
     assert (tmp_path / "log").read_text() == ""
+
+
+def test_only_a_scheduler_off_loopback_is_warned_about():
+    """GIVEN scheduler addresses on loopback and off it WHEN the study connects THEN only the latter get a warning,
+    one line saying that a Dask scheduler runs whatever code it is sent."""
+    for address in ("tcp://127.0.0.1:8786", "tcp://localhost:8786", "tcp://[::1]:8786", "tcp://127.0.0.2:1"):
+        assert exposure_warning(address) is None
+    for address in ("tcp://10.0.0.5:8786", "tcp://cluster.example.org:8786"):
+        text = exposure_warning(address)
+        assert text and "\n" not in text and "runs whatever code it is sent" in text and address in text
 
 
 def test_kill_9_of_a_worker_mid_study_still_gives_every_row_once(scheduler, tmp_path):

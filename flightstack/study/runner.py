@@ -41,6 +41,8 @@ TARGET_TASK_SIM_S = 1000.0
 BATCHES_PER_WORKER = 4
 #: How long to wait for a scheduler to answer and for its first worker, s.
 CONNECT_TIMEOUT_S = 30.0
+#: Where the local cluster listens.
+LOOPBACK = "127.0.0.1"
 #: Scheme of a plain Dask scheduler address.
 TCP_SCHEME = "tcp"
 
@@ -293,6 +295,14 @@ def is_loopback(address: str) -> bool:
         return False
 
 
+def exposure_warning(address: str) -> str | None:
+    """The warning line for a plain tcp:// scheduler that is not on loopback; None for loopback."""
+    if is_loopback(address):
+        return None
+    return (f"warning: {address} is not loopback: a Dask scheduler runs whatever code it is sent, so anyone who can "
+            "reach it (or its workers) can run code there; use it on a trusted network only")
+
+
 def check_scheduler(address: str) -> str:
     """`local` or a tcp://HOST:PORT address; StudyError otherwise."""
     if address == "local":
@@ -344,21 +354,17 @@ def open_client(scheduler: str, workers: int, say: Callable[[str], None], warn: 
     from dask.distributed import Client, LocalCluster
 
     if scheduler == "local":
-        try:
-            import bokeh  # noqa: F401
-            dashboard = "127.0.0.1:0"
-        except ImportError:
-            dashboard = None
-        cluster = LocalCluster(n_workers=workers, threads_per_worker=1, processes=True, host="127.0.0.1",
-                               dashboard_address=dashboard, silence_logs=logging.ERROR)
+        # every listening socket on loopback: the scheduler, the workers and their HTTP servers (the dashboard)
+        cluster = LocalCluster(n_workers=workers, threads_per_worker=1, processes=True, host=LOOPBACK,
+                               dashboard_address=f"{LOOPBACK}:0", silence_logs=logging.ERROR)
         client = Client(cluster)
         plural = "es" if workers != 1 else ""
         say(f"local Dask cluster: {workers} worker process{plural} on {cluster.scheduler_address}")
         say(_dashboard_line(client))
         return client, cluster
-    if not is_loopback(scheduler):
-        warn(f"warning: {scheduler} is not loopback: a Dask scheduler runs whatever code it is sent, so anyone who "
-             "can reach it (and its workers) can run code there; use it on a trusted network only")
+    warning = exposure_warning(scheduler)
+    if warning:
+        warn(warning)
     try:
         client = Client(scheduler, timeout=CONNECT_TIMEOUT_S)
         client.wait_for_workers(1, timeout=CONNECT_TIMEOUT_S)
