@@ -223,7 +223,7 @@ def fly(description: CaseDescription | dict, controller: str, gains: Gains) -> d
 
     desc = description if isinstance(description, CaseDescription) else CaseDescription.from_dict(description)
     label, values = (gains, gains) if isinstance(gains, str) else gains
-    start = time.perf_counter()
+    start, cpu_start = time.perf_counter(), time.thread_time()
     result = simulate_case(controller, values, desc.sim_case(), helix=desc.helix(), wind=desc.wind(),
                            gains_label=label)
     metrics = run_metrics(result, desc.wind_step_time_s())
@@ -231,7 +231,7 @@ def fly(description: CaseDescription | dict, controller: str, gains: Gains) -> d
         est_rms, est_att = estimator_errors(result)
     else:
         est_rms, est_att = math.nan, math.nan
-    wall = time.perf_counter() - start
+    wall, cpu = time.perf_counter() - start, time.thread_time() - cpu_start
     diverged = metrics.status != "complete"
     row = desc.as_dict()
     row.update(
@@ -246,11 +246,11 @@ def fly(description: CaseDescription | dict, controller: str, gains: Gains) -> d
         torque_variation_n_m_per_s=float(metrics.torque_variation_n_m_per_s),
         saturation_s=float(metrics.saturation_s), sim_seconds=float(metrics.sim_seconds),
         estimator_rms_error_m=float(est_rms), estimator_max_attitude_error_deg=float(est_att),
-        wall_seconds=wall)
+        wall_seconds=wall, cpu_seconds=cpu)
     return row
 
 
 #: The row's columns that depend on where and when it ran, not on the case (left out when comparing runs).
-RUN_COLUMNS = ("wall_seconds", "session", "batch", "worker")
+RUN_COLUMNS = ("wall_seconds", "cpu_seconds", "session", "batch", "worker")
 
 __all__ = ["BOUNDS", "CASE_FORMAT", "RUN_COLUMNS", "CaseDescription", "Gains", "check_duration", "draw_case", "fly"]

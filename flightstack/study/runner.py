@@ -184,7 +184,7 @@ RESULT_COLUMNS: tuple[tuple[str, str], ...] = (
     ("settled_max_error_m", "float"), ("thrust_variation_n_per_s", "float"),
     ("torque_variation_n_m_per_s", "float"), ("saturation_s", "float"), ("sim_seconds", "float"),
     ("estimator_rms_error_m", "float"), ("estimator_max_attitude_error_deg", "float"), ("wall_seconds", "float"),
-    ("session", "int"), ("batch", "str"), ("worker", "str"))
+    ("cpu_seconds", "float"), ("session", "int"), ("batch", "str"), ("worker", "str"))
 
 
 def row_schema(study_id: str):
@@ -339,6 +339,14 @@ class StudyOutcome:
     engine_start_s: float
     batch_runs: int
     batches: int
+    #: CPU time of this session's runs (the worker thread's), s.
+    runs_cpu_s: float = 0.0
+    #: Loading the compiled loops on every worker before the first task (numba's cache), s.
+    kernel_load_s: float = 0.0
+    #: From the first task submitted to the last result written, s.
+    tasks_wall_s: float = 0.0
+    #: Workers when the tasks were submitted.
+    workers: int = 0
 
 
 def _dashboard_line(client) -> str:
@@ -402,7 +410,13 @@ def run_study(spec: StudySpec, out: Path, scheduler: str = "local", workers: int
         client, cluster = open_client(scheduler, workers, say, warn)
         try:
             outcome.engine_start_s = time.perf_counter() - engine_start
-            n_workers = max(1, len(client.scheduler_info()["workers"]))
+            addresses = list(client.scheduler_info()["workers"])
+            n_workers = outcome.workers = max(1, len(addresses))
+            load_start = time.perf_counter()
+            loads = [client.submit(_load_kernels, spec.controllers, spec.profile, workers=[address],
+                                   allow_other_workers=True, pure=False) for address in addresses]
+            client.gather(loads)
+            outcome.kernel_load_s = time.perf_counter() - load_start
             size = batch_runs or batch_size(spec, len(missing), n_workers)
             cases: dict[int, dict] = {}
             batches = []
@@ -416,6 +430,7 @@ def run_study(spec: StudySpec, out: Path, scheduler: str = "local", workers: int
             outcome.batch_runs, outcome.batches = size, len(batches)
             say(f"{len(missing)} runs in {len(batches)} tasks of up to {size} runs")
             progress = (progress_factory or Progress)(len(missing))
+            tasks_start = time.perf_counter()
             futures = client.map(fly_batch, batches, key=[f"study-{spec.study_id}-{b['batch']}" for b in batches])
             try:
                 for _future, rows in as_completed(futures, with_results=True):
@@ -423,8 +438,10 @@ def run_study(spec: StudySpec, out: Path, scheduler: str = "local", workers: int
                     outcome.rows.extend(rows)
                     outcome.flown += len(rows)
                     outcome.runs_wall_s += sum(r["wall_seconds"] for r in rows)
+                    outcome.runs_cpu_s += sum(r["cpu_seconds"] for r in rows)
                     progress.update(len(rows))
             finally:
+                outcome.tasks_wall_s = time.perf_counter() - tasks_start
                 progress.close()
         finally:
             client.close()
