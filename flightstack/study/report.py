@@ -90,30 +90,27 @@ def write_summary(out: Path, summary: list[dict], manifest: dict) -> Path:
 
 
 def draw_figure(out: Path, rows: list[dict], summary: list[dict]) -> Path:
-    """errors.png: box plots of the max error (log scale) per controller and gain set, the diverged share above
-    each box."""
+    """errors.png: box plots of the max error (log scale) per controller and gain set, the diverged share under
+    each label."""
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    data, labels, notes = [], [], []
+    data, labels = [], []
     for e in summary:
         values = [max(r["max_error_m"], LOG_FLOOR_M) for r in rows
                   if _group_key(r) == (e["profile"], e["controller"], e["gains"]) and not r["diverged"]]
         data.append(values or [math.nan])
-        labels.append(f"{e['controller'].upper()}\n{e['gains']}")
-        notes.append(f"{e['diverged_pct']:.0f}% div")
+        labels.append(f"{e['controller'].upper()}\n{e['gains']}\n{e['diverged_pct']:.0f}% div.")
     profiles = sorted({e["profile"] for e in summary})
     fig, ax = plt.subplots(figsize=FIGURE_SIZE_IN)
     ax.boxplot(data, whis=(5, 95), showfliers=True)
-    ax.set_xticks(range(1, len(labels) + 1), labels)
+    ax.set_xticks(range(1, len(labels) + 1), labels, fontsize=8)
     ax.set_yscale("log")
     ax.set_ylabel("max |reference - truth| over the flight, m")
     ax.set_title(f"profile {', '.join(profiles)}: max tracking error of the runs that did not diverge "
                  "(box: quartiles, whiskers: 5-95 %)", fontsize=9)
-    for i, note in enumerate(notes, start=1):
-        ax.annotate(note, (i, 1.0), xycoords=("data", "axes fraction"), ha="center", va="bottom", fontsize=8)
     ax.grid(True, which="both", axis="y", alpha=0.3)
     fig.tight_layout()
     path = out / FIGURE_FILE

@@ -36,9 +36,9 @@ TMP_SUFFIX = ".tmp"
 STUDY_KEY = b"flightstack.study"
 #: A task should carry about this many simulated seconds (~2.4 s of CPU at 416x real time) so that the engine's
 #: per-task cost (a few ms) stays well under 5 % of it.
-TARGET_TASK_SIM_S = 1000.0
+TARGET_TASK_SIM_S = 500.0
 #: ... but the study is cut into at least this many batches per worker, so the workers finish together.
-BATCHES_PER_WORKER = 4
+BATCHES_PER_WORKER = 8
 #: How long to wait for a scheduler to answer and for its first worker, s.
 CONNECT_TIMEOUT_S = 30.0
 #: Where the local cluster listens.
