@@ -164,6 +164,42 @@ LONG_STUDY = ("--profile", "lab", "--cases", "30", "--seed", "9", "--controllers
               "--duration", "10", "--batch-runs", "1")
 
 
+def _self_signed(folder: Path) -> tuple[Path, Path]:
+    """A self-signed certificate (its own CA) and its key, made by openssl for one day."""
+    cert, key = folder / "cert.pem", folder / "key.pem"
+    subprocess.run(["openssl", "req", "-x509", "-newkey", "rsa:2048", "-nodes", "-keyout", str(key), "-out",
+                    str(cert), "-days", "1", "-subj", "/CN=localhost", "-addext", "basicConstraints=critical,CA:TRUE"],
+                   check=True, capture_output=True, timeout=60)
+    return cert, key
+
+
+@pytest.mark.skipif(shutil.which("openssl") is None, reason="needs openssl to make a certificate")
+def test_a_tls_scheduler_gives_the_same_rows(local_rows, tmp_path):
+    """GIVEN a `dask scheduler` and a worker speaking TLS only, with one certificate WHEN the study runs against
+    tls://127.0.0.1:PORT with --tls-ca/--tls-cert/--tls-key THEN its rows are those of the local study, no warning
+    is printed; without the certificate files it is one error line and exit 2."""
+    cert, key = _self_signed(tmp_path)
+    port = _free_port()
+    address = f"tls://127.0.0.1:{port}"
+    tls = ["--tls-ca-file", str(cert), "--tls-cert", str(cert), "--tls-key", str(key)]
+    procs = [subprocess.Popen([sys.executable, "-m", "distributed.cli.dask_scheduler", "--host", "127.0.0.1",
+                               "--port", str(port), "--protocol", "tls", "--no-dashboard", *tls], env=_env(),
+                              stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, start_new_session=True)]
+    try:
+        procs.append(subprocess.Popen([sys.executable, "-m", "distributed.cli.dask_worker", address, "--nthreads",
+                                       "1", "--host", "127.0.0.1", "--no-dashboard", "--memory-limit", "0", *tls],
+                                      env=_env(), stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
+                                      start_new_session=True))
+        out = tmp_path / "tls"
+        done = study(*small_study(out, "--scheduler", address, "--tls-ca", str(cert), "--tls-cert", str(cert),
+                                  "--tls-key", str(key)))
+        assert done.returncode == 0, done.stderr
+        assert keyed(read_rows(out)) == local_rows[1] and "warning" not in done.stderr
+    finally:
+        for proc in reversed(procs):
+            _stop(proc)
+
+
 def test_kill_9_of_the_study_then_resume_flies_each_missing_run_once(scheduler, tmp_path):
     """GIVEN a study of 60 one-run tasks on the cluster WHEN the study process is killed with SIGKILL as soon as its
     first rows file appears, and the study is run again with --resume THEN it completes with every run exactly once,
@@ -207,7 +243,9 @@ def _cli(capsys, *args: str) -> tuple[int, list[str]]:
     (["--profile", "moon"], "unknown profile 'moon'"),
     (["--cases", "0"], "--cases must be a positive"),
     (["--cases", "-4"], "--cases must be a positive"),
-    (["--scheduler", "udp://1.2.3.4"], "--scheduler must be local or tcp://HOST:PORT"),
+    (["--scheduler", "udp://1.2.3.4"], "--scheduler must be local, tcp://HOST:PORT or tls://HOST:PORT"),
+    (["--scheduler", "tls://127.0.0.1:1"], "a tls:// scheduler needs --tls-ca, --tls-cert and --tls-key"),
+    (["--tls-ca", "ca.pem"], "go together"),
     (["--duration", "0.1"], "duration"),
 ])
 def test_bad_input_is_one_line_and_exit_2(capsys, tmp_path, args, needle):

@@ -29,8 +29,12 @@ def add_parser(sub) -> None:
                    help=f"flight time of every case, s ({MIN_DURATION_S:g} .. {MAX_DURATION_S:g}; default the "
                         "helix's 50 s)")
     p.add_argument("--scheduler", default="local",
-                   help="local (a cluster of worker processes on 127.0.0.1, default) or tcp://HOST:PORT of a "
-                        "running `dask scheduler`")
+                   help="local (a cluster of worker processes on 127.0.0.1, default), or tcp://HOST:PORT or "
+                        "tls://HOST:PORT (with --tls-ca/--tls-cert/--tls-key) of a running `dask scheduler`")
+    p.add_argument("--tls-ca", default=None, metavar="FILE",
+                   help="tls:// scheduler: the CA certificate (PEM) that signed the cluster's certificates")
+    p.add_argument("--tls-cert", default=None, metavar="FILE", help="tls:// scheduler: this client's certificate")
+    p.add_argument("--tls-key", default=None, metavar="FILE", help="tls:// scheduler: this client's private key")
     p.add_argument("--workers", type=int, default=None,
                    help="worker processes of the local cluster (default: the CPU count)")
     p.add_argument("--batch-runs", type=int, default=None,
@@ -52,7 +56,7 @@ def cmd_study(args: argparse.Namespace) -> int:
     from flightstack.cli import CliError
     from flightstack.reference.helix import Helix
     from flightstack.study import report
-    from flightstack.study.runner import StudyError, make_spec, run_study
+    from flightstack.study.runner import StudyError, TlsFiles, make_spec, run_study
 
     def warn(text: str) -> None:
         print(text, file=sys.stderr, flush=True)
@@ -64,8 +68,12 @@ def cmd_study(args: argparse.Namespace) -> int:
         spec = make_spec(args.profile, args.cases, args.seed, _names(args.controllers), _names(args.gains),
                          Helix().duration_s if args.duration is None else args.duration)
         workers = args.workers if args.workers is not None else (os.cpu_count() or 1)
+        given = [args.tls_ca, args.tls_cert, args.tls_key]
+        if any(given) and not all(given):
+            raise StudyError("--tls-ca, --tls-cert and --tls-key go together")
+        tls = TlsFiles(*given) if all(given) else None
         outcome = run_study(spec, Path(args.out), args.scheduler, workers, args.resume, args.batch_runs,
-                            say=say, warn=warn)
+                            say=say, warn=warn, tls=tls)
     except StudyError as exc:
         raise CliError(str(exc)) from None
     summary = report.summarise(outcome.rows, spec.controllers, spec.gains)

@@ -43,8 +43,9 @@ BATCHES_PER_WORKER = 8
 CONNECT_TIMEOUT_S = 30.0
 #: Where the local cluster listens.
 LOOPBACK = "127.0.0.1"
-#: Scheme of a plain Dask scheduler address.
+#: Schemes of a Dask scheduler address: plain and TLS.
 TCP_SCHEME = "tcp"
+TLS_SCHEME = "tls"
 
 
 class StudyError(ValueError):
@@ -296,24 +297,51 @@ def is_loopback(address: str) -> bool:
 
 
 def exposure_warning(address: str) -> str | None:
-    """The warning line for a plain tcp:// scheduler that is not on loopback; None for loopback."""
-    if is_loopback(address):
+    """The warning line for a plain tcp:// scheduler that is not on loopback; None for loopback or tls://."""
+    if is_loopback(address) or urlsplit(address).scheme == TLS_SCHEME:
         return None
     return (f"warning: {address} is not loopback: a Dask scheduler runs whatever code it is sent, so anyone who can "
             "reach it (or its workers) can run code there; use it on a trusted network only")
 
 
-def check_scheduler(address: str) -> str:
-    """`local` or a tcp://HOST:PORT address; StudyError otherwise."""
+@dataclass(frozen=True)
+class TlsFiles:
+    """The certificate files of a tls:// scheduler (PEM): the CA that signed the cluster's certificates, this
+    client's certificate and its private key."""
+
+    ca: str
+    cert: str
+    key: str
+
+    def security(self):
+        """distributed's Security for them, encryption required."""
+        from distributed.security import Security
+
+        return Security(tls_ca_file=self.ca, tls_client_cert=self.cert, tls_client_key=self.key,
+                        require_encryption=True)
+
+
+def check_scheduler(address: str, tls: TlsFiles | None = None) -> str:
+    """`local`, a tcp://HOST:PORT address, or tls://HOST:PORT with its certificate files; StudyError otherwise."""
     if address == "local":
+        if tls is not None:
+            raise StudyError("--tls-ca/--tls-cert/--tls-key need a tls://HOST:PORT --scheduler")
         return address
     parts = urlsplit(address)
     try:
         port = parts.port
     except ValueError:
         port = None
-    if parts.scheme != TCP_SCHEME or not parts.hostname or port is None:
-        raise StudyError(f"--scheduler must be local or tcp://HOST:PORT, got {address!r}")
+    if parts.scheme not in (TCP_SCHEME, TLS_SCHEME) or not parts.hostname or port is None:
+        raise StudyError(f"--scheduler must be local, tcp://HOST:PORT or tls://HOST:PORT, got {address!r}")
+    if parts.scheme == TLS_SCHEME:
+        if tls is None:
+            raise StudyError("a tls:// scheduler needs --tls-ca, --tls-cert and --tls-key")
+        for option, path in (("--tls-ca", tls.ca), ("--tls-cert", tls.cert), ("--tls-key", tls.key)):
+            if not Path(path).is_file():
+                raise StudyError(f"{option} {path}: no such file")
+    elif tls is not None:
+        raise StudyError("--tls-ca/--tls-cert/--tls-key need a tls://HOST:PORT --scheduler, not tcp://")
     return address
 
 
@@ -357,8 +385,10 @@ def _dashboard_line(client) -> str:
     return f"Dask dashboard: {client.dashboard_link}"
 
 
-def open_client(scheduler: str, workers: int, say: Callable[[str], None], warn: Callable[[str], None]):
-    """(Client, cluster or None) for `local` (a LocalCluster of `workers` processes on 127.0.0.1) or an address."""
+def open_client(scheduler: str, workers: int, say: Callable[[str], None], warn: Callable[[str], None],
+                tls: TlsFiles | None = None):
+    """(Client, cluster or None) for `local` (a LocalCluster of `workers` processes on 127.0.0.1) or an address
+    (tls:// with the certificate files)."""
     from dask.distributed import Client, LocalCluster
 
     if scheduler == "local":
@@ -374,9 +404,9 @@ def open_client(scheduler: str, workers: int, say: Callable[[str], None], warn: 
     if warning:
         warn(warning)
     try:
-        client = Client(scheduler, timeout=CONNECT_TIMEOUT_S)
+        client = Client(scheduler, timeout=CONNECT_TIMEOUT_S, security=tls.security() if tls else None)
         client.wait_for_workers(1, timeout=CONNECT_TIMEOUT_S)
-    except (OSError, TimeoutError) as exc:
+    except (OSError, TimeoutError, ValueError) as exc:
         raise StudyError(f"cannot use the Dask scheduler at {scheduler}: {exc}") from None
     say(f"Dask scheduler {scheduler}: {len(client.scheduler_info()['workers'])} workers")
     say(_dashboard_line(client))
@@ -385,14 +415,16 @@ def open_client(scheduler: str, workers: int, say: Callable[[str], None], warn: 
 
 def run_study(spec: StudySpec, out: Path, scheduler: str = "local", workers: int = 1, resume: bool = False,
               batch_runs: int | None = None, progress_factory: Callable | None = None,
-              say: Callable[[str], None] = print, warn: Callable[[str], None] = print) -> StudyOutcome:
-    """Fly every run of the study that has no row in `out` yet on Dask, writing each finished batch's rows."""
+              say: Callable[[str], None] = print, warn: Callable[[str], None] = print,
+              tls: TlsFiles | None = None) -> StudyOutcome:
+    """Fly every run of the study that has no row in `out` yet on Dask (a tls:// scheduler with `tls`), writing
+    each finished batch's rows."""
     from dask.distributed import as_completed
 
     from flightstack.study.progress import Progress
 
     start = time.perf_counter()
-    scheduler = check_scheduler(scheduler)
+    scheduler = check_scheduler(scheduler, tls)
     if workers < 1:
         raise StudyError("--workers must be at least 1")
     if batch_runs is not None and batch_runs < 1:
@@ -407,7 +439,7 @@ def run_study(spec: StudySpec, out: Path, scheduler: str = "local", workers: int
                            engine_start_s=0.0, batch_runs=0, batches=0)
     if missing:
         engine_start = time.perf_counter()
-        client, cluster = open_client(scheduler, workers, say, warn)
+        client, cluster = open_client(scheduler, workers, say, warn, tls)
         try:
             outcome.engine_start_s = time.perf_counter() - engine_start
             addresses = list(client.scheduler_info()["workers"])
@@ -451,5 +483,5 @@ def run_study(spec: StudySpec, out: Path, scheduler: str = "local", workers: int
     return outcome
 
 
-__all__ = ["MANIFEST", "StudyError", "StudyOutcome", "StudySpec", "batch_size", "fly_batch", "make_spec", "plan",
-           "prepare_out", "read_rows", "row_schema", "run_study", "write_rows"]
+__all__ = ["MANIFEST", "StudyError", "StudyOutcome", "StudySpec", "TlsFiles", "batch_size", "fly_batch", "make_spec",
+           "plan", "prepare_out", "read_rows", "row_schema", "run_study", "write_rows"]
