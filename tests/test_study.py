@@ -23,7 +23,7 @@ import pytest
 from flightstack.cli import main
 from flightstack.study import progress as progress_module
 from flightstack.study.cases import BOUNDS, RUN_COLUMNS, CaseDescription, draw_case, fly
-from flightstack.study.runner import exposure_warning, fly_batch, make_spec, plan
+from flightstack.study.runner import SourceMismatch, exposure_warning, fly_batch, make_spec, plan, source_hash
 
 ROOT = Path(__file__).resolve().parents[1]
 #: Bounds of every wait on a process or a file, s (a cold numba cache compiles the kernels first).
@@ -128,13 +128,13 @@ def local_rows(tmp_path_factory) -> tuple[Path, dict]:
     return out, keyed(read_rows(out))
 
 
-def test_rows_on_two_remote_workers_are_the_rows_of_one_local_worker(scheduler, local_rows, tmp_path):
+def test_rows_on_two_remote_workers_are_the_rows_of_one_local_worker(scheduler, local_rows, tmp_path, capsys):
     """GIVEN a scheduler and two worker processes on loopback, and the same study flown on a local cluster of one
     worker WHEN the study runs against the scheduler, one run per task THEN every (case, controller, gains) row is
     there once and identical to the local one, column for column (only where and when it ran differ)."""
     out = tmp_path / "remote"
-    done = study(*small_study(out, "--scheduler", scheduler, "--batch-runs", "1"))
-    assert done.returncode == 0, done.stderr
+    assert main(["study", *small_study(out, "--scheduler", scheduler, "--batch-runs", "1")]) == 0
+    done = capsys.readouterr()
     remote = keyed(read_rows(out))
     local = local_rows[1]
     assert len(local) == 3 * 2 * 2 and set(remote) == set(local)
@@ -145,7 +145,7 @@ def test_rows_on_two_remote_workers_are_the_rows_of_one_local_worker(scheduler, 
     assert [(e["controller"], e["gains"], e["runs"]) for e in summary] == [
         ("pd", "robust", 3), ("pd", "tuned", 3), ("bsc", "robust", 3), ("bsc", "tuned", 3)]
     assert (out / "errors.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
-    assert "warning" not in done.stderr  # a loopback scheduler is not warned about
+    assert "warning" not in done.err  # a loopback scheduler is not warned about
 
 
 def _wait_for_rows(out: Path, proc: subprocess.Popen) -> list[Path]:
@@ -174,7 +174,7 @@ def _self_signed(folder: Path) -> tuple[Path, Path]:
 
 
 @pytest.mark.skipif(shutil.which("openssl") is None, reason="needs openssl to make a certificate")
-def test_a_tls_scheduler_gives_the_same_rows(local_rows, tmp_path):
+def test_a_tls_scheduler_gives_the_same_rows(local_rows, tmp_path, capsys):
     """GIVEN a `dask scheduler` and a worker speaking TLS only, with one certificate WHEN the study runs against
     tls://127.0.0.1:PORT with --tls-ca/--tls-cert/--tls-key THEN its rows are those of the local study, no warning
     is printed; without the certificate files it is one error line and exit 2."""
@@ -191,16 +191,15 @@ def test_a_tls_scheduler_gives_the_same_rows(local_rows, tmp_path):
                                       env=_env(), stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
                                       start_new_session=True))
         out = tmp_path / "tls"
-        done = study(*small_study(out, "--scheduler", address, "--tls-ca", str(cert), "--tls-cert", str(cert),
-                                  "--tls-key", str(key)))
-        assert done.returncode == 0, done.stderr
-        assert keyed(read_rows(out)) == local_rows[1] and "warning" not in done.stderr
+        assert main(["study", *small_study(out, "--scheduler", address, "--tls-ca", str(cert), "--tls-cert",
+                                           str(cert), "--tls-key", str(key))]) == 0
+        assert keyed(read_rows(out)) == local_rows[1] and "warning" not in capsys.readouterr().err
     finally:
         for proc in reversed(procs):
             _stop(proc)
 
 
-def test_kill_9_of_the_study_then_resume_flies_each_missing_run_once(scheduler, tmp_path):
+def test_kill_9_of_the_study_then_resume_flies_each_missing_run_once(scheduler, tmp_path, capsys):
     """GIVEN a study of 60 one-run tasks on the cluster WHEN the study process is killed with SIGKILL as soon as its
     first rows file appears, and the study is run again with --resume THEN it completes with every run exactly once,
     the files written before the kill are untouched, and the resumed session flew exactly the runs that had no
@@ -219,9 +218,9 @@ def test_kill_9_of_the_study_then_resume_flies_each_missing_run_once(scheduler, 
     first = keyed(read_rows(out))
     total = 30 * 2
     assert 0 < len(first) < total, "the study was not interrupted mid-way"
-    done = study(*LONG_STUDY, "--scheduler", scheduler, "--out", str(out), "--resume")
-    assert done.returncode == 0, done.stderr
-    assert f"{total - len(first)} runs flown in this session ({len(first)} were done before)" in done.stdout
+    assert main(["study", *LONG_STUDY, "--scheduler", scheduler, "--out", str(out), "--resume"]) == 0
+    stdout = capsys.readouterr().out
+    assert f"{total - len(first)} runs flown in this session ({len(first)} were done before)" in stdout
     for name, data in before.items():
         assert (out / name).read_bytes() == data
     rows = read_rows(out)
@@ -325,6 +324,15 @@ def test_case_k_is_the_same_whatever_the_study_size_and_order():
     one = fly(short[1], "pd", "robust")
     batch = fly_batch({"session": 0, "batch": "b", "runs": [(short[0], "pd", "robust"), (short[1], "pd", "robust")]})
     assert keyed(batch[1:]) == keyed([one])
+
+
+def test_a_worker_with_other_sources_refuses_the_task_and_the_manifest_names_them():
+    """GIVEN a task stamped with sources other than this process's WHEN a worker gets it THEN it refuses it with
+    SourceMismatch (another flightstack version on that machine), flying nothing; the manifest records the hash."""
+    case = draw_case("lab", 1, 0, duration_s=2.0).as_dict()
+    with pytest.raises(SourceMismatch, match="install the same version on every worker"):
+        fly_batch({"session": 0, "batch": "b", "sources": "0" * 16, "runs": [(case, "pd", "robust")]})
+    assert make_spec("lab", 1, 1, ("pd",), ("robust",), 2.0).manifest()["sources"] == source_hash()
 
 
 def test_progress_line_has_rate_and_eta_and_is_silent_when_piped(tmp_path):

@@ -86,6 +86,6 @@ def cmd_study(args: argparse.Namespace) -> int:
     rate = outcome.flown / outcome.wall_s if outcome.wall_s > 0 else 0.0
     print(f"\n{runs_text}, {outcome.wall_s:.1f} s wall ({rate:.1f} runs/s; engine start "
           f"{outcome.engine_start_s:.1f} s, kernel load {outcome.kernel_load_s:.1f} s, tasks "
-          f"{outcome.tasks_wall_s:.1f} s on {outcome.workers} workers; runs' own time {outcome.runs_wall_s:.1f} s)")
+          f"{outcome.tasks_wall_s:.1f} s on {outcome.workers} worker(s); runs' own time {outcome.runs_wall_s:.1f} s)")
     print(f"rows: {out}/rows-*.parquet; summary: {out / report.SUMMARY_FILE}; figure: {out / report.FIGURE_FILE}")
     return 0

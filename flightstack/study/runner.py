@@ -68,9 +68,9 @@ class StudySpec:
 
     def manifest(self) -> dict:
         """The JSON manifest of the study (its id included)."""
-        body = {"format": CASE_FORMAT, "profile": self.profile, "cases": self.cases, "seed": self.seed,
-                "controllers": list(self.controllers), "gains": list(self.gains), "duration_s": self.duration_s,
-                "gain_values": self.gain_values}
+        body = {"format": CASE_FORMAT, "sources": source_hash(), "profile": self.profile, "cases": self.cases,
+                "seed": self.seed, "controllers": list(self.controllers), "gains": list(self.gains),
+                "duration_s": self.duration_s, "gain_values": self.gain_values}
         digest = hashlib.sha256(json.dumps(body, sort_keys=True).encode()).hexdigest()[:16]
         return {"study_id": digest, **body}
 
@@ -145,6 +145,28 @@ def plan(spec: StudySpec) -> list[RunKey]:
 
 # ---------------------------------------------------------------- the task (runs on a worker)
 
+#: The packages whose sources a row depends on.
+SOURCE_PACKAGES = ("sitl", "flightstack")
+_SOURCE_HASH: list[str] = []
+
+
+def source_hash() -> str:
+    """Hash of this process's sitl and flightstack sources (16 hex digits): rows of other sources are another
+    study's, and a worker with other sources refuses a task."""
+    if not _SOURCE_HASH:
+        root = Path(__file__).resolve().parents[2]
+        digest = hashlib.sha256()
+        for package in SOURCE_PACKAGES:
+            for path in sorted((root / package).rglob("*.py")):
+                digest.update(path.relative_to(root).as_posix().encode())
+                digest.update(path.read_bytes())
+        _SOURCE_HASH.append(digest.hexdigest()[:16])
+    return _SOURCE_HASH[0]
+
+
+class SourceMismatch(RuntimeError):
+    """A worker whose flightstack sources differ from the study's (another version installed there)."""
+
 #: Kernels this process has loaded: (controller, profile).
 _LOADED: set[tuple[str, str]] = set()
 
@@ -161,8 +183,12 @@ def _load_kernels(controllers, profile: str) -> None:
 
 
 def fly_batch(batch: dict) -> list[dict]:
-    """A Dask task: fly every run of a batch ({"session", "batch", "runs": [(case description dict, controller,
-    gains)]}) and return their rows, each stamped with the session, the batch and the process that flew it."""
+    """A Dask task: fly every run of a batch ({"session", "batch", "sources", "runs": [(case description dict,
+    controller, gains)]}) and return their rows, each stamped with the session, the batch and the process that flew
+    it; SourceMismatch on a worker whose sources are not the study's (source_hash)."""
+    if batch.get("sources") is not None and batch["sources"] != source_hash():
+        raise SourceMismatch(f"worker {socket.gethostname()}:{os.getpid()} runs flightstack sources {source_hash()}, "
+                             f"the study {batch['sources']}: install the same version on every worker")
     runs = batch["runs"]
     _load_kernels({controller for _case, controller, _gains in runs}, runs[0][0]["profile"] if runs else "seed")
     worker = f"{socket.gethostname()}:{os.getpid()}"
@@ -458,7 +484,8 @@ def run_study(spec: StudySpec, out: Path, scheduler: str = "local", workers: int
                     if k not in cases:
                         cases[k] = draw_case(spec.profile, spec.seed, k, spec.duration_s).as_dict()
                     runs.append((cases[k], controller, spec.gains_for(controller, label)))
-                batches.append({"session": session, "batch": f"s{session:03d}-b{len(batches):05d}", "runs": runs})
+                batches.append({"session": session, "batch": f"s{session:03d}-b{len(batches):05d}", "runs": runs,
+                                "sources": source_hash()})
             outcome.batch_runs, outcome.batches = size, len(batches)
             say(f"{len(missing)} runs in {len(batches)} tasks of up to {size} runs")
             progress = (progress_factory or Progress)(len(missing))
@@ -472,6 +499,8 @@ def run_study(spec: StudySpec, out: Path, scheduler: str = "local", workers: int
                     outcome.runs_wall_s += sum(r["wall_seconds"] for r in rows)
                     outcome.runs_cpu_s += sum(r["cpu_seconds"] for r in rows)
                     progress.update(len(rows))
+            except SourceMismatch as exc:
+                raise StudyError(str(exc)) from None
             finally:
                 outcome.tasks_wall_s = time.perf_counter() - tasks_start
                 progress.close()
