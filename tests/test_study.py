@@ -285,11 +285,13 @@ def test_a_foreign_corrupt_or_other_study_folder_is_one_line_exit_2_nothing_over
     assert rc == 2 and len(lines) == 1 and "not a readable Parquet file" in lines[0], lines
     assert _snapshot(folder) == before
     victim.write_bytes(good)
-    pq.write_table(pa.table({"case": [0], "x": [1.0]}), folder / "rows-foreign.parquet")
-    before = _snapshot(folder)
-    rc, lines = _cli(capsys, *same, "--resume")
-    assert rc == 2 and len(lines) == 1 and "not a rows file of study" in lines[0], lines
-    assert _snapshot(folder) == before
+    for name, needle in (("rows-foreign.parquet", "not a rows file of study"), ("data.parquet", "foreign")):
+        pq.write_table(pa.table({"case": [0], "x": [1.0]}), folder / name)
+        before = _snapshot(folder)
+        rc, lines = _cli(capsys, *same, "--resume")
+        assert rc == 2 and len(lines) == 1 and needle in lines[0], lines
+        assert _snapshot(folder) == before
+        (folder / name).unlink()
     other = tmp_path / "other"
     other.mkdir()
     (other / "notes.txt").write_text("mine\n")

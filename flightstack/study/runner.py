@@ -257,6 +257,9 @@ def read_rows(out: Path, spec: StudySpec) -> list[dict]:
     import pyarrow.parquet as pq
 
     expected = row_schema(spec.study_id)
+    strangers = sorted(p.name for p in out.glob(f"*{ROWS_SUFFIX}") if not p.name.startswith(ROWS_PREFIX))
+    if strangers:
+        raise StudyError(f"{out / strangers[0]}: a Parquet file that is not a study's rows file (foreign)")
     known = set(plan(spec))
     seen: set[RunKey] = set()
     rows: list[dict] = []
