@@ -46,17 +46,24 @@ def _oscillator(steps: int) -> float:
     return x
 
 
+#: The yardstick is the best of this many repetitions (the machine is shared: the others only add).
+YARD_REPEATS = 3
+
+
 def yardstick_ms() -> float:
-    """Wall time of the fixed numba + numpy workload, ms (compiled before timing)."""
+    """Wall time of the fixed numba + numpy workload, best of YARD_REPEATS, ms (compiled before timing)."""
     _oscillator(10)
     rng = np.random.default_rng(YARD_SEED)
     m = rng.normal(size=(YARD_SIZE, YARD_SIZE))
-    start = time.perf_counter()
-    _oscillator(YARD_STEPS)
-    acc = m
-    for _ in range(YARD_MATMULS):
-        acc = np.tanh(acc @ m / YARD_SIZE)
-    return (time.perf_counter() - start) * 1e3
+    best = float("inf")
+    for _ in range(YARD_REPEATS):
+        start = time.perf_counter()
+        _oscillator(YARD_STEPS)
+        acc = m
+        for _ in range(YARD_MATMULS):
+            acc = np.tanh(acc @ m / YARD_SIZE)
+        best = min(best, time.perf_counter() - start)
+    return best * 1e3
 
 
 def measure(workers: int, runs_per_worker: int, batch_runs: int) -> dict:
@@ -95,7 +102,7 @@ def main() -> int:
     results = [measure(w, args.runs_per_worker, args.batch_runs) for w in (1, 2)]
     after = yardstick_ms()
     print(f"yardstick: {YARD_STEPS:,} numba oscillator steps + {YARD_MATMULS} numpy {YARD_SIZE}x{YARD_SIZE} "
-          f"matmul+tanh: {before:.0f} ms before, {after:.0f} ms after the studies")
+          f"matmul+tanh, best of {YARD_REPEATS}: {before:.0f} ms before, {after:.0f} ms after the studies")
     print(f"{PROFILE} runs of {DURATION_S:g} s, controllers {','.join(CONTROLLERS)}, gains {','.join(GAINS)}, "
           f"{args.batch_runs} runs per task")
     header = (f"{'workers':>7}{'runs':>6}{'tasks':>6}{'ms/run':>8}{'CPU ms':>8}{'runs/s/core':>12}{'(end-to-end)':>13}"
