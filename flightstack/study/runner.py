@@ -18,6 +18,7 @@ import math
 import os
 import socket
 import time
+import uuid
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
@@ -449,6 +450,7 @@ def run_study(spec: StudySpec, out: Path, scheduler: str = "local", workers: int
     """Fly every run of the study that has no row in `out` yet on Dask (a tls:// scheduler with `tls`), writing
     each finished batch's rows."""
     from dask.distributed import as_completed
+    from distributed import KilledWorker
 
     from flightstack.study.progress import Progress
 
@@ -493,7 +495,9 @@ def run_study(spec: StudySpec, out: Path, scheduler: str = "local", workers: int
             say(f"{len(missing)} runs in {len(batches)} tasks of up to {size} runs")
             progress = (progress_factory or Progress)(len(missing))
             tasks_start = time.perf_counter()
-            futures = client.map(fly_batch, batches, key=[f"study-{spec.study_id}-{b['batch']}" for b in batches])
+            token = uuid.uuid4().hex[:8]  # keys unique to this session: a scheduler may still hold a killed one's
+            futures = client.map(fly_batch, batches,
+                                 key=[f"study-{spec.study_id}-{b['batch']}-{token}" for b in batches])
             try:
                 for _future, rows in as_completed(futures, with_results=True):
                     write_rows(out, spec.study_id, f"{ROWS_PREFIX}{rows[0]['batch']}{ROWS_SUFFIX}", rows)
@@ -504,6 +508,9 @@ def run_study(spec: StudySpec, out: Path, scheduler: str = "local", workers: int
                     progress.update(len(rows))
             except SourceMismatch as exc:
                 raise StudyError(str(exc)) from None
+            except KilledWorker as exc:
+                raise StudyError(f"a task kept killing its workers ({exc}); the finished rows are kept: fix the "
+                                 "workers and run again with --resume") from None
             finally:
                 outcome.tasks_wall_s = time.perf_counter() - tasks_start
                 progress.close()
