@@ -22,6 +22,7 @@ import pytest
 
 from flightstack.cli import main
 from flightstack.study import progress as progress_module
+from flightstack.study import report
 from flightstack.study.cases import BOUNDS, RUN_COLUMNS, CaseDescription, draw_case, fly
 from flightstack.study.runner import SourceMismatch, exposure_warning, fly_batch, make_spec, plan, source_hash
 
@@ -335,6 +336,25 @@ def test_a_worker_with_other_sources_refuses_the_task_and_the_manifest_names_the
     with pytest.raises(SourceMismatch, match="install the same version on every worker"):
         fly_batch({"session": 0, "batch": "b", "sources": "0" * 16, "runs": [(case, "pd", "robust")]})
     assert make_spec("lab", 1, 1, ("pd",), ("robust",), 2.0).manifest()["sources"] == source_hash()
+
+
+def test_summary_counts_divergence_and_takes_percentiles_over_the_runs_that_flew():
+    """GIVEN 10 runs of one controller and gain set, errors 1..9 cm and one diverged run with a huge error, and
+    2 runs of another set WHEN summarised THEN each set has its runs and diverged %, the percentiles and the max of
+    the max error leave out the diverged run, and the order is the study's (controllers, then gains)."""
+    def row(gains, err, diverged=False):
+        return {"profile": "lab", "controller": "pd", "gains": gains, "diverged": diverged, "max_error_m": err,
+                "rms_error_m": err / 2, "thrust_variation_n_per_s": 1.0, "torque_variation_n_m_per_s": 2.0,
+                "saturation_s": 0.0}
+    rows = [row("seed", 0.01 * i) for i in range(1, 10)] + [row("seed", 99.0, True)]
+    rows += [row("robust", 0.001), row("robust", 0.003)]
+    summary = report.summarise(rows, ("pd",), ("robust", "seed"))
+    assert [(e["gains"], e["runs"], e["diverged"], e["diverged_pct"]) for e in summary] == [
+        ("robust", 2, 0, 0.0), ("seed", 10, 1, 10.0)]
+    seed = summary[1]
+    assert seed["max_error_p50_m"] == pytest.approx(0.05) and seed["max_error_max_m"] == pytest.approx(0.09)
+    assert seed["max_error_p95_m"] == pytest.approx(0.086) and seed["rms_error_p50_m"] == pytest.approx(0.025)
+    assert "10.0" in report.format_summary(summary).splitlines()[-1]
 
 
 def test_progress_line_has_rate_and_eta_and_is_silent_when_piped(tmp_path):
