@@ -116,7 +116,7 @@ class FailsafeState:
     """What the failsafes read, refilled once per I/O tick: plain floats, world z-up relative to home, SI."""
 
     __slots__ = ("armed", "landed", "terminated", "mode", "x", "command", "battery_remaining", "gcs_heartbeat_s",
-                 "offboard_setpoint_s", "fault", "manual_s", "needs_manual", "home_set")
+                 "offboard_setpoint_s", "fault", "manual_s", "needs_manual", "home_set", "estimate_ok")
 
     def __init__(self) -> None:
         self.armed = False
@@ -132,6 +132,7 @@ class FailsafeState:
         self.manual_s: float | None = None  # sim s of the last accepted MANUAL_CONTROL, None before the first
         self.needs_manual = False  # the mode is a stick mode (POSCTL, ALTCTL, STABILIZED)
         self.home_set = False  # home position valid (Return possible)
+        self.estimate_ok = True  # the estimator's solution is valid (a realistic profile's EKF healthy)
 
 
 class Failsafe(Protocol):
@@ -249,6 +250,24 @@ class ManualControlLoss:
         if verdict.action is Action.RTL and not state.home_set:
             return _RCL_NO_HOME
         return verdict
+
+
+_ESTIMATE_LOST = Verdict(Action.LAND, "Position estimate invalid: failsafe Land", takeover=Takeover.MODE_SWITCH)
+
+
+class EstimateLoss:
+    """The estimate invalid (a realistic profile's EKF not healthy: GPS withheld, a diverged filter) while armed and
+    flying, not in Land: Land at once (PX4 descends when its local position goes invalid in a mode that needs it);
+    ends when the estimate is good again (the vehicle stays in Land)."""
+
+    name = "estimate"
+    params: tuple[str, ...] = ()
+    recovered_text = "Position estimate valid again"
+
+    def check(self, state: FailsafeState, params: dict[str, float], now_s: float) -> Verdict | None:
+        if state.estimate_ok or not state.armed or state.landed or state.mode == "AUTO.LAND":
+            return None
+        return _ESTIMATE_LOST
 
 
 _GF_VERDICTS = {
@@ -394,7 +413,8 @@ class NumericalGuard:
 
 def all_failsafes() -> list[Failsafe]:
     """One instance of every failsafe, most severe first."""
-    return [NumericalGuard(), GcsLinkLoss(), ManualControlLoss(), Geofence(), BatteryLevel(), OffboardLoss()]
+    return [NumericalGuard(), EstimateLoss(), GcsLinkLoss(), ManualControlLoss(), Geofence(), BatteryLevel(),
+            OffboardLoss()]
 
 
 # ------------------------------------------------------------------------------------------ the manager
@@ -481,6 +501,7 @@ class FailsafeManager:
         s.manual_s = None if manual is None else manual.received_s
         s.needs_manual = getattr(vehicle.mode, "needs_manual", False)
         s.home_set = getattr(vehicle, "home_set", True)
+        s.estimate_ok = getattr(vehicle, "estimator_healthy", True)
         return s
 
     def update(self, now_s: float) -> None:

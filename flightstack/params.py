@@ -179,6 +179,9 @@ OWN_PARAMS: tuple[ParamDef, ...] = (
     _f("SIM_DRAG", 0.05, 0.0, 10.0, "N s/m", "translational drag coefficient of the simulated plant"),
     _f("SIM_GPS_FIX_T", 3.0, 0.0, 300.0, "s",
        "sim time after boot when the simulated GPS gets its 3D fix and home is set (arming refused before)"),
+    _i("SIM_GPS_BLOCK", 0, 0, 1, "",
+       "1: withhold the simulated GPS receiver's data (PX4 SITL's failure injection of the same name; profiles "
+       "with a GPS only): the estimator dead-reckons and GPS_RAW_INT reports no fix"),
 )
 
 

@@ -72,6 +72,13 @@ class Profile:
         """False for the seed's ideal model (flown by the seed's loop, bit for bit)."""
         return self.airframe is not None or self.sensing != SENSING_TRUTH
 
+    def with_gps_fix_after(self, seconds: float) -> Profile:
+        """This profile with its GPS receiver's first fix at `seconds` of sim time (the vehicle's SIM_GPS_FIX_T)."""
+        if self.sensors is None or self.sensors.gps is None:
+            return self
+        gps = dataclasses.replace(self.sensors.gps, fix_after_s=float(seconds))
+        return dataclasses.replace(self, sensors=dataclasses.replace(self.sensors, gps=gps))
+
 
 def _ekf_for(sensors: SensorSuite, base: EkfSpec) -> EkfSpec:
     """The EKF tuned to the sensors it reads, as one tunes EKF2 to a vehicle's sensors: its process noise from the

@@ -30,7 +30,9 @@ from flightstack.estimation.ekf import (
     E_VEL,
     K_ZERO_VEL,
     ST_HEALTHY,
+    ST_POS_GOOD,
     ST_SIZE,
+    ST_VEL_GOOD,
     W_H,
     W_TR,
     W_Y,
@@ -86,6 +88,7 @@ ZERO_VELOCITY_PERIOD_S = 0.2
 OPT_ESTIMATOR = 1
 OPT_TURBULENCE = 2
 OPT_MOCAP = 4
+OPT_GPS_BLOCKED = 8  # the GPS receiver's data withheld from the EKF and the telemetry (SIM_GPS_BLOCK)
 # the aux array: scalars and small vectors carried across ticks
 AUX_LAST_IMU_T = 0  # time of the last IMU sample the EKF predicted with, s (-1: none yet)
 AUX_NEXT_ZV_T = 1  # when the next zero-velocity update is due, s
@@ -93,7 +96,9 @@ AUX_GYRO = 2  # 3: the latest gyro sample, rad/s, body
 AUX_GUST = 5  # 3: the turbulence velocity of this tick, m/s, world
 AUX_FIELD = 8  # 3: the magnetometer's earth field, gauss, world (the EKF's reference)
 AUX_U1 = 11  # the allocated collective thrust of the last tick, N
-AUX_SIZE = 12
+AUX_NOW_T = 12  # sim time of the latest sensing, s
+AUX_LAST_AID_T = 13  # sim time of the last accepted position fusion (GPS or motion capture), s
+AUX_SIZE = 14
 # the scratch array (rows of length X_SIZE)
 S_FCMD = 0  # rotor thrust commands [0:4], N
 S_ALLOC = 1  # the allocated wrench [u1, tau] [0:4]
@@ -105,6 +110,12 @@ S_RK = 6  # 5 rows of RK4 work
 S_PREV = 11  # the truth before this tick's step (the ground contact's kinematics)
 S_XS = 12  # the truth the sensors sample on the ground: body rates replaced by the step's rotation rate
 S_ROWS = 13
+
+#: Longest dead-reckoning (s) without an accepted position fusion before the estimate's position and velocity stop
+#: being valid: EKF2_NOAID_TOUT's default, 5 s (PX4 then reports no local position, and the failsafe lands).
+NO_AIDING_TIMEOUT_S = 5.0
+#: AUX_LAST_AID_T before the first position fusion, s (never aided: not valid).
+NEVER_AIDED_S = -1e9
 
 #: Gate (standard deviations) of the vehicle's zero-velocity updates: wide, since the truth is at rest for certain
 #: (the ground contact stops and levels the plant in one step, which no IMU sample shows: the touch-down's
@@ -202,6 +213,7 @@ def realistic_sense(x, t, wind, plant, rp, options, at_rest, obs, step_dt):
     else:
         derivative(x, applied, t, wind_now, plant, dx)
     mask = suite_step(sens_spec, sens_state, sens_rng, sens_out, sens_rot, xs, dx, t, plant[1])
+    aux[AUX_NOW_T] = t
     if (options & OPT_ESTIMATOR) == 0:
         return
     if mask & NEW_IMU:
@@ -222,14 +234,19 @@ def realistic_sense(x, t, wind, plant, rp, options, at_rest, obs, step_dt):
                 vec[i] = sens_out[OUT_MOCAP + CO_POS + i]
             for i in range(4):
                 vec[6 + i] = sens_out[OUT_MOCAP + CO_QUAT + i]
-            ekf_fuse_mocap(ekf_x, ekf_p, vec[0:3], vec[6:10], t - sens_out[OUT_MOCAP + CO_TIME], ekf_spec, ekf_work)
+            _, fused = ekf_fuse_mocap(ekf_x, ekf_p, vec[0:3], vec[6:10], t - sens_out[OUT_MOCAP + CO_TIME], ekf_spec,
+                                      ekf_work)
+            if fused:
+                aux[AUX_LAST_AID_T] = t
     else:
-        if (mask & NEW_GPS) and np.isfinite(sens_out[OUT_GPS + GO_POS]):
+        if (mask & NEW_GPS) and np.isfinite(sens_out[OUT_GPS + GO_POS]) and (options & OPT_GPS_BLOCKED) == 0:
             delay = t - sens_out[OUT_GPS + GO_TIME]
             for i in range(3):
                 vec[i] = sens_out[OUT_GPS + GO_POS + i]
                 vec[3 + i] = sens_out[OUT_GPS + GO_VEL + i]
-            ekf_fuse_gps_pos(ekf_x, ekf_p, vec[0:3], delay, ekf_spec, ekf_work)
+            _, fused = ekf_fuse_gps_pos(ekf_x, ekf_p, vec[0:3], delay, ekf_spec, ekf_work)
+            if fused:
+                aux[AUX_LAST_AID_T] = t
             ekf_fuse_gps_vel(ekf_x, ekf_p, vec[3:6], delay, ekf_spec, ekf_work)
         if mask & NEW_BARO:
             ekf_fuse_baro(ekf_x, ekf_p, sens_out[OUT_BARO + BO_ALT_M], t - sens_out[OUT_BARO + BO_TIME],
@@ -306,6 +323,7 @@ class RealisticPlant:
         ekf_spec = prof.ekf.packed() if prof.ekf is not None else np.zeros(64)
         self.aux = np.zeros(AUX_SIZE)
         self.aux[AUX_LAST_IMU_T] = -1.0
+        self.aux[AUX_LAST_AID_T] = NEVER_AIDED_S
         self.aux[AUX_FIELD:AUX_FIELD + 3] = sens.spec[SP_MAG + MS_FIELD:SP_MAG + MS_FIELD + 3]
         self.scratch = np.zeros((S_ROWS, X_SIZE))
         assert W_SIZE <= X_SIZE
@@ -326,6 +344,9 @@ class RealisticPlant:
             self.options |= OPT_TURBULENCE
         self.arrays = (self.af, self.rotor_f, sens.spec, sens.state, sens.rng, sens.out, sens.rot, turb_spec,
                        turb_state, turb_rng, self.ekf_x, self.ekf_p, ekf_spec, ekf_work, self.aux, self.scratch)
+        #: what the sensor suite measures and what it last read (sitl.sensors OUT_* layout: body FLU, world z-up)
+        self.sensors = sensors
+        self.sensor_out = sens.out
         self.status = np.zeros(ST_SIZE)
         self._est_x = np.zeros(X_SIZE)
         self._zero4 = np.zeros(4)
@@ -358,8 +379,20 @@ class RealisticPlant:
     @property
     def healthy(self) -> bool:
         """The EKF's ST_HEALTHY flag now."""
-        estimator_status(self.arrays, self.status)
-        return self.status[ST_HEALTHY] > 0.5
+        return self.estimator_status()[ST_HEALTHY] > 0.5
+
+    def estimator_status(self) -> np.ndarray:
+        """The EKF's status now (flightstack.estimation ST_* layout; one array refilled on each call): the filter's
+        own flags, with position, velocity and health cleared after NO_AIDING_TIMEOUT_S of dead reckoning."""
+        st = self.status
+        estimator_status(self.arrays, st)
+        if self.aux[AUX_NOW_T] - self.aux[AUX_LAST_AID_T] > NO_AIDING_TIMEOUT_S:
+            st[ST_POS_GOOD] = st[ST_VEL_GOOD] = st[ST_HEALTHY] = 0.0
+        return st
+
+    def block_gps(self, blocked: bool) -> None:
+        """Withhold the GPS receiver's data from the EKF (and the telemetry) or release it (SIM_GPS_BLOCK)."""
+        self.options = (self.options | OPT_GPS_BLOCKED) if blocked else (self.options & ~OPT_GPS_BLOCKED)
 
     def estimated_x(self, obs: np.ndarray) -> np.ndarray:
         """The estimate in the X_* layout: position m, velocity m/s (world z-up), quaternion (w, x, y, z) body to

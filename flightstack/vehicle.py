@@ -28,6 +28,7 @@ from flightstack.params import ParamStore
 from flightstack.reference.layout import R_SIZE
 from sitl import Quadrotor, QuadrotorParams, WindField
 from sitl.dynamics import O_EULER, O_SIZE, X_POS, X_VEL, initial_state, observe
+from sitl.sensors import GO_FIX_TYPE, GPS_FIX_TYPE_3D_FIX, OUT_GPS
 
 CONTROLLER_ORDER = ("pd", "smc", "bsc")  # CTRL_TYPE 0, 1, 2
 #: A controller switch crossfades the commands over this long (sim s), so the command does not jump.
@@ -173,6 +174,8 @@ class Vehicle:
         self.params = params
         nominal = plant or QuadrotorParams(drag_n_s_per_m=float(params.get("SIM_DRAG")))
         prof = profile_named(profile)
+        if prof.sensors is not None and prof.sensors.gps is not None:
+            prof = prof.with_gps_fix_after(float(params.get("SIM_GPS_FIX_T")))  # one fix time: the receiver's
         self.profile = prof
         self.case = draw_case(prof, seed, nominal=nominal) if prof.realistic else None
         self.plant = self.case.plant if self.case is not None else nominal
@@ -270,6 +273,28 @@ class Vehicle:
         return self.quad.x
 
     @property
+    def has_gps(self) -> bool:
+        """The vehicle carries a simulated GPS receiver (the seed profile's idealised one counts)."""
+        return self.realistic is None or self.realistic.sensors.gps is not None
+
+    @property
+    def sensor_readings(self) -> tuple | None:
+        """(SensorSuite, latest readings in the sitl.sensors OUT_* layout: body FLU, world z-up, SI) of a realistic
+        profile; None on the seed profile (no sensors: the telemetry derives them from the state)."""
+        if self.realistic is None:
+            return None
+        return self.realistic.sensors, self.realistic.sensor_out
+
+    @property
+    def gps_blocked(self) -> bool:
+        """SIM_GPS_BLOCK is set on a profile with a GPS receiver: its data is withheld."""
+        return self.realistic is not None and bool(self.param("SIM_GPS_BLOCK"))
+
+    def estimator_status(self) -> np.ndarray | None:
+        """The EKF's status (flightstack.estimation ST_* layout) now; None on the seed profile (no estimator)."""
+        return None if self.realistic is None else self.realistic.estimator_status()
+
+    @property
     def estimator_healthy(self) -> bool:
         """The EKF's ST_HEALTHY flag (always True for the seed profile, which has no estimator)."""
         return self.realistic is None or self.realistic.healthy
@@ -344,8 +369,13 @@ class Vehicle:
         return self.gps_fixed and not self.terminated and self.estimator_healthy
 
     def _update_gps(self) -> None:
-        """Latch the GPS fix once the sim time reaches SIM_GPS_FIX_T (s)."""
-        if self.now_s >= self.param("SIM_GPS_FIX_T"):
+        """Latch the GPS fix: when the receiver first reports a 3D fix (a profile with a GPS, its fix time
+        SIM_GPS_FIX_T), else once the sim time reaches SIM_GPS_FIX_T (s)."""
+        readings = self.sensor_readings
+        if readings is not None and readings[0].gps is not None:
+            if readings[1][OUT_GPS + GO_FIX_TYPE] >= GPS_FIX_TYPE_3D_FIX and not self.gps_blocked:
+                self.gps_fixed = True
+        elif self.now_s >= self.param("SIM_GPS_FIX_T"):
             self.gps_fixed = True
 
     # ----- commands -----
@@ -447,6 +477,8 @@ class Vehicle:
             self.bank.select(CONTROLLER_ORDER[int(store.get("CTRL_TYPE"))])
         if "BAT1_CAPACITY" in changed:
             self.battery.capacity_mah = float(store.get("BAT1_CAPACITY"))
+        if "SIM_GPS_BLOCK" in changed and self.realistic is not None:
+            self.realistic.block_gps(bool(store.get("SIM_GPS_BLOCK")))
         if "SIM_DRAG" in changed:
             self.plant = dataclasses.replace(self.plant, drag_n_s_per_m=float(store.get("SIM_DRAG")))
             self.quad.params = self.plant

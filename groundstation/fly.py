@@ -104,7 +104,10 @@ class Flight:
             self.armed = bool(msg.base_mode & 128)
         elif kind == "SYS_STATUS":
             health = msg.onboard_control_sensors_health
-            self.ready = bool(health & PREARM_BIT and health & GPS_BIT)
+            # ready to arm: pre-arm checks pass, and the GPS is healthy if the vehicle has one (a motion-capture
+            # lab's vehicle has none)
+            gps_ok = bool(health & GPS_BIT) or not msg.onboard_control_sensors_present & GPS_BIT
+            self.ready = bool(health & PREARM_BIT) and gps_ok
         elif kind == "LOCAL_POSITION_NED":
             t = msg.time_boot_ms / 1000.0
             self.track_t.append(t)

@@ -63,6 +63,9 @@ def test_field_vehicle_aligns_disarmed_and_refuses_arming_until_the_ekf_is_healt
     SYS_STATUS's readiness follows it; standing still the truth does not move and the estimate stays within
     0.3 m of it."""
     v = field_vehicle()
+    while not v.gps_fixed:  # the receiver's first fix (SIM_GPS_FIX_T 0: its first solution, GPS latency late)
+        assert v.now_s < 1.0, "no GPS fix"
+        v.step(TICKS)
     assert not v.estimator_healthy and not v.ready_to_arm
     assert v.arm() == ARM_DENIED_EKF
     healthy_s = align_and_arm(v, 10.0)

@@ -11,11 +11,46 @@ import math
 
 from flightstack import frames
 from flightstack.control.common import tilt_from_acceleration
+from flightstack.estimation.ekf import (
+    ST_ATT_GOOD,
+    ST_EPH,
+    ST_EPV,
+    ST_POS_GOOD,
+    ST_TR_BARO,
+    ST_TR_GPS_POS,
+    ST_TR_GPS_VEL,
+    ST_TR_MAG,
+    ST_TR_MOCAP_ATT,
+    ST_TR_MOCAP_POS,
+    ST_VEL_GOOD,
+)
 from flightstack.reference.layout import A_BODY_RATE, A_EULER, A_RATE_ONLY, R_ACC, R_POS, R_VEL, R_YAW, R_YAW_RATE
 from flightstack.vehicle import Vehicle
 from sitl.dynamics import O_OMEGA, X_OMEGA, X_POS, X_QUAT, X_VEL
 from sitl.params import GRAVITY_M_S2
 from sitl.rotation import euler_zxy_to_quat
+from sitl.sensors import (
+    BO_ALT_M,
+    GO_FIX_TYPE,
+    GO_H_ACC_M,
+    GO_HDOP,
+    GO_POS,
+    GO_S_ACC_M_S,
+    GO_SATELLITES,
+    GO_TIME,
+    GO_V_ACC_M,
+    GO_VDOP,
+    GO_VEL,
+    GPS_FIX_TYPE_3D_FIX,
+    GPS_FIX_TYPE_NO_FIX,
+    IO_ACCEL,
+    IO_GYRO,
+    MO_FIELD,
+    OUT_BARO,
+    OUT_GPS,
+    OUT_IMU,
+    OUT_MAG,
+)
 
 # MAV_SYS_STATUS_SENSOR bits
 SENSOR_GYRO = 1 << 0
@@ -41,13 +76,37 @@ SENSORS = (SENSOR_GYRO | SENSOR_ACCEL | SENSOR_MAG | SENSOR_ABS_PRESSURE | SENSO
 SENSORS_ESTIMATE = SENSOR_AHRS | SENSOR_XY_POSITION_CONTROL | SENSOR_Z_ALTITUDE_CONTROL | SENSOR_PREARM_CHECK
 #: SYS_STATUS health before the simulated GPS fix: the GPS present but unhealthy, the pre-arm checks failing.
 SENSORS_NOT_READY = SENSORS & ~(SENSOR_GPS | SENSOR_PREARM_CHECK)
-# GPS_FIX_TYPE
-GPS_FIX_TYPE_NO_FIX = 1
-GPS_FIX_TYPE_3D_FIX = 3
-
-#: Earth magnetic field used for HIGHRES_IMU, gauss, NED (roughly Zurich).
+#: Earth magnetic field used for HIGHRES_IMU on the seed profile (no magnetometer model), gauss, NED (roughly Zurich).
 MAG_NED_GAUSS = (0.21, 0.01, 0.42)
+#: ISA sea-level pressure, hPa.
 SEA_LEVEL_HPA = 1013.25
+#: Temperature the simulated IMU and barometer report, deg C.
+SENSOR_TEMPERATURE_C = 25.0
+# HIGHRES_IMU fields_updated bits (HIGHRES_IMU_UPDATED_FLAGS)
+HIGHRES_IMU_ACCEL = 0x7
+HIGHRES_IMU_GYRO = 0x38
+HIGHRES_IMU_MAG = 0x1C0
+HIGHRES_IMU_PRESSURE = 0x200 | 0x400 | 0x800  # abs_pressure, diff_pressure, pressure_alt
+HIGHRES_IMU_TEMPERATURE = 0x1000
+# ESTIMATOR_STATUS_FLAGS
+ESTIMATOR_ATTITUDE = 1
+ESTIMATOR_VELOCITY_HORIZ = 2
+ESTIMATOR_VELOCITY_VERT = 4
+ESTIMATOR_POS_HORIZ_REL = 8
+ESTIMATOR_POS_HORIZ_ABS = 16
+ESTIMATOR_POS_VERT_ABS = 32
+ESTIMATOR_PRED_POS_HORIZ_REL = 256
+ESTIMATOR_PRED_POS_HORIZ_ABS = 512
+ESTIMATOR_POSITION = (ESTIMATOR_POS_HORIZ_REL | ESTIMATOR_POS_VERT_ABS | ESTIMATOR_PRED_POS_HORIZ_REL)
+ESTIMATOR_GLOBAL = ESTIMATOR_POS_HORIZ_ABS | ESTIMATOR_PRED_POS_HORIZ_ABS
+#: What the seed profile's exact state reports: every solution valid.
+ESTIMATOR_ALL = (ESTIMATOR_ATTITUDE | ESTIMATOR_VELOCITY_HORIZ | ESTIMATOR_VELOCITY_VERT | ESTIMATOR_POSITION
+                 | ESTIMATOR_GLOBAL)
+
+
+def pressure_hpa(alt_amsl_m: float) -> float:
+    """ISA static pressure (hPa) at an altitude above mean sea level (m), below 11 km."""
+    return SEA_LEVEL_HPA * (1.0 - 2.25577e-5 * alt_amsl_m) ** 5.25588
 
 
 class _lazy:
@@ -288,16 +347,29 @@ class SysStatusStream(Stream):
 
     def fill(self, m, vehicle, snap):
         b = vehicle.battery
-        m.onboard_control_sensors_present = m.onboard_control_sensors_enabled = SENSORS
+        present = SENSORS & ~_missing_sensors(vehicle)
+        m.onboard_control_sensors_present = m.onboard_control_sensors_enabled = present
         health = SENSORS if vehicle.ready_to_arm else SENSORS_NOT_READY
         if not vehicle.estimator_healthy:  # the EKF not (yet) good: no attitude/position estimate either
             health &= ~SENSORS_ESTIMATE
-        m.onboard_control_sensors_health = health
+        if vehicle.gps_blocked:
+            health &= ~SENSOR_GPS
+        m.onboard_control_sensors_health = health & present
         m.load = 100
         m.voltage_battery = min(int(b.voltage_v * 1000), 65534)
         m.current_battery = min(int(b.current_a * 100), 32767)
         m.battery_remaining = int(round(b.remaining * 100))
         m.drop_rate_comm = m.errors_comm = m.errors_count1 = m.errors_count2 = m.errors_count3 = m.errors_count4 = 0
+
+
+def _missing_sensors(vehicle: Vehicle) -> int:
+    """MAV_SYS_STATUS_SENSOR bits of the sensors the vehicle's profile does not carry (lab: no mag, baro, GPS)."""
+    readings = vehicle.sensor_readings
+    if readings is None:
+        return 0
+    suite = readings[0]
+    return ((SENSOR_MAG if suite.mag is None else 0) | (SENSOR_ABS_PRESSURE if suite.baro is None else 0)
+            | (SENSOR_GPS if suite.gps is None else 0))
 
 
 class AttitudeStream(Stream):
@@ -346,16 +418,18 @@ class GlobalPositionIntStream(Stream):
 
 
 class GpsRawIntStream(Stream):
+    """The GPS receiver's latest solution (realistic profiles: its noisy, late readings; withheld under
+    SIM_GPS_BLOCK); on the seed profile the state through the projection with PX4 SITL's fixed accuracies."""
+
     message = "GPS_RAW_INT"
 
     def fill(self, m, vehicle, snap):
         m.time_usec = snap.time_us
-        if not vehicle.gps_fixed:  # the receiver is there, searching: no position, accuracy unknown
-            m.fix_type = GPS_FIX_TYPE_NO_FIX
-            m.lat = m.lon = m.alt = 0
-            m.eph = m.epv = m.vel = m.cog = 65535
-            m.satellites_visible = 0
-            return
+        readings = vehicle.sensor_readings
+        if readings is not None and readings[0].gps is not None:
+            return self._fill_receiver(m, vehicle, snap, readings[1])
+        if not vehicle.gps_fixed:
+            return self._no_fix(m)
         v = snap.velocity_ned_m_s
         ground = math.hypot(v[0], v[1])
         m.fix_type = GPS_FIX_TYPE_3D_FIX
@@ -364,6 +438,34 @@ class GpsRawIntStream(Stream):
         m.vel = int(round(ground * 100))
         m.cog = _heading_cdeg(math.atan2(v[1], v[0])) if ground > 0.1 else 65535
         m.satellites_visible = 12
+
+    @staticmethod
+    def _no_fix(m) -> None:
+        """The receiver is there, searching: no position, accuracy unknown."""
+        m.fix_type = GPS_FIX_TYPE_NO_FIX
+        m.lat = m.lon = m.alt = 0
+        m.eph = m.epv = m.vel = m.cog = 65535
+        m.satellites_visible = 0
+
+    def _fill_receiver(self, m, vehicle, snap, out) -> None:
+        """From the receiver's reading (sitl.sensors GO_*: world z-up m, m/s), stamped with its measurement time."""
+        g = out[OUT_GPS:OUT_GPS + GO_VDOP + 1].tolist()
+        if vehicle.gps_blocked or g[GO_FIX_TYPE] < GPS_FIX_TYPE_3D_FIX or not math.isfinite(g[GO_POS]):
+            return self._no_fix(m)
+        north, east, down = frames.enu_to_ned_xyz(g[GO_POS], g[GO_POS + 1], g[GO_POS + 2])
+        vn, ve, vd = frames.enu_to_ned_xyz(g[GO_VEL], g[GO_VEL + 1], g[GO_VEL + 2])
+        ground = math.hypot(vn, ve)
+        m.time_usec = max(0, int(round(g[GO_TIME] * 1e6)))
+        m.fix_type = int(g[GO_FIX_TYPE])
+        m.lat, m.lon, m.alt = snap.projection.to_global_int(north, east, down)
+        m.eph = min(int(round(g[GO_HDOP] * 100)), 65535)
+        m.epv = min(int(round(g[GO_VDOP] * 100)), 65535)
+        m.vel = min(int(round(ground * 100)), 65534)
+        m.cog = _heading_cdeg(math.atan2(ve, vn)) if ground > 0.1 else 65535
+        m.satellites_visible = int(g[GO_SATELLITES])
+        m.h_acc = int(round(g[GO_H_ACC_M] * 1000))
+        m.v_acc = int(round(g[GO_V_ACC_M] * 1000))
+        m.vel_acc = int(round(g[GO_S_ACC_M_S] * 1000))
 
 
 class HomePositionStream(Stream):
@@ -437,21 +539,104 @@ class BatteryStatusStream(Stream):
 
 
 class HighresImuStream(Stream):
+    """The IMU, magnetometer and barometer (realistic profiles: their noisy, biased readings, body FRD; fields a
+    profile has no sensor for are 0 and not flagged updated); on the seed profile derived from the state."""
+
     message = "HIGHRES_IMU"
 
     def fill(self, m, vehicle, snap):
+        m.time_usec = snap.time_us
+        m.diff_pressure = 0.0
+        m.temperature = SENSOR_TEMPERATURE_C
+        readings = vehicle.sensor_readings
+        if readings is not None:
+            return self._fill_sensors(m, snap, *readings)
         mn, me, md = MAG_NED_GAUSS
         mag = [0.0 + row[0] * mn + row[1] * me + row[2] * md for row in snap.ned_to_frd]  # 0.0 +: never -0
         alt = snap.alt_amsl_mm / 1000.0
-        m.time_usec = snap.time_us
         m.xacc, m.yacc, m.zacc = snap.specific_force_frd_m_s2  # what an accelerometer reads: at rest -g along FRD z
         m.xgyro, m.ygyro, m.zgyro = snap.rates_frd_rad_s
         m.xmag, m.ymag, m.zmag = mag
-        m.abs_pressure = SEA_LEVEL_HPA * (1.0 - 2.25577e-5 * alt) ** 5.25588
-        m.diff_pressure = 0.0
+        m.abs_pressure = pressure_hpa(alt)
         m.pressure_alt = alt
-        m.temperature = 25.0
-        m.fields_updated = 0x1FFF
+        m.fields_updated = (HIGHRES_IMU_ACCEL | HIGHRES_IMU_GYRO | HIGHRES_IMU_MAG | HIGHRES_IMU_PRESSURE
+                            | HIGHRES_IMU_TEMPERATURE)
+
+    @staticmethod
+    def _fill_sensors(m, snap, suite, out) -> None:
+        """From the sensor suite's latest readings (sitl.sensors OUT_*: body FLU, world z-up)."""
+        updated = HIGHRES_IMU_TEMPERATURE
+        if suite.imu is not None:
+            m.xacc, m.yacc, m.zacc = frames.flu_to_frd_xyz(*out[OUT_IMU + IO_ACCEL:OUT_IMU + IO_ACCEL + 3].tolist())
+            m.xgyro, m.ygyro, m.zgyro = frames.flu_to_frd_xyz(*out[OUT_IMU + IO_GYRO:OUT_IMU + IO_GYRO + 3].tolist())
+            updated |= HIGHRES_IMU_ACCEL | HIGHRES_IMU_GYRO
+        if suite.mag is not None:
+            m.xmag, m.ymag, m.zmag = frames.flu_to_frd_xyz(*out[OUT_MAG + MO_FIELD:OUT_MAG + MO_FIELD + 3].tolist())
+            updated |= HIGHRES_IMU_MAG
+        if suite.baro is not None:
+            alt = snap.projection.home[2] + float(out[OUT_BARO + BO_ALT_M])
+            m.abs_pressure = pressure_hpa(alt)
+            m.pressure_alt = alt
+            updated |= HIGHRES_IMU_PRESSURE
+        m.fields_updated = updated
+
+
+class ScaledPressureStream(Stream):
+    """The barometer: static pressure hPa (realistic profiles: from its noisy altitude reading; without a
+    barometer, the lab's, not sent), temperature cdegC."""
+
+    message = "SCALED_PRESSURE"
+
+    def fill(self, m, vehicle, snap):
+        readings = vehicle.sensor_readings
+        if readings is None:
+            alt = snap.alt_amsl_mm / 1000.0
+        elif readings[0].baro is None:
+            return False
+        else:
+            alt = snap.projection.home[2] + float(readings[1][OUT_BARO + BO_ALT_M])
+        m.time_boot_ms = snap.time_boot_ms
+        m.press_abs = pressure_hpa(alt)
+        m.press_diff = 0.0
+        m.temperature = int(round(SENSOR_TEMPERATURE_C * 100))
+
+
+class EstimatorStatusStream(Stream):
+    """The estimator's solution flags, innovation test ratios and accuracies (the EKF's, realistic profiles); on
+    the seed profile the exact state: every solution valid, ratios and accuracies 0."""
+
+    message = "ESTIMATOR_STATUS"
+
+    def fill(self, m, vehicle, snap):
+        m.time_usec = snap.time_us
+        status = vehicle.estimator_status()
+        if status is None:
+            m.flags = ESTIMATOR_ALL
+            m.vel_ratio = m.pos_horiz_ratio = m.pos_vert_ratio = m.mag_ratio = m.hagl_ratio = m.tas_ratio = 0.0
+            m.pos_horiz_accuracy = m.pos_vert_accuracy = 0.0
+            return
+        st = status.tolist()
+        flags = 0
+        if st[ST_ATT_GOOD] > 0.5:
+            flags |= ESTIMATOR_ATTITUDE
+        if st[ST_VEL_GOOD] > 0.5:
+            flags |= ESTIMATOR_VELOCITY_HORIZ | ESTIMATOR_VELOCITY_VERT
+        if st[ST_POS_GOOD] > 0.5:
+            flags |= ESTIMATOR_POSITION | (ESTIMATOR_GLOBAL if vehicle.has_gps else 0)
+        m.flags = flags
+        gps = vehicle.has_gps
+        m.vel_ratio = _ratio(st[ST_TR_GPS_VEL] if gps else st[ST_TR_MOCAP_POS])
+        m.pos_horiz_ratio = _ratio(st[ST_TR_GPS_POS] if gps else st[ST_TR_MOCAP_POS])
+        m.pos_vert_ratio = _ratio(st[ST_TR_BARO] if gps else st[ST_TR_MOCAP_POS])
+        m.mag_ratio = _ratio(st[ST_TR_MAG] if gps else st[ST_TR_MOCAP_ATT])
+        m.hagl_ratio = m.tas_ratio = 0.0
+        m.pos_horiz_accuracy = st[ST_EPH]
+        m.pos_vert_accuracy = st[ST_EPV]
+
+
+def _ratio(value: float) -> float:
+    """A test ratio for the wire: finite (a measurement never fused reports 0)."""
+    return value if math.isfinite(value) else 0.0
 
 
 class SystemTimeStream(Stream):
@@ -587,7 +772,7 @@ STREAM_CLASSES = {cls.message: cls for cls in (
     HeartbeatStream, SysStatusStream, AttitudeStream, AttitudeQuaternionStream, LocalPositionNedStream,
     GlobalPositionIntStream, GpsRawIntStream, HomePositionStream, GpsGlobalOriginStream, ExtendedSysStateStream,
     AltitudeStream, VfrHudStream, BatteryStatusStream, HighresImuStream, SystemTimeStream, AttitudeTargetStream,
-    PositionTargetLocalNedStream, ActuatorControlTargetStream)}
+    PositionTargetLocalNedStream, ActuatorControlTargetStream, ScaledPressureStream, EstimatorStatusStream)}
 
 #: Streams of the simulated truth: off on every link until asked (SET_MESSAGE_INTERVAL, REQUEST_MESSAGE), and only
 #: on a realistic vehicle profile (on `seed` the telemetry is the truth already, and MAVSDK's ground-truth calls
@@ -601,7 +786,7 @@ RATES_HZ = {
         "GLOBAL_POSITION_INT": 50, "GPS_RAW_INT": 5, "LOCAL_POSITION_NED": 50, "ALTITUDE": 1,
         "EXTENDED_SYS_STATE": 1, "HOME_POSITION": 0.5, "BATTERY_STATUS": 0.5, "GPS_GLOBAL_ORIGIN": 1,
         "ATTITUDE_TARGET": 50, "POSITION_TARGET_LOCAL_NED": 50, "ACTUATOR_CONTROL_TARGET": 50, "SYSTEM_TIME": 1,
-        "MISSION_CURRENT": 1, "ORBIT_EXECUTION_STATUS": 2,
+        "MISSION_CURRENT": 1, "ORBIT_EXECUTION_STATUS": 2, "ESTIMATOR_STATUS": 0.5,
     },
     "onboard": {
         "HEARTBEAT": 1, "ATTITUDE": 100, "ATTITUDE_QUATERNION": 50, "GLOBAL_POSITION_INT": 50,
@@ -609,6 +794,7 @@ RATES_HZ = {
         "EXTENDED_SYS_STATE": 5, "HOME_POSITION": 0.5, "SYSTEM_TIME": 1, "BATTERY_STATUS": 0.5, "GPS_RAW_INT": 5,
         "GPS_GLOBAL_ORIGIN": 1, "ATTITUDE_TARGET": 10, "POSITION_TARGET_LOCAL_NED": 10,
         "ACTUATOR_CONTROL_TARGET": 50, "MISSION_CURRENT": 1, "ODOMETRY": 30, "ORBIT_EXECUTION_STATUS": 2,
+        "ESTIMATOR_STATUS": 1, "SCALED_PRESSURE": 1,
     },
 }
 
