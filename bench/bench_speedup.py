@@ -1,6 +1,6 @@
 """Highest speedup at which `flightstack run` keeps its sim-time rates with both links streaming.
 
-    .venv/bin/python bench/bench_speedup.py [--speedups 10,25,50,75,100,150] [--sim-seconds 20]
+    .venv/bin/python bench/bench_speedup.py [--speedups 10,25,50,75,100,150] [--sim-seconds 20] [--profile field]
 
 For each speedup a fresh vehicle runs with a GCS link (normal profile) and an API link (onboard profile), both
 sending to one reader in a second process that receives every datagram and walks every frame header (message
@@ -122,8 +122,8 @@ def reader(ports: tuple[int, int], wall_s: float, queue, vehicle_pid) -> None:
     queue.put((list(zip(frames, stamps, strict=True)), acks, cpu))
 
 
-def measure(speedup: float, sim_seconds: float) -> dict:
-    """Run one speedup; the figures."""
+def measure(speedup: float, sim_seconds: float, vehicle_args: tuple[str, ...] = ()) -> dict:
+    """Run one speedup (vehicle_args: more `flightstack run` options, e.g. a profile); the figures."""
     gcs, api = free_udp_port(), free_udp_port()
     wall_s = max(sim_seconds / speedup, 3.0)
     queue = mp.Queue()
@@ -132,7 +132,8 @@ def measure(speedup: float, sim_seconds: float) -> dict:
     for r in readers:
         r.start()
     proc = subprocess.Popen([sys.executable, "-m", "flightstack", "run", "--speedup", str(speedup),
-                             "--mavlink", f"udpout:127.0.0.1:{gcs}", "--mavlink", f"udpout:127.0.0.1:{api},onboard"],
+                             "--mavlink", f"udpout:127.0.0.1:{gcs}", "--mavlink", f"udpout:127.0.0.1:{api},onboard",
+                             *vehicle_args],
                             cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True)
     vehicle_pid.value = proc.pid
     try:
@@ -187,10 +188,14 @@ def main() -> int:
     parser = argparse.ArgumentParser()
     parser.add_argument("--speedups", default="10,25,50,75,100,150")
     parser.add_argument("--sim-seconds", type=float, default=20.0)
+    parser.add_argument("--profile", default="seed", help="vehicle profile: seed, lab or field")
+    parser.add_argument("--seed", type=int, default=1, help="the realistic profile's case seed")
     args = parser.parse_args()
     best = None
+    vehicle_args = ("--profile", args.profile, "--seed", str(args.seed))
+    print(f"profile {args.profile} (seed {args.seed})", flush=True)
     for text in args.speedups.split(","):
-        r = measure(float(text), args.sim_seconds)
+        r = measure(float(text), args.sim_seconds, vehicle_args)
         print(f"speedup {r['speedup']:6g}: achieved {r.get('achieved_speedup', 0):7.1f}x, ATTITUDE "
               f"{r.get('attitude_50hz', 0):6.2f} Hz (normal), {r.get('attitude_100hz', 0):6.2f} Hz (onboard), "
               f"{r.get('frames_per_wall_s', 0):8.0f} frames/s, armed+takeoff acked: {r['flying']}, "

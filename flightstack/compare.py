@@ -2,12 +2,14 @@
 
 from __future__ import annotations
 
+import sys
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
 
 import numpy as np
 
+from flightstack import warmup
 from flightstack.control import controller_modules
 from flightstack.control.common import wrap_pi_array
 from flightstack.control.gains_file import resolve_gains
@@ -67,11 +69,19 @@ def compare(config: CompareConfig, keep_results: list | None = None,
         if name not in known:
             raise ValueError(f"unknown controller {name!r} (choose from {', '.join(known)})")
     loads = {}
+    kernels = f"compare-{config.profile}"  # compare's loops have a warm-up marker of their own
+    cold = warmup.is_cold(kernels)
+    if cold:
+        print(f"flightstack: compiling (first run after an install or edit, ~{warmup.COLD_ESTIMATE_S} s)",
+              file=sys.stderr, flush=True)
     for name in config.controllers:
         start = clock()
         load_kernel(name)
         load_profile_kernel(name, config.profile)
         loads[name] = clock() - start
+    if cold:
+        warmup.mark_warm(kernels)
+        print(f"flightstack: compiled in {sum(loads.values()):.1f} s", file=sys.stderr, flush=True)
     from flightstack.profiles import profile as profile_named
     from flightstack.profiles import scaled_plant
 

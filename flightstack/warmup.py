@@ -52,7 +52,8 @@ def is_cold(profile: str = "seed") -> bool:
     return folder is None or not (folder / _marker(profile)).exists()
 
 
-def _mark_warm(profile: str = "seed") -> None:
+def mark_warm(profile: str = "seed") -> None:
+    """Note that this profile's kernels (or a named set of kernels, e.g. compare's) are compiled and cached."""
     folder = cache_folder()
     if folder is None:
         return
@@ -155,5 +156,5 @@ def warm_up(gain_set: str, projection: frames.LocalProjection, profile: str = "s
     kernels; its constructor loads the seed's chunk loops too)."""
     start = time.monotonic()
     scripted_flight(gain_set, projection, profile, seed)
-    _mark_warm(profile)
+    mark_warm(profile)
     return time.monotonic() - start
