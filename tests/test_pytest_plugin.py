@@ -7,6 +7,7 @@ import os
 import subprocess
 import sys
 import textwrap
+from pathlib import Path
 
 import pytest
 
@@ -85,6 +86,26 @@ def test_a_users_pymavlink_test_flies_a_vehicle_and_leaves_none_behind(tmp_path)
     done, pids = run_user_tests(tmp_path, USER_TEST)
     assert done.returncode == 0, done.stdout + done.stderr
     assert len(pids) == 1 and not alive(pids[0])
+
+
+def readme_examples() -> str:
+    """The README's plugin examples (the python blocks after each `<!-- plugin-example` line), as one file."""
+    text = (Path(__file__).resolve().parents[1] / "README.md").read_text()
+    blocks = []
+    for part in text.split("<!-- plugin-example")[1:]:
+        code = part.split("```python\n", 1)[1].split("```", 1)[0]
+        blocks.append(code)
+    return "\n\n".join(blocks)
+
+
+def test_the_readme_s_user_tests_pass_as_written(tmp_path):
+    """GIVEN the README's two example user tests (pymavlink and MAVSDK), copied as they are into a user's file
+    WHEN pytest runs it
+    THEN both pass."""
+    source = readme_examples()
+    assert source.count("def test_") == 2
+    done, _ = run_user_tests(tmp_path, source)
+    assert done.returncode == 0 and "2 passed" in done.stdout, done.stdout + done.stderr
 
 
 def test_a_failing_users_test_shows_the_vehicles_output(tmp_path):
