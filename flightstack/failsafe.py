@@ -256,18 +256,24 @@ _ESTIMATE_LOST = Verdict(Action.LAND, "Position estimate invalid: failsafe Land"
 
 
 class EstimateLoss:
-    """The estimate invalid (a realistic profile's EKF not healthy: GPS withheld, a diverged filter) while armed and
-    flying, not in Land: Land at once (PX4 descends when its local position goes invalid in a mode that needs it);
-    ends when the estimate is good again (the vehicle stays in Land)."""
+    """The estimate invalid (a realistic profile's EKF not healthy: GPS withheld, a diverged filter) for
+    COM_POS_FS_DELAY while armed and flying, not in Land: Land at once (PX4 descends when its local position goes
+    invalid in a mode that needs it); ends when the estimate is good again (the vehicle stays in Land)."""
 
     name = "estimate"
-    params: tuple[str, ...] = ()
+    params = ("COM_POS_FS_DELAY",)
     recovered_text = "Position estimate valid again"
+
+    def __init__(self) -> None:
+        self._invalid_since_s: float | None = None
 
     def check(self, state: FailsafeState, params: dict[str, float], now_s: float) -> Verdict | None:
         if state.estimate_ok or not state.armed or state.landed or state.mode == "AUTO.LAND":
+            self._invalid_since_s = None
             return None
-        return _ESTIMATE_LOST
+        if self._invalid_since_s is None:
+            self._invalid_since_s = now_s
+        return _ESTIMATE_LOST if now_s - self._invalid_since_s >= params["COM_POS_FS_DELAY"] else None
 
 
 _GF_VERDICTS = {

@@ -135,6 +135,8 @@ PX4_PARAMS: tuple[ParamDef, ...] = (
        "Offboard loss action: 0 Position, 1 Altitude, 2 Manual, 3 Return, 4 Land, 5 Hold, 6 Terminate, 7 Disarm"),
     _i("COM_DL_LOSS_T", 10, 5, 300, "s", "Datalink (GCS heartbeat) loss timeout"),
     _f("COM_RC_LOSS_T", 0.5, 0.0, 35.0, "s", "Manual control (RC / MANUAL_CONTROL) loss timeout"),
+    _i("COM_POS_FS_DELAY", 1, 1, 100, "s", "Loss of position estimate delay: how long the estimate must be invalid "
+       "before the failsafe acts"),
     _i("NAV_RCL_ACT", 2, 0, 6, "",
        "Manual control loss action: 0 Disabled, 1 Hold, 2 Return (Land without home), 3 Land, 5 Terminate, 6 Disarm"),
     _i("COM_RC_IN_MODE", 3, 0, 4, "",

@@ -28,7 +28,17 @@ from flightstack.estimation.ekf import (
     E_POS,
     E_QUAT,
     E_VEL,
+    K_ATT_GOOD,
+    K_EPH_GOOD,
+    K_EPV_GOOD,
+    K_VEL_GOOD,
     K_ZERO_VEL,
+    ST_ATT_GOOD,
+    ST_ATT_STD,
+    ST_EPH,
+    ST_EPV,
+    ST_EVH,
+    ST_EVV,
     ST_HEALTHY,
     ST_POS_GOOD,
     ST_SIZE,
@@ -114,6 +124,10 @@ S_ROWS = 13
 #: Longest dead-reckoning (s) without an accepted position fusion before the estimate's position and velocity stop
 #: being valid: EKF2_NOAID_TOUT's default, 5 s (PX4 then reports no local position, and the failsafe lands).
 NO_AIDING_TIMEOUT_S = 5.0
+#: While the estimate is valid its flags clear only beyond this multiple of the validation thresholds (PX4's
+#: commander widens COM_POS_FS_EPH 2.5 times while the position is valid), so a covariance at a threshold does not
+#: flicker the estimate (and the failsafe) on and off.
+VALID_HYSTERESIS = 2.5
 #: AUX_LAST_AID_T before the first position fusion, s (never aided: not valid).
 NEVER_AIDED_S = -1e9
 
@@ -348,6 +362,7 @@ class RealisticPlant:
         self.sensors = sensors
         self.sensor_out = sens.out
         self.status = np.zeros(ST_SIZE)
+        self._valid = False  # the estimate was valid at the last estimator_status (the hysteresis' state)
         self._est_x = np.zeros(X_SIZE)
         self._zero4 = np.zeros(4)
 
@@ -386,8 +401,17 @@ class RealisticPlant:
         own flags, with position, velocity and health cleared after NO_AIDING_TIMEOUT_S of dead reckoning."""
         st = self.status
         estimator_status(self.arrays, st)
+        if self._valid:  # hysteresis: the thresholds widened by VALID_HYSTERESIS while valid
+            spec, h = self.arrays[12], VALID_HYSTERESIS
+            att = max(st[ST_ATT_STD], st[ST_ATT_STD + 1], st[ST_ATT_STD + 2])
+            finite = math.isfinite(att + st[ST_EVH] + st[ST_EVV] + st[ST_EPH] + st[ST_EPV])
+            st[ST_ATT_GOOD] = float(finite and att < h * spec[K_ATT_GOOD])
+            st[ST_VEL_GOOD] = float(finite and max(st[ST_EVH], st[ST_EVV]) < h * spec[K_VEL_GOOD])
+            st[ST_POS_GOOD] = float(finite and st[ST_EPH] < h * spec[K_EPH_GOOD] and st[ST_EPV] < h * spec[K_EPV_GOOD])
+            st[ST_HEALTHY] = float(st[ST_ATT_GOOD] > 0.5 and st[ST_VEL_GOOD] > 0.5 and st[ST_POS_GOOD] > 0.5)
         if self.aux[AUX_NOW_T] - self.aux[AUX_LAST_AID_T] > NO_AIDING_TIMEOUT_S:
             st[ST_POS_GOOD] = st[ST_VEL_GOOD] = st[ST_HEALTHY] = 0.0
+        self._valid = st[ST_HEALTHY] > 0.5
         return st
 
     def block_gps(self, blocked: bool) -> None:

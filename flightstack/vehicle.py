@@ -22,6 +22,7 @@ from flightstack.chunk import (
 )
 from flightstack.control import Controller, controller_module, controller_modules
 from flightstack.control.common import M_COMMON, record_applied_thrust
+from flightstack.estimation.ekf import ST_HEALTHY
 from flightstack.failsafe import FailsafeManager
 from flightstack.modes import FlightMode, ManualInput, OffboardMode, all_modes
 from flightstack.params import ParamStore
@@ -183,6 +184,8 @@ class Vehicle:
         self.bank = ControllerBank(params, nominal)
         #: the realistic plant's arrays (None for the seed profile: the exact state, instant actuators)
         self.realistic = None
+        self._estimate_ticks = self._status_ticks = -1  # the tick state_x / estimator_status were last refilled
+        self._estimate_x: np.ndarray | None = None
         if self.case is not None:
             from flightstack.realistic import RealisticPlant
 
@@ -263,9 +266,14 @@ class Vehicle:
         """The state the autopilot believes, layout sitl.dynamics X_*: position m and velocity m/s (world z-up,
         relative to the local origin), quaternion (w, x, y, z) body FLU to world, body rates rad/s (gyro - bias).
         The EKF's estimate on a realistic profile; `quad.x` itself (the truth) for the seed profile."""
-        if self.realistic is not None:
-            return self.realistic.estimated_x(self.obs)
-        return self.quad.x
+        rp = self.realistic
+        if rp is None:
+            return self.quad.x
+        ticks = self.quad.clock.ticks
+        if ticks != self._estimate_ticks:  # refilled once per tick: the streams and failsafes read it often
+            self._estimate_ticks = ticks
+            self._estimate_x = rp.estimated_x(self.obs)
+        return self._estimate_x
 
     @property
     def truth_x(self) -> np.ndarray:
@@ -292,12 +300,19 @@ class Vehicle:
 
     def estimator_status(self) -> np.ndarray | None:
         """The EKF's status (flightstack.estimation ST_* layout) now; None on the seed profile (no estimator)."""
-        return None if self.realistic is None else self.realistic.estimator_status()
+        rp = self.realistic
+        if rp is None:
+            return None
+        ticks = self.quad.clock.ticks
+        if ticks != self._status_ticks:  # computed once per tick
+            self._status_ticks = ticks
+            rp.estimator_status()
+        return rp.status
 
     @property
     def estimator_healthy(self) -> bool:
         """The EKF's ST_HEALTHY flag (always True for the seed profile, which has no estimator)."""
-        return self.realistic is None or self.realistic.healthy
+        return self.realistic is None or self.estimator_status()[ST_HEALTHY] > 0.5
 
     @property
     def yaw_rad(self) -> float:
@@ -545,9 +560,10 @@ class Vehicle:
             x, y = (float(c) if math.isfinite(c) else 0.0 for c in self.quad.x[:2])
             self.quad.x[:] = initial_state(position_m=(x, y, 0.0))
             self.fault = self.fault or "physics not finite"
-        if self.realistic is not None and not (np.all(np.isfinite(self.state_x)) and np.all(np.isfinite(self.obs))):
+        if self.realistic is not None and not math.isfinite(sum(self.state_x.tolist()) + sum(self.obs.tolist())):
             # the same for the estimate the telemetry carries: restart the EKF at the truth (the guard terminates)
             self.realistic.reset(self.quad.x, self.obs)
+            self._estimate_ticks = self._status_ticks = -1
             self.fault = self.fault or "estimate not finite"
         if not self.gps_fixed:
             self._update_gps()

@@ -176,9 +176,9 @@ def test_gps_withheld_in_flight_invalidates_the_estimate_and_the_failsafe_lands(
     """GIVEN a field vehicle holding in the air after its takeoff
     WHEN SIM_GPS_BLOCK is set (the receiver's data withheld)
     THEN GPS_RAW_INT says no fix and SYS_STATUS's GPS health clears at once; after EKF2_NOAID_TOUT (5 s) of dead
-    reckoning the estimate is invalid, the failsafe switches to Land (STATUSTEXT "Position estimate invalid") within
-    0.1 s of that, and the vehicle comes down and disarms on the ground; clearing the block makes the estimate
-    valid again."""
+    reckoning the estimate is invalid, the failsafe switches to Land (STATUSTEXT "Position estimate invalid")
+    COM_POS_FS_DELAY (1 s) after that, and the vehicle comes down and disarms on the ground; clearing the block makes
+    the estimate valid again."""
     v = field_vehicle(seed=6)
     align_and_arm(v)
     take_off(v)
@@ -193,9 +193,11 @@ def test_gps_withheld_in_flight_invalidates_the_estimate_and_the_failsafe_lands(
         assert v.now_s - blocked_at < NO_AIDING_TIMEOUT_S + 1.0, "the estimate stayed valid without GPS"
         v.step(TICKS)
     invalid_at = v.now_s
+    delay_s = v.param("COM_POS_FS_DELAY")
     while v.mode.name != "AUTO.LAND":
-        assert v.now_s - invalid_at < 0.1, f"no failsafe: {v.mode.name}"
+        assert v.now_s - invalid_at < delay_s + 0.1, f"no failsafe: {v.mode.name}"
         v.step(TICKS)
+    assert v.now_s - invalid_at >= delay_s - 0.02
     print(f"estimate invalid {invalid_at - blocked_at:.2f} s after the block; Land at {v.now_s - blocked_at:.2f} s")
     assert invalid_at - blocked_at >= NO_AIDING_TIMEOUT_S - 0.2
     assert any("Position estimate invalid" in s.text for s in v.statustexts)
@@ -209,3 +211,21 @@ def test_gps_withheld_in_flight_invalidates_the_estimate_and_the_failsafe_lands(
         assert v.now_s < end, "the estimate did not recover with GPS back"
         v.step(TICKS)
     assert math.isfinite(v.state_x[0])
+
+
+def test_regression_an_estimate_just_valid_does_not_flicker_into_the_failsafe():
+    """Regression (the warm-up's mission, armed at the first healthy estimate, was landed by the estimate-loss
+    failsafe 0.2 s later: the yaw sigma sat at the EKF's 0.05 rad threshold and the flag flickered).
+    GIVEN field vehicles of several seeds armed at the first moment the EKF is healthy (default SIM_GPS_FIX_T)
+    WHEN they take off and hold for 8 s of sim time
+    THEN the estimate stays valid throughout and no failsafe switches mode."""
+    for seed in (1, 2, 3):
+        v = ready_on_the_ground(seed)
+        assert v.arm() is None
+        assert v.set_mode("AUTO.TAKEOFF") is None
+        end = v.now_s + 8.0
+        while v.now_s < end:
+            v.step(TICKS)
+            assert v.estimator_healthy, f"seed {seed}: estimate invalid at {v.now_s:.2f} s"
+        assert v.mode.name in ("AUTO.TAKEOFF", "AUTO.LOITER") and v.armed
+        assert not any("Position estimate invalid" in s.text for s in v.statustexts)
