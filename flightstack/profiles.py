@@ -75,13 +75,21 @@ class Profile:
 
 def _ekf_for(sensors: SensorSuite, base: EkfSpec) -> EkfSpec:
     """The EKF tuned to the sensors it reads, as one tunes EKF2 to a vehicle's sensors: its process noise from the
-    IMU's densities and its measurement noises from each sensor's figures (the rest from base). The magnetometer's
-    is floored at MAG_NOISE_FLOOR_GAUSS for what a real compass adds (motor currents, soft iron)."""
+    IMU's densities, its initial accelerometer-bias uncertainty from the IMU's turn-on bias (calibrated), and its
+    measurement noises from each sensor's figures (the rest from base). The magnetometer's is floored at
+    MAG_NOISE_FLOOR_GAUSS for what a real compass adds (motor currents, soft iron).
+
+    The accelerometer bias matters for the attitude: at rest, and in flight while the yaw does not turn, a
+    horizontal bias b is indistinguishable from a tilt b / g, and with the heading fusion's tilt coupling (the
+    field's 63.5 deg inclination) that error mode is a rotation about the field vector, which no magnetometer
+    sees. EKF2's EKF2_ABIAS_INIT (0.2 m/s^2, an uncalibrated part) leaves it ~2.6 deg wide (0.2 / (g sin 26.5 deg));
+    the calibrated part's 5 mg leaves ~0.6 deg (see the README's profile table)."""
     imu = sensors.imu or ImuSpec()
     values = dict(gyro_noise_density_rad_s_rt_hz=imu.gyro_noise_density_rad_s_rthz,
                   accel_noise_density_m_s2_rt_hz=imu.accel_noise_density_m_s2_rthz,
                   gyro_bias_walk_rad_s2_rt_hz=imu.gyro_bias_walk_rad_s2_rthz,
-                  accel_bias_walk_m_s3_rt_hz=imu.accel_bias_walk_m_s3_rthz)
+                  accel_bias_walk_m_s3_rt_hz=imu.accel_bias_walk_m_s3_rthz,
+                  init_accel_bias_std_m_s2=imu.accel_initial_bias_sigma_m_s2)
     if sensors.gps is not None:
         values.update(gps_pos_h_noise_m=sensors.gps.position_sigma_h_m,
                       gps_pos_v_noise_m=sensors.gps.position_sigma_v_m,
