@@ -52,12 +52,12 @@ def test_the_same_seed_gives_the_same_flight_and_another_seed_another(name):
 def test_field_estimate_is_the_controllers_input_and_close_to_the_truth():
     """GIVEN the field profile (GPS 0.2 m, baro, mag, IMU) WHEN seed PD flies the helix THEN the estimate the
     controller read differs from the truth (noise) but its RMS error is well under the issue's 0.3 m, the vehicle
-    tracks within 1 m, and the attitude error stays under 4 deg (a regression bound: the issue's 2 deg goal is not
-    met on every seed, see the README's profile table)."""
+    tracks within 1 m, and the attitude error stays under the issue's 2 deg (2.6 deg on this seed while the EKF
+    started from EKF2's 0.2 m/s^2 accelerometer-bias uncertainty instead of the calibrated IMU's 5 mg)."""
     r = simulate_case("pd", "seed", draw_case(profile("field"), 11), helix=SHORT)
     assert r.status == ExitStatus.COMPLETE
     rms, att_deg = estimator_errors(r)
-    assert 0.01 < rms < 0.3 and att_deg < 4.0
+    assert 0.01 < rms < 0.3 and att_deg < 2.0
     assert np.abs(r.reference_m - r.position_m).max() < 1.0
     assert np.all(r.estimate_eph_m > 0) and r.estimate_eph_m[-1] < 1.0
 
@@ -88,3 +88,16 @@ def test_every_profile_is_listed_with_its_figures():
     assert set(PROFILES) == {"seed", "lab", "field"}
     assert PROFILES["lab"].airframe.time_constant_s == 0.03 and PROFILES["field"].airframe.time_constant_s == 0.05
     assert PROFILES["seed"].airframe is None and not PROFILES["seed"].realistic
+
+
+def test_the_estimators_accelerometer_bias_prior_is_the_calibrated_imus():
+    """GIVEN the realistic profiles WHEN their EKF specs are built from their sensors THEN the initial
+    accelerometer-bias uncertainty is the IMU's calibrated turn-on bias sigma (5 mg), not EKF2_ABIAS_INIT's 0.2 m/s^2:
+    at rest a horizontal bias is a tilt, and in the field a tilt is a rotation about the magnetic field (the
+    heading fusion cannot see it), so a 4x wider prior left 3-4 deg of heading error (regression)."""
+    from flightstack.profiles import CALIBRATED_ACCEL_BIAS_SIGMA_M_S2
+
+    for name in ("lab", "field"):
+        prof = profile(name)
+        assert prof.sensors.imu.accel_initial_bias_sigma_m_s2 == CALIBRATED_ACCEL_BIAS_SIGMA_M_S2
+        assert prof.ekf.init_accel_bias_std_m_s2 == CALIBRATED_ACCEL_BIAS_SIGMA_M_S2

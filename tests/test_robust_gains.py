@@ -7,6 +7,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from flightstack.compare import estimator_errors
 from flightstack.profiles import draw_case, profile
 from flightstack.simulate import ExitStatus, simulate_case
 from sitl.wind import WindField
@@ -35,7 +36,9 @@ def test_robust_set_meets_the_lab_goals_on_held_out_seeds(name):
 def test_robust_set_meets_the_field_goals_on_held_out_seeds(name):
     """GIVEN the field profile (50 ms lag, GPS + baro + mag + IMU EKF, light turbulence, model error)
     WHEN the robust set flies the helix with the seed's wind step on held-out seeds
-    THEN nothing diverges; RMS error to the truth <= 0.3 m, max <= 1.0 m; the estimate's RMS error <= 0.3 m."""
+    THEN nothing diverges; RMS error to the truth <= 0.3 m, max <= 1.0 m; the estimate's RMS error <= 0.3 m and
+    its largest attitude error <= 2 deg (regression: with EKF2's 0.2 m/s^2 initial accelerometer-bias uncertainty
+    the tilt/bias mode, a rotation about the field vector, left 2.1-2.9 deg on these seeds)."""
     for seed in HELD_OUT:
         result = simulate_case(name, "robust", draw_case(profile("field"), seed), wind=WindField.seed_step())
         assert result.status == ExitStatus.COMPLETE, seed
@@ -43,6 +46,7 @@ def test_robust_set_meets_the_field_goals_on_held_out_seeds(name):
         assert np.sqrt(np.mean(err ** 2)) <= 0.3 and err.max() <= 1.0, (seed, err.max())
         est = np.linalg.norm(result.estimate_m - result.position_m, axis=1)
         assert np.sqrt(np.mean(est ** 2)) <= 0.3, seed
+        assert estimator_errors(result)[1] <= 2.0, (seed, estimator_errors(result)[1])
 
 
 def test_the_ideal_model_optimum_is_reported_honestly_under_lab():
