@@ -693,15 +693,25 @@ def _clear_rows(work: np.ndarray, m: int) -> None:
 
 @njit(cache=True)
 def _delayed_rows(x: np.ndarray, work: np.ndarray, first: int, axis0: int, n: int, lag_s: float,
-                  velocity: bool) -> None:
+                  velocity: bool, gravity: float) -> None:
     """Jacobian rows first..first+n-1 for position (or velocity) axes axis0.. measured lag_s s ago.
 
     Back from now over the lag: dv(t - d) = dv + d ([R f]x dtheta + R dba), dp(t - d) = dp - d dv
-    + d^2 / 2 ([R f]x dtheta + R dba), with R f the last world specific force.
+    + d^2 / 2 ([R f]x dtheta + R dba), with R f the world specific force averaged over the lag: (v(t) - v(t - d))
+    / d + g e_z from the nominal velocity now and in the history (work[W_PAST], _state_at; the corrections made
+    since are in both). The last sample instead would be a random phase of the vibration when the attitude loop
+    shakes (tilt oscillating by ~10 deg at ~10 Hz: +-1.7 m/s^2 of horizontal specific force against a mean of
+    ~0.2), coupling the GPS innovations into yaw, tilt and accelerometer bias with the wrong weights.
     """
     rot = work[W_ROT:W_ROT + 3, 0:3]
     quat_to_rotmat(x[E_QUAT], x[E_QUAT + 1], x[E_QUAT + 2], x[E_QUAT + 3], rot)
-    fx, fy, fz = x[E_SF_WORLD], x[E_SF_WORLD + 1], x[E_SF_WORLD + 2]
+    past = work[W_PAST]
+    if lag_s > 0.0:
+        fx = (x[E_VEL] - past[3]) / lag_s
+        fy = (x[E_VEL + 1] - past[4]) / lag_s
+        fz = (x[E_VEL + 2] - past[5]) / lag_s + gravity
+    else:
+        fx, fy, fz = x[E_SF_WORLD], x[E_SF_WORLD + 1], x[E_SF_WORLD + 2]
     for c in range(n):
         a = axis0 + c
         h = work[W_H + first + c]
@@ -739,7 +749,7 @@ def ekf_fuse_gps_pos(x: np.ndarray, P: np.ndarray, pos_m: np.ndarray, delay_s: f
     if past[10] < 0.0:
         return math.inf, False
     _clear_rows(work, 3)
-    _delayed_rows(x, work, 0, 0, 3, past[10], False)
+    _delayed_rows(x, work, 0, 0, 3, past[10], False, spec[K_GRAVITY])
     y = work[W_Y]
     for i in range(3):
         y[i] = pos_m[i] - past[i]
@@ -762,7 +772,7 @@ def ekf_fuse_gps_vel(x: np.ndarray, P: np.ndarray, vel_m_s: np.ndarray, delay_s:
     if past[10] < 0.0:
         return math.inf, False
     _clear_rows(work, 3)
-    _delayed_rows(x, work, 0, 0, 3, past[10], True)
+    _delayed_rows(x, work, 0, 0, 3, past[10], True, spec[K_GRAVITY])
     y = work[W_Y]
     for i in range(3):
         y[i] = vel_m_s[i] - past[3 + i]
@@ -801,7 +811,7 @@ def ekf_fuse_baro(x: np.ndarray, P: np.ndarray, alt_m: float, delay_s: float, sp
     if past[10] < 0.0:
         return math.inf, False
     _clear_rows(work, 1)
-    _delayed_rows(x, work, 0, 2, 1, past[10], False)
+    _delayed_rows(x, work, 0, 2, 1, past[10], False, spec[K_GRAVITY])
     y = work[W_Y]
     y[0] = alt_m - past[2]
     y[6] = spec[K_BARO] ** 2
@@ -850,7 +860,7 @@ def ekf_fuse_mocap(x: np.ndarray, P: np.ndarray, pos_m: np.ndarray, quat: np.nda
     if past[10] < 0.0:
         return math.inf, False
     _clear_rows(work, 6)
-    _delayed_rows(x, work, 0, 0, 3, past[10], False)
+    _delayed_rows(x, work, 0, 0, 3, past[10], False, spec[K_GRAVITY])
     for c in range(3):
         work[W_H + 3 + c, D_ATT + c] = 1.0
     y = work[W_Y]
