@@ -583,3 +583,28 @@ def test_spec_rejects_invalid_values(field, value):
     THEN it raises ValueError."""
     with pytest.raises(ValueError):
         EkfSpec(**{field: value})
+
+
+def test_delayed_jacobian_uses_the_specific_force_averaged_over_the_lag():
+    """GIVEN a level filter fed 0.5 s of IMU samples whose body-x specific force vibrates at 10 Hz by +-2 m/s^2
+    around 0.3 m/s^2 (an attitude loop shaking the thrust vector)
+    WHEN the Jacobian rows of a GPS velocity measured 110 ms ago are formed
+    THEN the yaw-to-east-velocity term is -lag times the mean world specific force over that lag (computed here
+    from the inputs), not the last sample's (regression: the last sample, a random phase of the vibration, coupled
+    the GPS innovations into yaw, tilt and accelerometer bias with wrong weights: 2-4 deg of heading error)."""
+    from flightstack.estimation.ekf import D_ATT, W_H, W_PAST, _delayed_rows, _state_at
+
+    spec = EkfSpec.field().packed()
+    x, P, work = ekf_arrays()
+    ekf_init(x, P, spec, np.zeros(3), np.zeros(3), np.array([1.0, 0.0, 0.0, 0.0]))
+    n, lag = 500, 0.110
+    fx = 0.3 + 2.0 * np.sin(2.0 * math.pi * 10.0 * DT * np.arange(1, n + 1) + 0.7)
+    for k in range(n):
+        ekf_predict(x, P, np.zeros(3), np.array([fx[k], 0.0, G]), DT, spec, work)
+    _state_at(x, lag, work[W_PAST])
+    work[W_H:W_H + 3] = 0.0
+    _delayed_rows(x, work, 0, 0, 3, work[W_PAST, 10], True, G)
+    mean_fx = fx[n - int(round(lag / DT)):].mean()
+    assert abs(fx[-1] - mean_fx) > 0.5  # the last sample is far from the mean: the test tells the two apart
+    assert work[W_H + 1, D_ATT + 2] == pytest.approx(-lag * mean_fx, abs=1e-3 * lag)
+    assert work[W_H + 0, D_ATT + 1] == pytest.approx(-lag * G, rel=1e-6)
