@@ -25,10 +25,11 @@ nominal position, velocity and attitude in a ring of HIST_LEN samples (HIST_LEN 
 A measurement of age d = delay_s is compared with the state of that time, rebuilt from the ring with every
 correction made since (kept as running sums, so a correction never rewrites the ring), and the correction is
 applied to the current state: the Jacobian maps the current error back over d (dv(t-d) = dv + d([R f]x dtheta
-+ R dba), dp(t-d) = dp - d dv + d^2/2 (...)), and the process noise of the last d seconds, which the current
-error holds and the old measurement cannot see, is taken out of the gain (Larsen et al. 1998, "Incorporation
-of time delayed measurements in a discrete-time Kalman filter"). This is EKF2's delayed-horizon idea without
-running the filter behind; over 40 test flights the NEES with a 150 ms GPS delay equals the one without delay.
++ R dba), dp(t-d) = dp - d dv + d^2/2 (...), R f averaged over the lag), and the process noise of the last d
+seconds, which the current error holds and the old measurement cannot see, is taken out of the gain (Larsen et
+al. 1998, "Incorporation of time delayed measurements in a discrete-time Kalman filter"). This is EKF2's
+delayed-horizon idea without running the filter behind; over 40 test flights the NEES with a 150 ms GPS delay
+equals the one without delay.
 A measurement older than the ring (or than ekf_init) is refused.
 
 Magnetometer: heading fusion. The body-frame field is rotated into the world with the estimated attitude and
