@@ -135,6 +135,8 @@ PX4_PARAMS: tuple[ParamDef, ...] = (
        "Offboard loss action: 0 Position, 1 Altitude, 2 Manual, 3 Return, 4 Land, 5 Hold, 6 Terminate, 7 Disarm"),
     _i("COM_DL_LOSS_T", 10, 5, 300, "s", "Datalink (GCS heartbeat) loss timeout"),
     _f("COM_RC_LOSS_T", 0.5, 0.0, 35.0, "s", "Manual control (RC / MANUAL_CONTROL) loss timeout"),
+    _i("COM_POS_FS_DELAY", 1, 1, 100, "s", "Loss of position estimate delay: how long the estimate must be invalid "
+       "before the failsafe acts"),
     _i("NAV_RCL_ACT", 2, 0, 6, "",
        "Manual control loss action: 0 Disabled, 1 Hold, 2 Return (Land without home), 3 Land, 5 Terminate, 6 Disarm"),
     _i("COM_RC_IN_MODE", 3, 0, 4, "",
@@ -179,6 +181,9 @@ OWN_PARAMS: tuple[ParamDef, ...] = (
     _f("SIM_DRAG", 0.05, 0.0, 10.0, "N s/m", "translational drag coefficient of the simulated plant"),
     _f("SIM_GPS_FIX_T", 3.0, 0.0, 300.0, "s",
        "sim time after boot when the simulated GPS gets its 3D fix and home is set (arming refused before)"),
+    _i("SIM_GPS_BLOCK", 0, 0, 1, "",
+       "1: withhold the simulated GPS receiver's data (PX4 SITL's failure injection of the same name; profiles "
+       "with a GPS only): the estimator dead-reckons and GPS_RAW_INT reports no fix"),
 )
 
 

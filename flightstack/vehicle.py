@@ -22,12 +22,14 @@ from flightstack.chunk import (
 )
 from flightstack.control import Controller, controller_module, controller_modules
 from flightstack.control.common import M_COMMON, record_applied_thrust
+from flightstack.estimation.ekf import ST_HEALTHY
 from flightstack.failsafe import FailsafeManager
 from flightstack.modes import FlightMode, ManualInput, OffboardMode, all_modes
 from flightstack.params import ParamStore
 from flightstack.reference.layout import R_SIZE
 from sitl import Quadrotor, QuadrotorParams, WindField
 from sitl.dynamics import O_EULER, O_SIZE, X_POS, X_VEL, initial_state, observe
+from sitl.sensors import GO_FIX_TYPE, GPS_FIX_TYPE_3D_FIX, OUT_GPS
 
 CONTROLLER_ORDER = ("pd", "smc", "bsc")  # CTRL_TYPE 0, 1, 2
 #: A controller switch crossfades the commands over this long (sim s), so the command does not jump.
@@ -173,6 +175,8 @@ class Vehicle:
         self.params = params
         nominal = plant or QuadrotorParams(drag_n_s_per_m=float(params.get("SIM_DRAG")))
         prof = profile_named(profile)
+        if prof.sensors is not None and prof.sensors.gps is not None:
+            prof = prof.with_gps_fix_after(float(params.get("SIM_GPS_FIX_T")))  # one fix time: the receiver's
         self.profile = prof
         self.case = draw_case(prof, seed, nominal=nominal) if prof.realistic else None
         self.plant = self.case.plant if self.case is not None else nominal
@@ -180,6 +184,8 @@ class Vehicle:
         self.bank = ControllerBank(params, nominal)
         #: the realistic plant's arrays (None for the seed profile: the exact state, instant actuators)
         self.realistic = None
+        self._estimate_ticks = self._status_ticks = -1  # the tick state_x / estimator_status were last refilled
+        self._estimate_x: np.ndarray | None = None
         if self.case is not None:
             from flightstack.realistic import RealisticPlant
 
@@ -260,9 +266,14 @@ class Vehicle:
         """The state the autopilot believes, layout sitl.dynamics X_*: position m and velocity m/s (world z-up,
         relative to the local origin), quaternion (w, x, y, z) body FLU to world, body rates rad/s (gyro - bias).
         The EKF's estimate on a realistic profile; `quad.x` itself (the truth) for the seed profile."""
-        if self.realistic is not None:
-            return self.realistic.estimated_x(self.obs)
-        return self.quad.x
+        rp = self.realistic
+        if rp is None:
+            return self.quad.x
+        ticks = self.quad.clock.ticks
+        if ticks != self._estimate_ticks:  # refilled once per tick: the streams and failsafes read it often
+            self._estimate_ticks = ticks
+            self._estimate_x = rp.estimated_x(self.obs)
+        return self._estimate_x
 
     @property
     def truth_x(self) -> np.ndarray:
@@ -270,9 +281,38 @@ class Vehicle:
         return self.quad.x
 
     @property
+    def has_gps(self) -> bool:
+        """The vehicle carries a simulated GPS receiver (the seed profile's idealised one counts)."""
+        return self.realistic is None or self.realistic.sensors.gps is not None
+
+    @property
+    def sensor_readings(self) -> tuple | None:
+        """(SensorSuite, latest readings in the sitl.sensors OUT_* layout: body FLU, world z-up, SI) of a realistic
+        profile; None on the seed profile (no sensors: the telemetry derives them from the state)."""
+        if self.realistic is None:
+            return None
+        return self.realistic.sensors, self.realistic.sensor_out
+
+    @property
+    def gps_blocked(self) -> bool:
+        """SIM_GPS_BLOCK is set on a profile with a GPS receiver: its data is withheld."""
+        return self.realistic is not None and bool(self.param("SIM_GPS_BLOCK"))
+
+    def estimator_status(self) -> np.ndarray | None:
+        """The EKF's status (flightstack.estimation ST_* layout) now; None on the seed profile (no estimator)."""
+        rp = self.realistic
+        if rp is None:
+            return None
+        ticks = self.quad.clock.ticks
+        if ticks != self._status_ticks:  # computed once per tick
+            self._status_ticks = ticks
+            rp.estimator_status()
+        return rp.status
+
+    @property
     def estimator_healthy(self) -> bool:
         """The EKF's ST_HEALTHY flag (always True for the seed profile, which has no estimator)."""
-        return self.realistic is None or self.realistic.healthy
+        return self.realistic is None or self.estimator_status()[ST_HEALTHY] > 0.5
 
     @property
     def yaw_rad(self) -> float:
@@ -344,8 +384,13 @@ class Vehicle:
         return self.gps_fixed and not self.terminated and self.estimator_healthy
 
     def _update_gps(self) -> None:
-        """Latch the GPS fix once the sim time reaches SIM_GPS_FIX_T (s)."""
-        if self.now_s >= self.param("SIM_GPS_FIX_T"):
+        """Latch the GPS fix: when the receiver first reports a 3D fix (a profile with a GPS, its fix time
+        SIM_GPS_FIX_T), else once the sim time reaches SIM_GPS_FIX_T (s)."""
+        readings = self.sensor_readings
+        if readings is not None and readings[0].gps is not None:
+            if readings[1][OUT_GPS + GO_FIX_TYPE] >= GPS_FIX_TYPE_3D_FIX and not self.gps_blocked:
+                self.gps_fixed = True
+        elif self.now_s >= self.param("SIM_GPS_FIX_T"):
             self.gps_fixed = True
 
     # ----- commands -----
@@ -447,6 +492,8 @@ class Vehicle:
             self.bank.select(CONTROLLER_ORDER[int(store.get("CTRL_TYPE"))])
         if "BAT1_CAPACITY" in changed:
             self.battery.capacity_mah = float(store.get("BAT1_CAPACITY"))
+        if "SIM_GPS_BLOCK" in changed and self.realistic is not None:
+            self.realistic.block_gps(bool(store.get("SIM_GPS_BLOCK")))
         if "SIM_DRAG" in changed:
             self.plant = dataclasses.replace(self.plant, drag_n_s_per_m=float(store.get("SIM_DRAG")))
             self.quad.params = self.plant
@@ -513,9 +560,10 @@ class Vehicle:
             x, y = (float(c) if math.isfinite(c) else 0.0 for c in self.quad.x[:2])
             self.quad.x[:] = initial_state(position_m=(x, y, 0.0))
             self.fault = self.fault or "physics not finite"
-        if self.realistic is not None and not (np.all(np.isfinite(self.state_x)) and np.all(np.isfinite(self.obs))):
+        if self.realistic is not None and not math.isfinite(sum(self.state_x.tolist()) + sum(self.obs.tolist())):
             # the same for the estimate the telemetry carries: restart the EKF at the truth (the guard terminates)
             self.realistic.reset(self.quad.x, self.obs)
+            self._estimate_ticks = self._status_ticks = -1
             self.fault = self.fault or "estimate not finite"
         if not self.gps_fixed:
             self._update_gps()
