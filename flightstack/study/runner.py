@@ -25,6 +25,7 @@ from pathlib import Path
 from urllib.parse import urlsplit
 
 from flightstack.study.cases import CASE_FORMAT, CaseDescription, Gains, draw_case, fly
+from flightstack.warmup import COLD_ESTIMATE_S
 
 #: The manifest's file name in the study folder.
 MANIFEST = "study.json"
@@ -476,6 +477,8 @@ def run_study(spec: StudySpec, out: Path, scheduler: str = "local", workers: int
             addresses = list(client.scheduler_info()["workers"])
             n_workers = outcome.workers = max(1, len(addresses))
             load_start = time.perf_counter()
+            say(f"loading the compiled kernels on {n_workers} worker(s) (a first run after an install or edit "
+                f"compiles them: ~{COLD_ESTIMATE_S} s or more)")
             loads = [client.submit(_load_kernels, spec.controllers, spec.profile, workers=[address],
                                    allow_other_workers=True, pure=False) for address in addresses]
             client.gather(loads)
