@@ -116,7 +116,6 @@ UNSUPPORTED: dict[str, tuple[str, str, str]] = {
     "telemetry.subscribe_raw_imu": ("no value", "RAW_IMU", "HIGHRES_IMU only"),
     "telemetry.set_rate_scaled_imu": ("UNSUPPORTED", "SCALED_IMU", "HIGHRES_IMU only"),
     "telemetry.subscribe_scaled_imu": ("no value", "SCALED_IMU", "HIGHRES_IMU only"),
-    "telemetry.subscribe_scaled_pressure": ("no value", "SCALED_PRESSURE", "no barometer stream"),
     "telemetry.subscribe_wind": ("no value", "WIND_COV", "no wind estimate stream"),
     "telemetry.set_rate_rc_status": ("UNSUPPORTED", "RC_CHANNELS", "no RC (rc_status itself comes from SYS_STATUS)"),
     "info.subscribe_flight_information": ("no value", "FLIGHT_INFORMATION", "FLIGHT_INFORMATION not implemented"),
