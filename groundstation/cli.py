@@ -117,6 +117,9 @@ def cmd_fly(args: argparse.Namespace) -> int:
         print(f"helix flown by {summary['controller']} via {summary['via']}: max cross-track "
               f"{summary['max_cross_track_m'] * 100:.2f} cm, RMS {summary['rms_cross_track_m'] * 100:.2f} cm "
               f"over {summary['duration_s']:.1f} s")
+        truth = truth_line(summary)
+        if truth:
+            print(truth)
         print(f"log: {summary['log']}  (open it with: groundstation replay {summary['log']})")
     else:
         print(f"groundstation: error: {summary['error']}", file=sys.stderr)
@@ -141,9 +144,25 @@ def cmd_summary(args: argparse.Namespace) -> int:
     if summary.get("max_cross_track_m") is not None:
         print(f"cross-track to the helix: max {summary['max_cross_track_m'] * 100:.2f} cm, "
               f"RMS {summary['rms_cross_track_m'] * 100:.2f} cm (window: {summary.get('window_rule')})")
+    truth = truth_line(summary)
+    if truth:
+        print(truth)
     if not summary.get("complete", True):
         print("note: the file has no footer (the recording was cut)")
     return 0
+
+
+def truth_line(summary: dict) -> str | None:
+    """The human line about the ground truth of a summary (cross-track in cm), None for a log without word of it."""
+    if summary.get("truth_max_cross_track_m") is not None:
+        return (f"ground truth (HIL_STATE_QUATERNION): max cross-track {summary['truth_max_cross_track_m'] * 100:.2f}"
+                f" cm, RMS {summary['truth_rms_cross_track_m'] * 100:.2f} cm over {summary['truth_samples']} samples "
+                "(the figures above are the vehicle's estimate)")
+    if summary.get("truth_logged"):
+        return "ground truth: logged, but no sample in the helix window"
+    if summary.get("truth_status"):
+        return summary["truth_status"]
+    return None
 
 
 def cmd_replay(args: argparse.Namespace) -> int:

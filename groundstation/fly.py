@@ -31,6 +31,10 @@ READY_TIMEOUT_SIM_S = 120.0
 #: A mission whose helix waypoints were reached in less than this fraction of the helix's duration did not fly it
 #: (the vehicle's path between them is timed by the helix): `fly` says so instead of summarizing a degenerate window.
 MIN_HELIX_FRACTION = 0.5
+#: The ground truth (HIL_STATE_QUATERNION) is asked for at this rate of vehicle time: that of the positions logged
+#: (LOCAL_POSITION_NED on a GCS link, PX4 SITL's 50 Hz).
+TRUTH_RATE_HZ = 50.0
+US_PER_S = 1_000_000
 
 
 @dataclass
@@ -72,6 +76,11 @@ class Progress:
         if self.tty:
             sys.stderr.write("\n")
 
+    def note(self, text: str) -> None:
+        """One line on stderr (terminal or not), clear of the status line."""
+        sys.stderr.write(("\r" + " " * 110 + "\r" if self.tty else "") + text + "\n")
+        sys.stderr.flush()
+
 
 class Flight:
     """One helix flight: connect, check, upload or stream, arm, fly, land, summarise."""
@@ -93,6 +102,7 @@ class Flight:
         self._curve = cKDTree(frames.enu_to_ned(self.helix.curve(40000)))
         self._helix_t0: float | None = None
         self.last_error_m = float("nan")
+        self.truth_accepted = False  # the vehicle accepted the ground-truth stream (HIL_STATE_QUATERNION)
 
     # ----- telemetry -----
     def _on_message(self, msg) -> None:
@@ -117,6 +127,11 @@ class Flight:
                 self.last_error_m = float(d)
                 if self.recorder is not None:
                     self.recorder.log_error(t, float(d), self._time_error(t, msg))
+        elif kind == "HIL_STATE_QUATERNION" and self.recorder is not None:
+            truth = self.recorder.last_truth  # this message in local NED, as logged (None if it was not)
+            if truth is not None and self._in_helix(truth[0]):
+                d, _ = self._curve.query(truth[1])
+                self.recorder.log_truth_error(truth[0], float(d))
 
     def _in_helix(self, t: float) -> bool:
         start = self.window[0] if self.window else self._helix_t0
@@ -167,6 +182,7 @@ class Flight:
         link.wait_heartbeat(cfg.timeout_s)
         self.controller = self._controller()
         self._open_log()
+        self._request_truth()
         self._wait_ready()
         home = self._home()
         if cfg.via == "mission":
@@ -182,6 +198,29 @@ class Flight:
             return CONTROLLERS[value] if 0 <= value < len(CONTROLLERS) else f"ctrl{value}"
         except FlightError:
             return "unknown"
+
+    def _request_truth(self) -> None:
+        """Ask for the ground truth (HIL_STATE_QUATERNION at TRUTH_RATE_HZ of vehicle time); a vehicle without one
+        (the seed profile: its telemetry is the truth) refuses, and the flight goes on without it, said once."""
+        d = self.link.dialect
+        interval_us = US_PER_S / TRUTH_RATE_HZ
+        try:
+            result = self.link.command(d.MAV_CMD_SET_MESSAGE_INTERVAL,
+                                       [d.MAVLINK_MSG_ID_HIL_STATE_QUATERNION, interval_us])
+        except FlightError:
+            result = None
+        self.truth_accepted = result == d.MAV_RESULT_ACCEPTED
+        if self.truth_accepted:
+            self.recorder.note_truth(f"ground truth: HIL_STATE_QUATERNION at {TRUTH_RATE_HZ:g} Hz, logged as "
+                                     "world/truth beside the estimate")
+            return
+        why = "no COMMAND_ACK" if result is None else f"MAV_RESULT {result}"
+        self._no_truth(f"no ground truth: the vehicle did not accept HIL_STATE_QUATERNION ({why}); its telemetry "
+                       "is all that is logged (on the seed profile that is the truth)")
+
+    def _no_truth(self, text: str) -> None:
+        self.recorder.note_truth(text, "WARN")
+        self.progress.note(f"groundstation: {text}")
 
     def _wait_ready(self) -> None:
         """Wait (in vehicle time, up to READY_TIMEOUT_SIM_S) until SYS_STATUS says ready to arm, as a ground station
@@ -365,6 +404,9 @@ class Flight:
 
     def summary(self) -> dict:
         """The flight's figures, computed by the same function `groundstation summary` applies to the log."""
+        if self.truth_accepted and not self.recorder.truth_track()[0].size:
+            self._no_truth(f"no ground truth: the vehicle accepted HIL_STATE_QUATERNION but none was logged "
+                           f"({self.recorder.truth_dropped} came before its GPS_GLOBAL_ORIGIN)")
         self.recorder.flush()
         m = self.recorder.metrics()
         out = {"ok": True, "log": str(self.log_path), "controller": self.controller, "via": self.config.via, **m}

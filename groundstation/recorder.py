@@ -16,6 +16,10 @@ Entity layout (local NED metres, `world` is ViewCoordinates FRD, i.e. NED):
     world/vehicle/body          static Arrows3D: body axes (FRD: x red, y green, z blue)
     world/path                  Points3D, one point per LOCAL_POSITION_NED (the flown trail)
     world/setpoint              Points3D, POSITION_TARGET_LOCAL_NED position
+    world/truth                 Transform3D: the ground truth's pose (HIL_STATE_QUATERNION), as world/vehicle
+    world/truth/body            static Arrows3D: the truth's body axes (lighter colours)
+    world/truth_path            Points3D, one point per HIL_STATE_QUATERNION (green; the flown trail is orange)
+    truth/ned                   Scalars x3 (north, east, down) of the truth
     position/ned                Scalars x3 (north, east, down)
     setpoint/ned                Scalars x3
     attitude/{roll,pitch,yaw}   Scalars, rad (ATTITUDE)
@@ -26,10 +30,18 @@ Entity layout (local NED metres, `world` is ViewCoordinates FRD, i.e. NED):
     battery/remaining           Scalars, fraction 0..1
     errors/cross_track_m        Scalars (log_error)
     errors/time_indexed_m       Scalars (log_error)
+    errors/truth/cross_track_m  Scalars (log_truth_error): the truth's distance to the helix
     status/mode                 TextLog "<MODE> armed|disarmed", only on a change (HEARTBEAT)
     status/text                 TextLog, STATUSTEXT with its severity as level
     status/mission              TextLog "mission item N reached" (MISSION_ITEM_REACHED)
     status/helix                TextLog "helix start" / "helix end" (mark_helix_start / mark_helix_end)
+    status/truth                TextLog: whether the ground truth is logged and why not (note_truth)
+
+Ground truth: a realistic vehicle profile flies on an estimate, and every telemetry stream is that estimate; the
+simulated truth comes only as HIL_STATE_QUATERNION (global lat / lon / alt), when asked for. The recorder
+converts it to the local NED frame of LOCAL_POSITION_NED with the vehicle's GPS_GLOBAL_ORIGIN (the origin of that
+frame; truth messages before the first origin are not logged, `truth_dropped` counts them), and logs it with
+the same pose conversion as world/vehicle.
 
 Read it back with groundstation.summary.read_log / summarize.
 """
@@ -48,9 +60,11 @@ import numpy as np
 import rerun as rr
 import rerun.blueprint as rrb
 
+from flightstack.frames import LocalProjection
 from flightstack.reference.helix import Helix
 from groundstation import summary
 from groundstation.summary import (
+    E_ERRORS,
     E_HELIX,
     E_META,
     E_MISSION,
@@ -60,6 +74,10 @@ from groundstation.summary import (
     E_TEXT,
     E_THRUST,
     E_TORQUE,
+    E_TRUTH,
+    E_TRUTH_ERRORS,
+    E_TRUTH_PATH,
+    E_TRUTH_STATUS,
     HELIX_END_TEXT,
     HELIX_START_TEXT,
     LOG_FORMAT,
@@ -89,6 +107,17 @@ _LEVELS = {0: rr.TextLogLevel.CRITICAL, 1: rr.TextLogLevel.CRITICAL, 2: rr.TextL
            3: rr.TextLogLevel.ERROR, 4: rr.TextLogLevel.WARN, 5: rr.TextLogLevel.INFO, 6: rr.TextLogLevel.INFO,
            7: rr.TextLogLevel.DEBUG}
 _INFO = rr.TextLogLevel.INFO
+#: Colours (RGB) of the flown trail (the estimate) and of the ground truth's trail.
+ESTIMATE_COLOUR = (255, 140, 0)
+TRUTH_COLOUR = (0, 200, 80)
+#: MAVLink integer scales: degrees * 1e7 (lat / lon), millimetres (altitude).
+_DEG_E7 = 1e7
+_MM_PER_M = 1000.0
+
+
+def _quat_xyzw(w: float, x: float, y: float, z: float) -> tuple[float, float, float, float]:
+    """A MAVLink attitude quaternion (w, x, y, z; FRD body to NED) in Rerun's order (x, y, z, w), same frame."""
+    return x, y, z, w
 
 
 def px4_mode_name(custom_mode: int) -> str:
@@ -112,8 +141,8 @@ def default_blueprint() -> rrb.Blueprint:
                 rrb.Tabs(
                     rrb.TimeSeriesView(origin="/attitude", name="attitude (rad)"),
                     rrb.TimeSeriesView(origin="/rates", name="body rates (rad/s)"),
-                    rrb.TimeSeriesView(origin="/position", contents=["/position/**", "/setpoint/**"],
-                                       name="position / setpoint (m)"),
+                    rrb.TimeSeriesView(origin="/position", contents=["/position/**", "/setpoint/**", "/truth/**"],
+                                       name="position / setpoint / truth (m)"),
                 ),
                 rrb.Tabs(
                     rrb.TimeSeriesView(origin="/control", name="inner loop: thrust (N), torques (N m)"),
@@ -190,11 +219,20 @@ class FlightRecorder:
         self._bat: list[tuple] = []
         self._err: list[tuple] = []
         self._err_ti: list[tuple] = []
-        self._texts: dict[str, list[tuple]] = {E_MODE: [], E_TEXT: [], E_MISSION: [], E_HELIX: []}
+        self._truth: list[tuple] = []
+        self._err_truth: list[tuple] = []
+        self._projection: LocalProjection | None = None  # from GPS_GLOBAL_ORIGIN: local NED of the telemetry
+        self._origin_int: tuple[int, int, int] | None = None
+        self._texts: dict[str, list[tuple]] = {E_MODE: [], E_TEXT: [], E_MISSION: [], E_HELIX: [], E_TRUTH_STATUS: []}
         self._pending = 0
         self._last_flush = time.monotonic()
         # live data (same precision as the file: positions float32, times integer ns)
         self._track: list[tuple[int, float, float, float]] = []
+        self._truth_track: list[tuple[int, float, float, float]] = []
+        #: (sim s, (north, east, down) m) of the latest truth sample logged, None if the latest was not logged.
+        self.last_truth: tuple[float, tuple[float, float, float]] | None = None
+        self.truth_dropped = 0  # HIL_STATE_QUATERNION before GPS_GLOBAL_ORIGIN: not logged
+        self.truth_status: str | None = None
         self.mode_changes: list[tuple[float, str, bool]] = []
         self.reached: list[tuple[float, int]] = []
         self.helix_markers: list[tuple[float, str]] = []
@@ -211,6 +249,8 @@ class FlightRecorder:
             "HEARTBEAT": self._on_heartbeat,
             "STATUSTEXT": self._on_statustext,
             "MISSION_ITEM_REACHED": self._on_mission_item_reached,
+            "GPS_GLOBAL_ORIGIN": self._on_gps_global_origin,
+            "HIL_STATE_QUATERNION": self._on_hil_state_quaternion,
         }
         self._log_static()
 
@@ -245,9 +285,14 @@ class FlightRecorder:
         rec.log(E_REFERENCE, rr.LineStrips3D([ref], colors=[[120, 120, 120]], radii=[0.01]), static=True)
         rec.log("world/vehicle/body", rr.Arrows3D(vectors=np.eye(3) * 0.3, colors=[[255, 0, 0], [0, 200, 0],
                                                                                    [0, 0, 255]]), static=True)
-        rec.log(E_PATH, rr.Points3D.from_fields(radii=[0.015], colors=[[255, 140, 0]]), static=True)
+        rec.log(E_PATH, rr.Points3D.from_fields(radii=[0.015], colors=[ESTIMATE_COLOUR]), static=True)
+        rec.log(E_TRUTH_PATH, rr.Points3D.from_fields(radii=[0.015], colors=[TRUTH_COLOUR]), static=True)
+        rec.log(E_TRUTH + "/body", rr.Arrows3D(vectors=np.eye(3) * 0.2, colors=[[255, 150, 150], [150, 230, 150],
+                                                                                [150, 150, 255]]), static=True)
         rec.log("world/setpoint", rr.Points3D.from_fields(radii=[0.03], colors=[[0, 160, 255]]), static=True)
+        rec.log(E_TRUTH_ERRORS, rr.SeriesLines(names=["truth cross-track"], colors=[TRUTH_COLOUR]), static=True)
         for path, names in (("position/ned", ["north", "east", "down"]), ("setpoint/ned", ["north", "east", "down"]),
+                            ("truth/ned", ["truth north", "truth east", "truth down"]),
                             (E_TORQUE, ["x (roll)", "y (pitch)", "z (yaw)"]), (E_THRUST, ["thrust"])):
             rec.log(path, rr.SeriesLines(names=names), static=True)
 
@@ -290,8 +335,27 @@ class FlightRecorder:
 
     def _on_attitude_quaternion(self, msg, w):
         self._stamp_ms(msg)
-        self._quat_xyzw = (msg.q2, msg.q3, msg.q4, msg.q1)  # MAVLink w, x, y, z -> Rerun x, y, z, w
+        self._quat_xyzw = _quat_xyzw(msg.q1, msg.q2, msg.q3, msg.q4)
         return False
+
+    def _on_gps_global_origin(self, msg, w):
+        origin = (int(msg.latitude), int(msg.longitude), int(msg.altitude))
+        if origin != self._origin_int:
+            self._origin_int = origin
+            self._projection = LocalProjection(origin[0] / _DEG_E7, origin[1] / _DEG_E7, origin[2] / _MM_PER_M)
+        return False
+
+    def _on_hil_state_quaternion(self, msg, w):
+        t = self._stamp_us(msg)
+        if self._projection is None:
+            self.truth_dropped += 1
+            self.last_truth = None
+            return False
+        n, e, d = (float(c) for c in self._projection.to_local_int(msg.lat, msg.lon, msg.alt))
+        self._truth.append((t, w, n, e, d, *_quat_xyzw(*msg.attitude_quaternion)))
+        self._truth_track.append((t, n, e, d))
+        self.last_truth = (t / 1e9, (n, e, d))
+        return True
 
     def _on_attitude(self, msg, w):
         self._att.append((self._stamp_ms(msg), w, msg.roll, msg.pitch, msg.yaw, msg.rollspeed, msg.pitchspeed,
@@ -362,6 +426,27 @@ class FlightRecorder:
             if self._pending >= self._flush_rows:
                 self._send()
 
+    def log_truth_error(self, sim_time_s: float, cross_track_m: float, wall_time_s: float | None = None) -> None:
+        """Log the ground truth's cross-track error (m) at sim_time_s on errors/truth/cross_track_m."""
+        w = time.time() if wall_time_s is None else wall_time_s
+        with self._lock:
+            if self._closed:
+                return
+            self._err_truth.append((int(round(sim_time_s * 1e9)), w, cross_track_m))
+            self._pending += 1
+            if self._pending >= self._flush_rows:
+                self._send()
+
+    def note_truth(self, text: str, level: str = "INFO", wall_time_s: float | None = None) -> None:
+        """Say on status/truth whether the ground truth is logged (and why not), at the latest sim time."""
+        w = time.time() if wall_time_s is None else wall_time_s
+        with self._lock:
+            if self._closed:
+                return
+            self.truth_status = text
+            self._texts[E_TRUTH_STATUS].append((self._t_ns, w, text, getattr(rr.TextLogLevel, level, _INFO)))
+            self._pending += 1
+
     def log_text(self, text: str, level: str = "ERROR", wall_time_s: float | None = None) -> None:
         """A ground-station message (e.g. why the flight failed) on status/text at the latest sim time."""
         w = time.time() if wall_time_s is None else wall_time_s
@@ -402,6 +487,16 @@ class FlightRecorder:
         """(times_s (N,), positions_ned_m (N x 3)) of every LOCAL_POSITION_NED so far, as the file stores them."""
         with self._lock:
             rows = list(self._track)
+        return self._as_track(rows)
+
+    def truth_track(self) -> tuple[np.ndarray, np.ndarray]:
+        """(times_s (M,), positions_ned_m (M x 3), local NED) of every truth sample logged so far, as stored."""
+        with self._lock:
+            rows = list(self._truth_track)
+        return self._as_track(rows)
+
+    @staticmethod
+    def _as_track(rows: list[tuple[int, float, float, float]]) -> tuple[np.ndarray, np.ndarray]:
         if not rows:
             return np.zeros(0), np.zeros((0, 3))
         t = np.array([r[0] for r in rows], dtype=np.int64) / 1e9
@@ -415,14 +510,14 @@ class FlightRecorder:
                                                     list(self.helix_markers), self.helix_items, self.via)
 
     def metrics(self, helix_window=...) -> dict:
-        """summary.metrics_from_track of the live track (window: the logged rule unless given; None = all)."""
+        """summary.flight_metrics of the live tracks, estimate and truth (window: the logged rule unless given;
+        None = all)."""
         rule = "given"
         if helix_window is ...:
             helix_window, rule = self.helix_window()
         t, p = self.track()
-        out = summary.metrics_from_track(t, p, self.helix, helix_window)
-        if self.via == "mission":  # as summarize(): a mission is not flown on the helix's clock
-            out = {k: v for k, v in out.items() if "time_indexed" not in k}
+        truth_t, truth_p = self.truth_track()
+        out = summary.flight_metrics(t, p, truth_t, truth_p, self.helix, helix_window, self.via, self.truth_status)
         out["window_rule"] = rule
         return out
 
@@ -451,17 +546,23 @@ class FlightRecorder:
         a = np.array(rows, dtype=np.float64)
         return a[:, 0].astype(np.int64), a[:, 1], a[:, 2:]
 
+    def _send_poses(self, pose: str, trail: str, series: str, t: np.ndarray, w: np.ndarray, v: np.ndarray) -> None:
+        """Rows (local NED m, quaternion x, y, z, w) as a pose on `pose`, a trail on `trail` and Scalars x3."""
+        xyz = v[:, 0:3]
+        self._columns(pose, t, w, rr.Transform3D.columns(translation=xyz, quaternion=v[:, 3:7]))
+        self._columns(trail, t, w, rr.Points3D.columns(positions=xyz))
+        self._columns(series, t, w, _scalar_columns(xyz))
+
     def _send(self) -> None:
         self._pending = 0
         self._last_flush = time.monotonic()
         col = self._columns
         if self._pos:
             rows, self._pos = self._pos, []
-            t, w, v = self._take(rows)
-            xyz = v[:, 0:3]
-            col("world/vehicle", t, w, rr.Transform3D.columns(translation=xyz, quaternion=v[:, 3:7]))
-            col(E_PATH, t, w, rr.Points3D.columns(positions=xyz))
-            col("position/ned", t, w, _scalar_columns(xyz))
+            self._send_poses("world/vehicle", E_PATH, "position/ned", *self._take(rows))
+        if self._truth:
+            rows, self._truth = self._truth, []
+            self._send_poses(E_TRUTH, E_TRUTH_PATH, "truth/ned", *self._take(rows))
         if self._att:
             rows, self._att = self._att, []
             t, w, v = self._take(rows)
@@ -486,11 +587,15 @@ class FlightRecorder:
         if self._err:
             rows, self._err = self._err, []
             t, w, v = self._take(rows)
-            col("errors/cross_track_m", t, w, _scalar_columns(v[:, 0]))
+            col(E_ERRORS, t, w, _scalar_columns(v[:, 0]))
         if self._err_ti:
             rows, self._err_ti = self._err_ti, []
             t, w, v = self._take(rows)
             col("errors/time_indexed_m", t, w, _scalar_columns(v[:, 0]))
+        if self._err_truth:
+            rows, self._err_truth = self._err_truth, []
+            t, w, v = self._take(rows)
+            col(E_TRUTH_ERRORS, t, w, _scalar_columns(v[:, 0]))
         for path, rows in self._texts.items():
             if rows:
                 self._texts[path] = []

@@ -21,6 +21,21 @@ The helix window (`helix_window_from_events`) is chosen from what the recorder l
 4. otherwise the whole track (window None).
 
 A window is (t_start_s, t_end_s) with None for an open end; samples with t_start <= t <= t_end count.
+
+Estimate and ground truth. The vehicle's telemetry (LOCAL_POSITION_NED, logged as `world/path`) is its estimate:
+what it believes and flies on. On a realistic vehicle profile (`flightstack run --profile lab|field`) the simulated
+truth comes only as HIL_STATE_QUATERNION, which the recorder logs, converted to the same local NED frame, as
+`world/truth_path` (and the pose `world/truth`). `flight_metrics` computes both sets of figures over the same
+helix window with the same `metrics_from_track`:
+
+- the estimate keeps the plain keys (samples, duration_s, max_cross_track_m, rms_cross_track_m, ...): their names
+  and meaning are unchanged, so a log without truth summarizes as before;
+- the truth's figures are the same keys prefixed with `truth_` (truth_samples, truth_duration_s,
+  truth_t_start_s, truth_t_end_s, truth_max_cross_track_m, truth_rms_cross_track_m, truth_mean_cross_track_m and,
+  off a mission, truth_max_time_indexed_m / truth_rms_time_indexed_m), None (samples 0) without truth;
+- truth_logged: whether the log holds any truth sample; truth_status: the ground station's one line on
+  `status/truth` about the truth stream (asked for and accepted, refused, or accepted but never sent), None in
+  logs written before it existed.
 """
 
 from __future__ import annotations
@@ -46,6 +61,7 @@ __all__ = [
     "helix_from_meta",
     "helix_reference_ned",
     "helix_window_from_events",
+    "flight_metrics",
     "metrics_from_track",
     "mission_helix_items",
     "read_log",
@@ -74,6 +90,13 @@ E_MODE = "status/mode"
 E_TEXT = "status/text"
 E_MISSION = "status/mission"
 E_HELIX = "status/helix"
+E_TRUTH = "world/truth"
+E_TRUTH_PATH = "world/truth_path"
+E_TRUTH_STATUS = "status/truth"
+E_ERRORS = "errors/cross_track_m"
+E_TRUTH_ERRORS = "errors/truth/cross_track_m"
+#: Prefix of the truth's figures in a summary (flight_metrics).
+TRUTH_PREFIX = "truth_"
 
 Window = tuple[float | None, float | None]
 
@@ -158,6 +181,27 @@ def metrics_from_track(times_s, positions_ned_m, helix: Helix, helix_window: Win
         e = np.linalg.norm(p - ref, axis=1)
         out["max_time_indexed_m"] = float(e.max())
         out["rms_time_indexed_m"] = float(np.sqrt(np.mean(e * e)))
+    return out
+
+
+def flight_metrics(times_s, positions_ned_m, truth_times_s, truth_positions_ned_m, helix: Helix,
+                   helix_window: Window | None, via: str = "", truth_status: str | None = None) -> dict:
+    """The summary's figures: the estimate's metrics_from_track (local NED m, sim s) plus the truth's, prefixed.
+
+    Both tracks (N x 3 and M x 3, local NED m; times sim s) are measured over the same helix_window; a mission
+    ("mission" in via) has no time-indexed error (it is not flown on the helix's clock). The keys are those of the
+    module docstring (estimate unprefixed, truth with TRUTH_PREFIX, truth_logged, truth_status).
+    """
+    mission = via == "mission"
+    out = metrics_from_track(times_s, positions_ned_m, helix, helix_window)
+    truth = metrics_from_track(truth_times_s, truth_positions_ned_m, helix, helix_window)
+    for key, value in truth.items():
+        if key != "helix_window_s":
+            out[TRUTH_PREFIX + key] = value
+    if mission:
+        out = {k: v for k, v in out.items() if "time_indexed" not in k}
+    out["truth_logged"] = bool(np.asarray(truth_times_s).size)
+    out["truth_status"] = truth_status
     return out
 
 
@@ -294,6 +338,8 @@ def read_log(path) -> dict:
       meta: the metadata document (controller, via, helix parameters, helix_items, ...);
       times_s (N,), positions_ned_m (N x 3, float32 values as float64): `world/path` on sim_time, sorted;
       wall_time_s (N,): the same samples on wall_time (NaN if absent);
+      truth_times_s (M,), truth_positions_ned_m (M x 3): the ground truth `world/truth_path` (empty if absent);
+      truth_status: the last `status/truth` text (None if absent);
       reference_ned_m (M x 3): `world/reference`;
       control: {times_s, thrust_n (N,), torque_times_s, torque_n_m (N x 3)};
       series: {entity: (times_s, values N x k)} for every Scalars entity;
@@ -326,6 +372,12 @@ def read_log(path) -> dict:
         else:
             wall = np.full(times.shape, np.nan)
     out.update(times_s=times, positions_ned_m=positions, wall_time_s=wall)
+    truth_table = tables.get(E_TRUTH_PATH)
+    truth_t, truth_p = np.zeros(0), np.zeros((0, 3))
+    if truth_table is not None and "Points3D:positions" in truth_table.column_names:
+        t_ns, truth_p = _vectors(truth_table, "Points3D:positions")
+        truth_t = t_ns / 1e9
+    out.update(truth_times_s=truth_t, truth_positions_ned_m=truth_p)
 
     ref = tables.get("static:" + E_REFERENCE)
     if ref is not None and "LineStrips3D:strips" in ref.column_names:
@@ -364,22 +416,24 @@ def read_log(path) -> dict:
     out["reached"] = reached
     markers = {HELIX_START_TEXT: "start", HELIX_END_TEXT: "end"}
     out["helix_markers"] = [(t, markers[text]) for t, text, _ in texts.get(E_HELIX, []) if text in markers]
+    truth_texts = texts.get(E_TRUTH_STATUS, [])
+    out["truth_status"] = truth_texts[-1][1] if truth_texts else None
     return out
 
 
 def summarize(path) -> dict:
     """Metrics recomputed from the log alone (helix and window from what was logged); ValueError if unreadable.
 
-    The dict is `metrics_from_track`'s plus window_rule, controller, via, complete and path.
+    The dict is `flight_metrics`'s (the estimate's figures, the truth's prefixed truth_) plus window_rule,
+    controller, via, complete and path.
     """
     log = read_log(path)
     meta = log["meta"]
     helix = helix_from_meta(meta)
     window, rule = helix_window_from_events(log["mode_changes"], log["reached"], log["helix_markers"],
                                             meta.get("helix_items"), meta.get("via", ""))
-    out = metrics_from_track(log["times_s"], log["positions_ned_m"], helix, window)
-    if meta.get("via") == "mission":  # a mission is not flown on the helix's clock: no time-indexed error
-        out = {k: v for k, v in out.items() if "time_indexed" not in k}
+    out = flight_metrics(log["times_s"], log["positions_ned_m"], log["truth_times_s"], log["truth_positions_ned_m"],
+                         helix, window, meta.get("via", ""), log["truth_status"])
     out.update(window_rule=rule, controller=meta.get("controller", ""), via=meta.get("via", ""),
                complete=log["complete"], path=log["path"])
     return out
