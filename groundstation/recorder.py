@@ -346,7 +346,10 @@ class FlightRecorder:
         return False
 
     def _on_hil_state_quaternion(self, msg, w):
-        t = self._stamp_us(msg)
+        # its own time_usec, without moving the latest stamp the unstamped telemetry takes: logging the truth
+        # changes nothing of what the estimate's log holds
+        us = msg.time_usec
+        t = us * 1000 if 0 < us < _UNIX_US else self._t_ns
         if self._projection is None:
             self.truth_dropped += 1
             self.last_truth = None

@@ -36,7 +36,8 @@ def verify(path: str) -> bool:
 def test_fly_the_helix_and_the_log_holds_the_flight(tmp_path, via):
     """The emulator and `groundstation fly --via {mission,offboard}` exit 0; the .rrd verifies and, read back
     with rerun's reader, holds positions on sim_time, the reference, the inner-loop outputs and the mode changes;
-    `groundstation summary` recomputes exactly the figures printed live; the helix is held within 5 cm."""
+    `groundstation summary` recomputes exactly the figures printed live; the helix is held within 5 cm; no ground
+    truth is logged (the seed profile refuses it) and the flight says so once."""
     port = free_udp_port()
     with VehicleProcess("--mavlink", f"udpout:127.0.0.1:{port}", "--speedup", "10", "--duration", "1800"):
         done = fly(port, tmp_path, "--via", via, *HELIX_ARGS)
@@ -61,6 +62,10 @@ def test_fly_the_helix_and_the_log_holds_the_flight(tmp_path, via):
     text = subprocess.run([sys.executable, "-m", "groundstation", "summary", path, "--json"], cwd=ROOT,
                           capture_output=True, text=True, timeout=60)
     assert json.loads(text.stdout)["max_cross_track_m"] == live["max_cross_track_m"]
+    # the seed vehicle's telemetry is the truth: it refuses the truth stream; the flight says so once, logs none
+    assert done.stderr.count("no ground truth") == 1, done.stderr
+    assert live["truth_logged"] is False and live["truth_samples"] == 0 and live["truth_max_cross_track_m"] is None
+    assert log["truth_times_s"].size == 0 and again["truth_status"].startswith("no ground truth")
 
 
 @pytest.mark.timeout(60)

@@ -51,18 +51,18 @@ def custom_mode(main: int, sub: int) -> int:
 LOITER, TAKEOFF, MISSION, LAND = (custom_mode(4, 3), custom_mode(4, 2), custom_mode(4, 4), custom_mode(4, 6))
 
 
-def position_ned(t_s: float) -> tuple[float, float, float]:
-    """Where the synthetic vehicle is at sim time t_s (NED m, home at the origin)."""
+def position_ned(t_s: float, offset_m: float = OFFSET_M) -> tuple[float, float, float]:
+    """Where the synthetic vehicle is at sim time t_s (NED m, home at the origin; on the helix offset_m out)."""
     if t_s < TAKEOFF_S:
         return 0.0, 0.0, 0.0
     if t_s < HELIX_START_S:  # straight up at home, then out to the helix start
         climb = min(1.0, (t_s - TAKEOFF_S) / (MISSION_S - TAKEOFF_S))
         out = max(0.0, (t_s - MISSION_S) / (HELIX_START_S - MISSION_S))
-        return 0.0, out * (HELIX.radius_m + OFFSET_M), -climb * HELIX.z0_m
+        return 0.0, out * (HELIX.radius_m + offset_m), -climb * HELIX.z0_m
     if t_s <= HELIX_END_S:
         enu = HELIX.evaluate(t_s - HELIX_START_S)[:3]
         radial = np.array([enu[0], enu[1], 0.0]) / math.hypot(enu[0], enu[1])
-        return tuple(frames.enu_to_ned(enu + OFFSET_M * radial).tolist())
+        return tuple(frames.enu_to_ned(enu + offset_m * radial).tolist())
     end = frames.enu_to_ned(HELIX.evaluate(HELIX.duration_s)[:3])
     return float(end[0]), float(end[1]), float(end[2] + (t_s - HELIX_END_S))  # descending off the helix
 
@@ -331,3 +331,155 @@ def test_mission_helix_items_match_the_mission_helper():
     items = helix_mission(Helix(), (47.4, 8.5, 488.0), 20)
     first, last = mission_helix_items(20)
     assert [k for k, it in enumerate(items) if it.command == NAV_WAYPOINT] == list(range(first, last + 1))
+
+
+# ---------------------------------------------------------------------------------------------------------------
+# Ground truth (HIL_STATE_QUATERNION) beside the estimate
+# ---------------------------------------------------------------------------------------------------------------
+
+#: The synthetic truth is the helix pushed out by this much (the estimate by OFFSET_M).
+TRUTH_OFFSET_M = 0.2
+#: The vehicle's GPS_GLOBAL_ORIGIN (lat_e7, lon_e7, alt_mm) and when it is first sent (sim s).
+ORIGIN_INT = (473977420, 85455940, 488000)
+ORIGIN_S = 1.0
+#: Truth samples are stamped this far after the positions (us): their own time_usec, not the latest stamp.
+TRUTH_LAG_US = 10_000
+#: Largest error (m) of a local position sent as lat / lon 1e-7 deg (1.1 cm of latitude) and alt mm.
+QUANTUM_M = 0.01
+TRUTH_YAW_RAD = 0.3
+
+
+def truth_projection() -> frames.LocalProjection:
+    return frames.LocalProjection(ORIGIN_INT[0] / 1e7, ORIGIN_INT[1] / 1e7, ORIGIN_INT[2] / 1000)
+
+
+def with_truth(messages) -> list[tuple[float, object]]:
+    """The synthetic flight plus GPS_GLOBAL_ORIGIN (1 Hz from ORIGIN_S) and a HIL_STATE_QUATERNION TRUTH_LAG_US
+    after every position, from the start (those before the origin cannot be placed)."""
+    mav = D.MAVLink(None, 1, 1)
+    projection = truth_projection()
+    q = [math.cos(TRUTH_YAW_RAD / 2), 0.0, 0.0, math.sin(TRUTH_YAW_RAD / 2)]
+    out = []
+    for t, msg in messages:
+        out.append((t, msg))
+        if msg.get_type() != "LOCAL_POSITION_NED":
+            continue
+        if t >= ORIGIN_S and msg.time_boot_ms % 1000 == 0:
+            out.append((t, mav.gps_global_origin_encode(*ORIGIN_INT, msg.time_boot_ms * 1000)))
+        lat, lon, alt = projection.to_global_int(*position_ned(t, TRUTH_OFFSET_M))
+        out.append((t, mav.hil_state_quaternion_encode(msg.time_boot_ms * 1000 + TRUTH_LAG_US, q, 0, 0, 0, lat, lon,
+                                                       alt, 0, 0, 0, 0, 0, 0, 0, 0)))
+    return out
+
+
+def expected_truth() -> tuple[np.ndarray, np.ndarray]:
+    """(sim s, NED m as stored) of the truth samples the recorder can place (from the first origin on)."""
+    projection = truth_projection()
+    ms = np.arange(int(ORIGIN_S * 1000), int(END_S * 1000) + 1, DT_MS)
+    p = [projection.to_local_int(*projection.to_global_int(*position_ned(m / 1000, TRUTH_OFFSET_M))) for m in ms]
+    return (ms * 1000 + TRUTH_LAG_US) / 1e6, np.array(p, dtype=np.float32).astype(np.float64)
+
+
+@pytest.fixture(scope="module")
+def flown_with_truth(tmp_path_factory, messages):
+    """(path, closed recorder) of the synthetic flight with its ground truth and a truth error series."""
+    path = tmp_path_factory.mktemp("truth") / "flight.rrd"
+    rec = record(path, with_truth(messages))
+    rec.note_truth("ground truth: HIL_STATE_QUATERNION at 50 Hz")
+    rec.log_truth_error(HELIX_START_S, 0.2)
+    rec.log_truth_error(HELIX_START_S + 0.02, 0.21)
+    rec.close()
+    return path, rec
+
+
+def test_the_truth_is_logged_in_the_local_frame_beside_the_estimate(flown_with_truth):
+    """GIVEN the synthetic flight with GPS_GLOBAL_ORIGIN and HIL_STATE_QUATERNION (global truth) recorded
+    WHEN read back
+    THEN world/truth_path holds the truth in local NED (the origin's projection, on its own time_usec), those
+    before the first origin are dropped and counted, world/truth carries the pose converted like world/vehicle
+    (MAVLink w, x, y, z -> x, y, z, w), the estimate is unchanged, and the truth error series is there."""
+    import pyarrow as pa
+    import rerun as rr
+
+    path, rec = flown_with_truth
+    assert verify(path).returncode == 0
+    log = read_log(path)
+    t, p = expected_truth()
+    np.testing.assert_array_equal(log["truth_times_s"], t)
+    np.testing.assert_array_equal(log["truth_positions_ned_m"], p)
+    assert np.abs(p - np.array([position_ned(ti - TRUTH_LAG_US / 1e6, TRUTH_OFFSET_M) for ti in t])).max() < \
+        QUANTUM_M
+    assert rec.truth_dropped == ORIGIN_S * RATE_HZ
+    np.testing.assert_array_equal(log["times_s"], expected_track()[0])
+    np.testing.assert_array_equal(log["positions_ned_m"], expected_track()[1])
+    assert log["series"]["truth/ned"][1].shape == (t.size, 3)
+    assert log["series"]["errors/truth/cross_track_m"][1][:, 0].tolist() == [0.2, 0.21]
+    assert log["truth_status"] == "ground truth: HIL_STATE_QUATERNION at 50 Hz"
+    store = rr.chunk.RrdReader(str(path)).stream().collect()
+    chunks = [c for c in store.stream().to_chunks() if c.entity_path == "/world/truth" and not c.is_static]
+    pose = pa.Table.from_batches([c.to_record_batch() for c in chunks])
+    quats = np.array(pose["Transform3D:quaternion"].to_pylist(), dtype=np.float64).reshape(-1, 4)
+    assert quats.shape[0] == t.size
+    np.testing.assert_allclose(quats[0], [0.0, 0.0, math.sin(TRUTH_YAW_RAD / 2), math.cos(TRUTH_YAW_RAD / 2)],
+                               atol=1e-7)
+
+
+def test_the_summary_reports_the_truth_beside_the_estimate(flown_with_truth, flown, capsys):
+    """GIVEN the synthetic flight with truth, and the same flight without (a log as written before the truth)
+    WHEN summarized from the file, live, and by `groundstation summary`
+    THEN the estimate's keys are exactly those of the log without truth, the truth_* keys are metrics_from_track
+    of the truth over the same window (cross-track TRUTH_OFFSET_M within the lat / lon quantum), live equals
+    the file, and the human summary prints the truth's line."""
+    from groundstation.cli import main
+
+    path, rec = flown_with_truth
+    s = summarize(path)
+    plain = summarize(flown[0])
+    window = (HELIX_START_S, HELIX_END_S)
+    assert s["window_rule"] == "mission items" and s["helix_window_s"] == list(window)
+    estimate_keys = [k for k in plain if k != "path" and not k.startswith("truth_")]
+    assert "max_cross_track_m" in estimate_keys and {k: s[k] for k in estimate_keys} == \
+        {k: plain[k] for k in estimate_keys}
+    truth = metrics_from_track(*expected_truth(), HELIX, window)
+    assert {k: s["truth_" + k] for k in truth if k != "helix_window_s" and "time_indexed" not in k} == \
+        {k: v for k, v in truth.items() if k != "helix_window_s" and "time_indexed" not in k}
+    assert not any("time_indexed" in k for k in s)  # a mission: as the estimate's
+    assert s["truth_samples"] == HELIX.duration_s * RATE_HZ  # stamped 10 ms after the window's first position
+    assert s["truth_max_cross_track_m"] == pytest.approx(TRUTH_OFFSET_M, abs=QUANTUM_M)
+    assert s["truth_rms_cross_track_m"] == pytest.approx(TRUTH_OFFSET_M, abs=QUANTUM_M)
+    assert s["truth_logged"] is True and s["truth_status"] == rec.truth_status
+    live = rec.metrics()
+    assert live == {k: s[k] for k in live}
+    capsys.readouterr()
+    assert main(["summary", str(path)]) == 0
+    out = capsys.readouterr().out
+    assert "cross-track to the helix: max 5.00 cm" in out
+    assert f"ground truth (HIL_STATE_QUATERNION): max cross-track {s['truth_max_cross_track_m'] * 100:.2f} cm" in out
+
+
+def test_a_log_without_truth_summarizes_and_says_so(tmp_path, flown, messages, capsys):
+    """GIVEN a log with no truth (written before it existed), and one whose vehicle refused the truth (seed
+    profile: the recorder was told why)
+    WHEN summarized
+    THEN the estimate's figures are there as before, the truth's are None with 0 samples, truth_logged is False,
+    truth_status is None resp. the reason, and the human summary prints no truth line resp. the reason."""
+    from groundstation.cli import main
+
+    old = summarize(flown[0])
+    assert old["max_cross_track_m"] == pytest.approx(OFFSET_M, abs=2e-6)
+    assert old["truth_samples"] == 0 and old["truth_max_cross_track_m"] is None
+    assert old["truth_rms_cross_track_m"] is None
+    assert old["truth_logged"] is False and old["truth_status"] is None
+    capsys.readouterr()
+    assert main(["summary", str(flown[0])]) == 0
+    assert "truth" not in capsys.readouterr().out
+    reason = "no ground truth: the vehicle did not accept HIL_STATE_QUATERNION (MAV_RESULT 4)"
+    rec = record(tmp_path / "seed.rrd", messages)
+    rec.note_truth(reason, "WARN")
+    rec.close()
+    s = summarize(tmp_path / "seed.rrd")
+    assert s["truth_logged"] is False and s["truth_status"] == reason and s["truth_max_cross_track_m"] is None
+    assert s["max_cross_track_m"] == old["max_cross_track_m"]
+    assert main(["summary", str(tmp_path / "seed.rrd")]) == 0
+    out = capsys.readouterr().out
+    assert reason in out and "cross-track to the helix" in out
