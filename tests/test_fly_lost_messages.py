@@ -3,6 +3,7 @@ link can do to the flight's figures is checked exactly (no sockets, no vehicle p
 
 from __future__ import annotations
 
+import math
 from types import SimpleNamespace
 
 import pytest
@@ -47,10 +48,21 @@ def position_ned(t: float) -> tuple[float, float, float]:
     return float(end[0]), float(end[1]), float(end[2] * (1.0 - f))
 
 
-def script(lost: set[tuple[str, int]], ready: bool = True, disarmed_before_s: float = 0.0) -> list[list]:
+#: The scripted vehicle's GPS_GLOBAL_ORIGIN (lat_e7, lon_e7, alt_mm): its home.
+ORIGIN_INT = (int(round(HOME[0] * 1e7)), int(round(HOME[1] * 1e7)), int(round(HOME[2] * 1000)))
+#: The scripted truth is this far out of the estimate, radially from the helix's axis (m).
+TRUTH_OFFSET_M = 0.1
+#: Largest error (m) of a local position sent as lat / lon 1e-7 deg (1.1 cm of latitude) and alt mm.
+QUANTUM_M = 0.01
+
+
+def script(lost: set[tuple[str, int]], ready: bool = True, disarmed_before_s: float = 0.0,
+           truth: bool = False) -> list[list]:
     """Batches of messages, one per 1/RATE_HZ of sim time; `lost` = {(type, seq)} never sent; with ready False
-    no SYS_STATUS ever says ready to arm; HEARTBEATs before disarmed_before_s say disarmed (in AUTO.MISSION)."""
+    no SYS_STATUS ever says ready to arm; HEARTBEATs before disarmed_before_s say disarmed (in AUTO.MISSION); with
+    truth, GPS_GLOBAL_ORIGIN (1 Hz) and HIL_STATE_QUATERNION (the position moved TRUTH_OFFSET_M out) too."""
     mav = D.MAVLink(None, srcSystem=1, srcComponent=1)
+    projection = frames.LocalProjection(ORIGIN_INT[0] / 1e7, ORIGIN_INT[1] / 1e7, ORIGIN_INT[2] / 1000)
     first, last = mission_helix_items(POINTS)
     reach_at = {first + k: HELIX_START_S + k * HELIX.duration_s / (POINTS - 1) for k in range(POINTS)}
     reach_at.update({0: HELIX_START_S - 1.0, 1: HELIX_START_S - 1.0, last + 1: LANDED_S - 0.5})
@@ -60,6 +72,15 @@ def script(lost: set[tuple[str, int]], ready: bool = True, disarmed_before_s: fl
         ms = int(round(t * 1000))
         armed = disarmed_before_s <= t < LANDED_S
         batch = [mav.local_position_ned_encode(ms, *position_ned(t), 0.0, 0.0, 0.0)]
+        if truth:
+            if k % RATE_HZ == 0:
+                batch.append(mav.gps_global_origin_encode(*ORIGIN_INT, ms * 1000))
+            n, e, d = position_ned(t)
+            r = math.hypot(n, e)
+            out = 1.0 + TRUTH_OFFSET_M / r if r > 0.0 else 1.0
+            batch.append(mav.hil_state_quaternion_encode(ms * 1000, [1.0, 0.0, 0.0, 0.0], 0, 0, 0,
+                                                         *projection.to_global_int(n * out, e * out, d),
+                                                         0, 0, 0, 0, 0, 0, 0, 0))
         if k == 0 and ready:  # ready to arm (pre-arm checks and GPS healthy): what `groundstation fly` waits for first
             ready = D.MAV_SYS_STATUS_PREARM_CHECK | D.MAV_SYS_STATUS_SENSOR_GPS
             batch.append(mav.sys_status_encode(ready, ready, ready, 0, 12000, 0, 100, 0, 0, 0, 0, 0, 0))
@@ -133,8 +154,8 @@ class ScriptedLink:
 
 
 def fly_scripted(tmp_path, monkeypatch, lost: set[tuple[str, int]], ready: bool = True,
-                 disarmed_before_s: float = 0.0) -> dict:
-    ScriptedLink.script = script(lost, ready, disarmed_before_s)
+                 disarmed_before_s: float = 0.0, truth: bool = False) -> dict:
+    ScriptedLink.script = script(lost, ready, disarmed_before_s, truth)
     monkeypatch.setattr(fly_module, "VehicleLink", ScriptedLink)
 
     def recorder(path, helix, controller, via, rerun_url):
@@ -215,3 +236,53 @@ def test_a_helix_reached_too_fast_is_an_error_not_a_summary(tmp_path, monkeypatc
     with pytest.raises(fly_module.FlightError) as err:
         fly_scripted(tmp_path, monkeypatch, set())
     assert "the helix was not flown" in str(err.value), err.value
+
+
+def test_fly_logs_the_truth_a_vehicle_sends_beside_the_estimate(tmp_path, monkeypatch, capsys):
+    """GIVEN a scripted vehicle that accepts the truth stream and sends HIL_STATE_QUATERNION TRUTH_OFFSET_M out of
+    its LOCAL_POSITION_NED (which is exactly on the helix)
+    WHEN `groundstation fly` flies the mission
+    THEN it asked for HIL_STATE_QUATERNION at 50 Hz once it was connected, the estimate's figures are unchanged
+    (no error), the truth's are its offset (within the lat / lon quantum) over the same window, the truth error
+    series is logged, the file says the same, and nothing is said about missing truth."""
+    sent = []
+    monkeypatch.setattr(ScriptedLink, "command",
+                        lambda self, command, params, **_: sent.append((command, list(params))) or
+                        D.MAV_RESULT_ACCEPTED)
+    live = fly_scripted(tmp_path, monkeypatch, set(), truth=True)
+    assert sent[0] == (D.MAV_CMD_SET_MESSAGE_INTERVAL, [D.MAVLINK_MSG_ID_HIL_STATE_QUATERNION,
+                                                        1e6 / fly_module.TRUTH_RATE_HZ])
+    assert live["ok"] and live["max_cross_track_m"] < 1e-3 and live["truth_logged"]
+    assert live["truth_samples"] == live["samples"]
+    assert live["truth_max_cross_track_m"] == pytest.approx(TRUTH_OFFSET_M, abs=QUANTUM_M)
+    assert live["truth_rms_cross_track_m"] == pytest.approx(TRUTH_OFFSET_M, abs=QUANTUM_M)
+    logged = summarize(live["log"])
+    assert {k: logged[k] for k in live if k.startswith("truth_")} == {k: v for k, v in live.items()
+                                                                      if k.startswith("truth_")}
+    from groundstation.summary import read_log
+
+    errors = read_log(live["log"])["series"]["errors/truth/cross_track_m"][1][:, 0]
+    assert errors.size >= live["truth_samples"] - 1 and errors.max() == pytest.approx(TRUTH_OFFSET_M, abs=QUANTUM_M)
+    assert "ground truth" not in capsys.readouterr().err
+
+
+@pytest.mark.parametrize("accepted", [False, True], ids=["refused", "accepted but never sent"])
+def test_without_truth_fly_flies_as_before_and_says_so_once(tmp_path, monkeypatch, capsys, accepted):
+    """GIVEN a scripted vehicle that refuses HIL_STATE_QUATERNION (as the seed profile does: MAV_RESULT_DENIED), or
+    accepts it and never sends one
+    WHEN `groundstation fly` flies the mission
+    THEN the flight and the estimate's figures are as before, no truth is logged, and fly says why once on stderr
+    and in the log (status/truth, the summary's truth_status)."""
+    result = D.MAV_RESULT_ACCEPTED if accepted else D.MAV_RESULT_DENIED
+    monkeypatch.setattr(ScriptedLink, "command",
+                        lambda self, command, params, **_: result if command == D.MAV_CMD_SET_MESSAGE_INTERVAL else
+                        D.MAV_RESULT_ACCEPTED)
+    live = fly_scripted(tmp_path, monkeypatch, set())
+    assert live["ok"] and live["max_cross_track_m"] < 1e-3
+    assert live["duration_s"] >= HELIX.duration_s * (1 - 1 / (POINTS - 1)) - 0.1
+    assert not live["truth_logged"] and live["truth_samples"] == 0 and live["truth_max_cross_track_m"] is None
+    err = capsys.readouterr().err
+    assert err.count("no ground truth") == 1, err
+    why = "accepted HIL_STATE_QUATERNION but none was logged" if accepted else f"MAV_RESULT {D.MAV_RESULT_DENIED}"
+    assert why in err and why in live["truth_status"]
+    assert summarize(live["log"])["truth_status"] == live["truth_status"]

@@ -4,24 +4,26 @@
 from __future__ import annotations
 
 import json
-import subprocess
 import sys
 from pathlib import Path
 
 import numpy as np
 import pytest
 
+from groundstation.cli import main
 from groundstation.fly import TRUTH_RATE_HZ
 from groundstation.summary import E_ERRORS, E_TRUTH_ERRORS, read_log, summarize
 
 sys.path.insert(0, str(Path(__file__).parent))
-from support.vehicle import ROOT, VehicleProcess, free_udp_port  # noqa: E402
+from support.vehicle import VehicleProcess, free_udp_port  # noqa: E402
 from test_groundstation_e2e import fly, verify  # noqa: E402
 
 #: A held-out case of the field profile (the gains were tuned on others).
 FIELD_SEED = "7"
-#: Vehicle time per wall time: the realistic vehicle keeps up with it on a loaded 2-core machine.
-SPEEDUP = "20"
+#: Vehicle time per wall time. A mission flies itself: 20. Offboard setpoints must reach the vehicle within
+#: COM_OF_LOSS_T (1 s of vehicle time), and a loaded machine delays the ground station by 50-100 ms: 10, as the
+#: seed profile's offboard test.
+SPEEDUP = {"mission": "20", "offboard": "10"}
 #: Helix waypoints of the mission (few: the upload is not what is tested here).
 MISSION_POINTS = "20"
 #: The issue's goal for the truth's cross-track RMS over the helix (m).
@@ -39,7 +41,7 @@ TRUTH_KEYS = ("truth_samples", "truth_duration_s", "truth_max_cross_track_m", "t
 
 @pytest.mark.timeout(600)
 @pytest.mark.parametrize("via", ["mission", "offboard"])
-def test_a_field_flight_logs_the_truth_beside_the_estimate_and_the_truth_holds_the_helix(tmp_path, via):
+def test_a_field_flight_logs_the_truth_beside_the_estimate_and_the_truth_holds_the_helix(tmp_path, via, capsys):
     """GIVEN `flightstack run --profile field --seed 7` (held out; it flies on its EKF's estimate) on loopback
     WHEN `groundstation fly --via {mission,offboard}` flies the default helix
     THEN it exits 0 without a word about missing truth; the .rrd verifies and holds the estimate (world/path,
@@ -49,15 +51,16 @@ def test_a_field_flight_logs_the_truth_beside_the_estimate_and_the_truth_holds_t
     port = free_udp_port()
     extra = ["--points", MISSION_POINTS] if via == "mission" else []
     with VehicleProcess("--profile", "field", "--seed", FIELD_SEED, "--mavlink", f"udpout:127.0.0.1:{port}",
-                        "--speedup", SPEEDUP, "--duration", "1800"):
+                        "--speedup", SPEEDUP[via], "--duration", "1800"):
         done = fly(port, tmp_path, "--via", via, *extra, timeout_s=FLY_TIMEOUT_S)
     assert done.returncode == 0, done.stderr
     assert "no ground truth" not in done.stderr
     live = json.loads(done.stdout)
-    print(f"\nfield seed {FIELD_SEED} via {via}: estimate max {live['max_cross_track_m']:.3f} m RMS "
-          f"{live['rms_cross_track_m']:.3f} m; truth max {live['truth_max_cross_track_m']:.3f} m RMS "
-          f"{live['truth_rms_cross_track_m']:.3f} m ({live['truth_samples']} samples over "
-          f"{live['truth_duration_s']:.1f} s)")
+    with capsys.disabled():  # the figures, on the terminal with -s
+        print(f"\nfield seed {FIELD_SEED} via {via}: estimate max {live['max_cross_track_m']:.3f} m RMS "
+              f"{live['rms_cross_track_m']:.3f} m; truth max {live['truth_max_cross_track_m']:.3f} m RMS "
+              f"{live['truth_rms_cross_track_m']:.3f} m ({live['truth_samples']} samples over "
+              f"{live['truth_duration_s']:.1f} s)")
     assert live["ok"] and live["via"] == via and live["truth_logged"] is True
     assert live["truth_status"].startswith("ground truth: HIL_STATE_QUATERNION")
     assert live["truth_rms_cross_track_m"] <= TRUTH_RMS_GOAL_M
@@ -71,15 +74,15 @@ def test_a_field_flight_logs_the_truth_beside_the_estimate_and_the_truth_holds_t
     # the estimate is not the truth: each truth sample against the estimate sent nearest in vehicle time (both
     # streams at 50 Hz, maybe out of phase) differs, by the EKF's error (well under a metre)
     t_est, t_truth = log["times_s"], log["truth_times_s"]
-    k = np.clip(np.searchsorted(t_est, t_truth), 1, t_est.size - 1)
-    k -= np.abs(t_est[k - 1] - t_truth) < np.abs(t_est[k] - t_truth)
-    near = np.abs(t_est[k] - t_truth) <= PAIR_S
+    nearest = np.clip(np.searchsorted(t_est, t_truth), 1, t_est.size - 1)
+    nearest -= np.abs(t_est[nearest - 1] - t_truth) < np.abs(t_est[nearest] - t_truth)
+    near = np.abs(t_est[nearest] - t_truth) <= PAIR_S
     assert near.sum() > 100
-    gap = np.linalg.norm(log["positions_ned_m"][k[near]] - log["truth_positions_ned_m"][near], axis=1)
+    gap = np.linalg.norm(log["positions_ned_m"][nearest[near]] - log["truth_positions_ned_m"][near], axis=1)
     assert gap.max() > 0.0 and gap.max() < 1.0
     again = summarize(path)
     assert {k: again[k] for k in TRUTH_KEYS} == {k: live[k] for k in TRUTH_KEYS}
     assert again["max_cross_track_m"] == live["max_cross_track_m"]
-    text = subprocess.run([sys.executable, "-m", "groundstation", "summary", path], cwd=ROOT, capture_output=True,
-                          text=True, timeout=60)
-    assert text.returncode == 0 and "ground truth (HIL_STATE_QUATERNION): max cross-track" in text.stdout
+    capsys.readouterr()
+    assert main(["summary", path]) == 0
+    assert "ground truth (HIL_STATE_QUATERNION): max cross-track" in capsys.readouterr().out
