@@ -405,8 +405,9 @@ class Flight:
     def summary(self) -> dict:
         """The flight's figures, computed by the same function `groundstation summary` applies to the log."""
         if self.truth_accepted and not self.recorder.truth_track()[0].size:
-            self._no_truth(f"no ground truth: the vehicle accepted HIL_STATE_QUATERNION but none was logged "
-                           f"({self.recorder.truth_dropped} came before its GPS_GLOBAL_ORIGIN)")
+            dropped = self.recorder.truth_dropped
+            why = f"{dropped} came, none after a GPS_GLOBAL_ORIGIN to place them" if dropped else "none came"
+            self._no_truth(f"no ground truth: the vehicle accepted HIL_STATE_QUATERNION but none was logged ({why})")
         self.recorder.flush()
         m = self.recorder.metrics()
         out = {"ok": True, "log": str(self.log_path), "controller": self.controller, "via": self.config.via, **m}
