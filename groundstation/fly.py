@@ -381,9 +381,21 @@ class Flight:
         next_send = self._helix_t0
         end = self._helix_t0 + self.helix.duration_s
 
+        in_offboard = []  # the vehicle time OFFBOARD was first reported in the helix (HEARTBEAT)
+
         def stream():
             nonlocal next_send
             now = link.sim_time_s
+            if self.mode == "OFFBOARD":
+                in_offboard[:1] = in_offboard[:1] or [now]
+            elif in_offboard:
+                # a helix flown in another mode (the offboard-loss failsafe's POSCTL holds on the curve) is not
+                # the helix: say so instead of summarizing it
+                text = link.last.get("STATUSTEXT")
+                why = f" (the vehicle said {text.text!r})" if text is not None else ""
+                raise FlightError(f"the vehicle left OFFBOARD for {self.mode} {now - self._helix_t0:.1f} s into the "
+                                  f"helix{why}: the setpoints arrived too late (a ground station stalled in wall time "
+                                  f"loses COM_OF_LOSS_T of vehicle time speedup times faster)")
             while next_send <= now + 1.0 / OFFBOARD_RATE_HZ and next_send <= end:
                 ref = self.helix.evaluate(max(0.0, next_send - self._helix_t0))
                 p = frames.enu_to_ned(ref[R_POS:R_POS + 3])
@@ -396,6 +408,8 @@ class Flight:
             return now >= end
 
         self._wait_sim(stream, self.helix.duration_s + 30.0, "the end of the helix")
+        if not in_offboard:
+            raise FlightError(f"the vehicle never reported OFFBOARD during the helix (mode {self.mode})")
         self.window = (self._helix_t0, end)
         self.recorder.mark_helix_end(end)
         if link.command(d.MAV_CMD_NAV_LAND, []) != d.MAV_RESULT_ACCEPTED:

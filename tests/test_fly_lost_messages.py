@@ -286,3 +286,60 @@ def test_without_truth_fly_flies_as_before_and_says_so_once(tmp_path, monkeypatc
     why = "accepted HIL_STATE_QUATERNION but none was logged" if accepted else f"MAV_RESULT {D.MAV_RESULT_DENIED}"
     assert why in err and why in live["truth_status"]
     assert summarize(live["log"])["truth_status"] == live["truth_status"]
+
+
+OFFBOARD_MODE, LOITER_MODE, POSCTL_MODE = 6 << 16, (4 << 16) | (3 << 24), 3 << 16
+
+
+def offboard_script(lost_at_s: float) -> list[list]:
+    """A scripted offboard flight: in Hold at z0 above home until 2 s, then OFFBOARD at the helix start, flying it
+    from 3 s, until the offboard-loss failsafe switches to POSCTL at lost_at_s (with PX4's STATUSTEXT)."""
+    mav = D.MAVLink(None, srcSystem=1, srcComponent=1)
+    start = frames.enu_to_ned(HELIX.evaluate(0.0)[:3])
+    batches = []
+    for k in range(int(12.0 * RATE_HZ)):
+        t = k / RATE_HZ
+        ms = int(round(t * 1000))
+        if t < 2.0:
+            pos, mode = (0.0, 0.0, -HELIX.z0_m), LOITER_MODE
+        elif t < 3.0:
+            pos, mode = tuple(start.tolist()), OFFBOARD_MODE
+        else:
+            pos = tuple(frames.enu_to_ned(HELIX.evaluate(min(t - 3.0, HELIX.duration_s))[:3]).tolist())
+            mode = OFFBOARD_MODE if t < lost_at_s else POSCTL_MODE
+        batch = [mav.local_position_ned_encode(ms, *pos, 0.0, 0.0, 0.0)]
+        if k == 0:
+            ready = D.MAV_SYS_STATUS_PREARM_CHECK | D.MAV_SYS_STATUS_SENSOR_GPS
+            batch.append(mav.sys_status_encode(ready, ready, ready, 0, 12000, 0, 100, 0, 0, 0, 0, 0, 0))
+        if k % (RATE_HZ // 5) == 0:
+            batch.append(mav.heartbeat_encode(D.MAV_TYPE_QUADROTOR, D.MAV_AUTOPILOT_PX4, 128 | 1, mode, 4))
+        if t >= lost_at_s and k == int(lost_at_s * RATE_HZ):
+            batch.append(mav.statustext_encode(4, b"Offboard setpoints lost: failsafe Position"))
+        parser = D.MAVLink(None)
+        batches.append([parser.parse_buffer(m.pack(mav))[0] for m in batch])
+    return batches
+
+
+def test_regression_an_offboard_helix_the_vehicle_left_is_an_error_not_a_summary(tmp_path, monkeypatch):
+    """Regression (under load at speedup 10 the vehicle's offboard-loss failsafe switched to POSCTL mid-helix, it
+    held on the curve, and `fly` summarized a small cross-track error as a flown helix, ok).
+    GIVEN a scripted offboard flight whose vehicle leaves OFFBOARD for POSCTL 2 s into the helix
+    WHEN `groundstation fly --via offboard` flies it
+    THEN it fails, naming the mode it left for and what the vehicle said."""
+    ScriptedLink.script = offboard_script(lost_at_s=5.0)
+    monkeypatch.setattr(fly_module, "VehicleLink", ScriptedLink)
+    sent = []
+    monkeypatch.setattr(ScriptedLink, "mav", SimpleNamespace(
+        set_position_target_local_ned_send=lambda *fields: sent.append(fields)), raising=False)
+
+    def recorder(path, helix, controller, via, rerun_url):
+        return FlightRecorder(path, helix, controller=controller, via=via, rerun_url=None)
+
+    flight = Flight(FlightConfig(connect="scripted", via="offboard", helix=HELIX, log_dir=tmp_path), recorder)
+    try:
+        with pytest.raises(fly_module.FlightError) as err:
+            flight.run()
+    finally:
+        flight.close()
+    assert "left OFFBOARD for POSCTL" in str(err.value) and "Offboard setpoints lost" in str(err.value), err.value
+    assert sent  # the setpoints were streamed until then
