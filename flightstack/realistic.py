@@ -363,6 +363,11 @@ class RealisticPlant:
         self.sensor_out = sens.out
         self.status = np.zeros(ST_SIZE)
         self._valid = False  # the estimate was valid at the last estimator_status (the hysteresis' state)
+        # the widened thresholds while valid: attitude std rad, velocity std m/s, (eph, epv) m
+        self._valid_att_std = VALID_HYSTERESIS * float(ekf_spec[K_ATT_GOOD])
+        self._valid_vel_std = VALID_HYSTERESIS * float(ekf_spec[K_VEL_GOOD])
+        self._valid_pos_m = (VALID_HYSTERESIS * float(ekf_spec[K_EPH_GOOD]),
+                             VALID_HYSTERESIS * float(ekf_spec[K_EPV_GOOD]))
         self._est_x = np.zeros(X_SIZE)
         self._zero4 = np.zeros(4)
 
@@ -402,13 +407,14 @@ class RealisticPlant:
         st = self.status
         estimator_status(self.arrays, st)
         if self._valid:  # hysteresis: the thresholds widened by VALID_HYSTERESIS while valid
-            spec, h = self.arrays[12], VALID_HYSTERESIS
-            att = max(st[ST_ATT_STD], st[ST_ATT_STD + 1], st[ST_ATT_STD + 2])
-            finite = math.isfinite(att + st[ST_EVH] + st[ST_EVV] + st[ST_EPH] + st[ST_EPV])
-            st[ST_ATT_GOOD] = float(finite and att < h * spec[K_ATT_GOOD])
-            st[ST_VEL_GOOD] = float(finite and max(st[ST_EVH], st[ST_EVV]) < h * spec[K_VEL_GOOD])
-            st[ST_POS_GOOD] = float(finite and st[ST_EPH] < h * spec[K_EPH_GOOD] and st[ST_EPV] < h * spec[K_EPV_GOOD])
-            st[ST_HEALTHY] = float(st[ST_ATT_GOOD] > 0.5 and st[ST_VEL_GOOD] > 0.5 and st[ST_POS_GOOD] > 0.5)
+            v = st.tolist()
+            att = max(v[ST_ATT_STD], v[ST_ATT_STD + 1], v[ST_ATT_STD + 2])
+            finite = math.isfinite(att + v[ST_EVH] + v[ST_EVV] + v[ST_EPH] + v[ST_EPV])
+            att_good, vel_std, eph, epv = self._valid_att_std, self._valid_vel_std, *self._valid_pos_m
+            good = (finite and att < att_good, finite and max(v[ST_EVH], v[ST_EVV]) < vel_std,
+                    finite and v[ST_EPH] < eph and v[ST_EPV] < epv)
+            st[ST_ATT_GOOD], st[ST_VEL_GOOD], st[ST_POS_GOOD] = (float(g) for g in good)
+            st[ST_HEALTHY] = float(all(good))
         if self.aux[AUX_NOW_T] - self.aux[AUX_LAST_AID_T] > NO_AIDING_TIMEOUT_S:
             st[ST_POS_GOOD] = st[ST_VEL_GOOD] = st[ST_HEALTHY] = 0.0
         self._valid = st[ST_HEALTHY] > 0.5
