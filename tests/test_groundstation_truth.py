@@ -56,11 +56,10 @@ def test_a_field_flight_logs_the_truth_beside_the_estimate_and_the_truth_holds_t
     assert done.returncode == 0, done.stderr
     assert "no ground truth" not in done.stderr
     live = json.loads(done.stdout)
-    with capsys.disabled():  # the figures, on the terminal with -s
-        print(f"\nfield seed {FIELD_SEED} via {via}: estimate max {live['max_cross_track_m']:.3f} m RMS "
-              f"{live['rms_cross_track_m']:.3f} m; truth max {live['truth_max_cross_track_m']:.3f} m RMS "
-              f"{live['truth_rms_cross_track_m']:.3f} m ({live['truth_samples']} samples over "
-              f"{live['truth_duration_s']:.1f} s)")
+    print(f"\nfield seed {FIELD_SEED} via {via}: estimate max {live['max_cross_track_m']:.3f} m RMS "
+          f"{live['rms_cross_track_m']:.3f} m; truth max {live['truth_max_cross_track_m']:.3f} m RMS "
+          f"{live['truth_rms_cross_track_m']:.3f} m ({live['truth_samples']} samples over "
+          f"{live['truth_duration_s']:.1f} s)")  # the figures, shown with -s
     assert live["ok"] and live["via"] == via and live["truth_logged"] is True
     assert live["truth_status"].startswith("ground truth: HIL_STATE_QUATERNION")
     assert live["truth_rms_cross_track_m"] <= TRUTH_RMS_GOAL_M
