@@ -163,6 +163,9 @@ class Flight:
         self.recorder = self._recorder_factory(path, self.helix, self.controller, self.config.via,
                                                self.config.rerun_url)
         self.log_path = path
+        tlog = getattr(self.link, "tlog", None)  # every frame received and sent, beside the .rrd
+        if tlog is not None:
+            tlog.open(path.with_suffix(".tlog"))
 
     def run(self) -> dict:
         """Fly; FlightError with the reason (written to the log too, which is always left readable)."""
@@ -425,6 +428,9 @@ class Flight:
         self.recorder.flush()
         m = self.recorder.metrics()
         out = {"ok": True, "log": str(self.log_path), "controller": self.controller, "via": self.config.via, **m}
+        tlog = getattr(self.link, "tlog", None)
+        if tlog is not None and tlog.path is not None:
+            out["tlog"] = str(tlog.path)
         if self.config.via == "offboard" and self.time_errors:
             out["max_time_indexed_error_live_m"] = float(np.max(self.time_errors))
         return out

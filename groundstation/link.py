@@ -19,6 +19,7 @@ from collections.abc import Callable
 from flightstack.mavlink import dialect as dialect_module
 from flightstack.mavlink import signing
 from flightstack.mavlink.link import LinkUrlError, UdpLink
+from groundstation.tlog import TlogWriter
 
 COMMAND_TIMEOUT_S = 0.5
 #: MAVSDK retries 3 times; over a link losing 10% each way that fails one command in ~750 (0.19 ** 4), and a
@@ -60,6 +61,7 @@ class _ToVehicle:
         """Send one frame to the vehicle (before its first authenticated message: to the link's destinations)."""
         link = self.owner.udp
         dests = [self.owner.vehicle_addr] if self.owner.vehicle_addr else link.destinations()
+        self.owner.tlog.record(buf, time.time())
         for addr in dests:
             link.send_now(bytes(buf), addr)
 
@@ -81,6 +83,8 @@ class VehicleLink:
         self.mav.file = _ToVehicle(self)
         self.vehicle_addr: tuple[str, int] | None = None
         self.on_message = on_message
+        #: every frame received and sent, with its wall-clock time (the ground station's .tlog)
+        self.tlog = TlogWriter()
         self.target_system = 0
         self.target_component = 1
         self.last_heartbeat_wall = 0.0
@@ -91,7 +95,8 @@ class VehicleLink:
         self._last_gcs_heartbeat_sim = -math.inf
 
     def close(self) -> None:
-        """Close the socket."""
+        """Close the socket and the .tlog."""
+        self.tlog.close()
         try:
             self.udp.close()
         except OSError:
@@ -112,6 +117,7 @@ class VehicleLink:
         deadline = now + max(0.0, timeout_s)
         while len(out) < MAX_MESSAGES_PER_PUMP:
             for msg, addr in self.udp.poll(time.monotonic()):
+                self.tlog.record(msg.get_msgbuf(), time.time())
                 if self._note(msg, addr):
                     out.append(msg)
             remaining = deadline - time.monotonic()

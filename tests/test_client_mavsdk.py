@@ -394,7 +394,15 @@ def test_offboard_helix_is_tracked_within_5_cm():
             worst, rms = float(errors.max()), float(np.sqrt(np.mean(errors ** 2)))
             print(f"helix tracking over {errors.size} samples: max {worst * 1000:.1f} mm, RMS {rms * 1000:.1f} mm, "
                   f"{rate:.1f} setpoints/s (vehicle time), speedup {SPEEDUP:g}")
-            assert worst < TRACK_TOLERANCE_M, f"helix tracking error max {worst:.3f} m (RMS {rms:.3f} m)"
+            if worst >= TRACK_TOLERANCE_M:  # what a failure needs to be understood: when, and the vehicle's loop
+                times = [t_s - t0 for t_s, *_ in w.odometry if SETTLE_S <= t_s - t0 <= HELIX.duration_s]
+                k = int(np.argmax(errors))
+                counters = s.vehicle.counters()
+                worst_at = f"at {times[k]:.2f} s; errors around it (mm) {np.round(errors[max(0, k - 5):k + 5] * 1000)}"
+                worst_at += f"; vehicle max_loop_gap_ms {counters.get('max_loop_gap_ms')}"
+            else:
+                worst_at = ""
+            assert worst < TRACK_TOLERANCE_M, f"helix tracking error max {worst:.3f} m (RMS {rms:.3f} m) {worst_at}"
 
             await await_bounded(s.offboard.stop(), CALL_S, "offboard stop")
             await w.until(lambda w: w.flight_mode == FlightMode.HOLD, 10, "HOLD after offboard stop")

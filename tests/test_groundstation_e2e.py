@@ -66,6 +66,46 @@ def test_fly_the_helix_and_the_log_holds_the_flight(tmp_path, via):
     assert done.stderr.count("no ground truth") == 1, done.stderr
     assert live["truth_logged"] is False and live["truth_samples"] == 0 and live["truth_max_cross_track_m"] is None
     assert log["truth_times_s"].size == 0 and again["truth_status"].startswith("no ground truth")
+    check_tlog(Path(live["tlog"]), Path(path))
+
+
+def tlog_records(path: Path) -> list[tuple[int, bytes]]:
+    """(time stamp us, frame) of every record of a .tlog, walked by MAVLink framing (independently of pymavlink)."""
+    data = path.read_bytes()
+    out, at = [], 0
+    while at < len(data):
+        stamp = int.from_bytes(data[at:at + 8], "big")
+        magic, length = data[at + 8], data[at + 9]
+        size = 12 + length + (13 if data[at + 10] & 1 else 0) if magic == 0xFD else 8 + length
+        assert magic in (0xFD, 0xFE), f"record at byte {at} does not start a MAVLink frame"
+        out.append((stamp, data[at + 8:at + 8 + size]))
+        at += 8 + size
+    assert at == len(data)
+    return out
+
+
+def check_tlog(tlog: Path, rrd: Path) -> None:
+    """The .tlog beside the .rrd holds both directions (the vehicle's frames and ours) in time order, and pymavlink
+    reads it to its last frame."""
+    from pymavlink import mavutil
+
+    assert tlog == rrd.with_suffix(".tlog") and tlog.exists()
+    records = tlog_records(tlog)
+    stamps = [s for s, _ in records]
+    assert len(records) > 1000 and stamps == sorted(stamps)
+    assert abs(stamps[0] / 1e6 - time.time()) < 600  # wall clock, microseconds since the epoch
+    conn = mavutil.mavlink_connection(str(tlog), dialect="common")
+    read, sources, kinds = 0, set(), set()
+    while (m := conn.recv_match()) is not None:
+        if m.get_type() == "BAD_DATA":
+            continue
+        read += 1
+        sources.add(m.get_srcSystem())
+        kinds.add(m.get_type())
+    conn.close()
+    assert read == len(records), (read, len(records))
+    assert {1, 255} <= sources  # the vehicle's frames and the ground station's own
+    assert {"HEARTBEAT", "COMMAND_LONG", "COMMAND_ACK", "LOCAL_POSITION_NED"} <= kinds
 
 
 @pytest.mark.timeout(60)
