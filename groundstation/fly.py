@@ -17,6 +17,7 @@ from flightstack.reference.helix import Helix
 from flightstack.reference.layout import R_ACC, R_POS, R_VEL
 from groundstation.link import FlightError, VehicleLink
 from groundstation.mission import helix_mission
+from groundstation.tlog import TlogWriter
 
 CONTROLLERS = ("pd", "smc", "bsc")
 PX4_MODES = {(4, 3): "AUTO.LOITER", (4, 2): "AUTO.TAKEOFF", (4, 4): "AUTO.MISSION", (4, 5): "AUTO.RTL",
@@ -90,7 +91,8 @@ class Flight:
         self.helix = config.helix
         self.recorder = None
         self._recorder_factory = recorder_factory
-        self.link = VehicleLink(config.connect, on_message=self._on_message, signing_key=config.signing_key)
+        self.link = VehicleLink(config.connect, on_message=self._on_message, signing_key=config.signing_key,
+                                tlog=TlogWriter())
         self.progress = Progress()
         self.track_t: list[float] = []
         self.track_ned: list[tuple[float, float, float]] = []

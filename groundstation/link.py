@@ -61,7 +61,8 @@ class _ToVehicle:
         """Send one frame to the vehicle (before its first authenticated message: to the link's destinations)."""
         link = self.owner.udp
         dests = [self.owner.vehicle_addr] if self.owner.vehicle_addr else link.destinations()
-        self.owner.tlog.record(buf, time.time())
+        if self.owner.tlog is not None:
+            self.owner.tlog.record(buf, time.time())
         for addr in dests:
             link.send_now(bytes(buf), addr)
 
@@ -70,7 +71,7 @@ class VehicleLink:
     """One connection to one vehicle; every received message also goes to `on_message` (the recorder)."""
 
     def __init__(self, url: str, on_message: Callable | None = None, system_id: int = 255,
-                 component_id: int = 190, signing_key: bytes | None = None) -> None:
+                 component_id: int = 190, signing_key: bytes | None = None, tlog: TlogWriter | None = None) -> None:
         self.dialect = dialect_module.load()
         try:
             self.udp = UdpLink(url, self.dialect, system_id, component_id, profile="gcs")
@@ -83,8 +84,8 @@ class VehicleLink:
         self.mav.file = _ToVehicle(self)
         self.vehicle_addr: tuple[str, int] | None = None
         self.on_message = on_message
-        #: every frame received and sent, with its wall-clock time (the ground station's .tlog)
-        self.tlog = TlogWriter()
+        #: where every frame received and sent goes with its wall-clock time (`groundstation fly`'s .tlog), or None
+        self.tlog = tlog
         self.target_system = 0
         self.target_component = 1
         self.last_heartbeat_wall = 0.0
@@ -96,7 +97,8 @@ class VehicleLink:
 
     def close(self) -> None:
         """Close the socket and the .tlog."""
-        self.tlog.close()
+        if self.tlog is not None:
+            self.tlog.close()
         try:
             self.udp.close()
         except OSError:
@@ -117,7 +119,8 @@ class VehicleLink:
         deadline = now + max(0.0, timeout_s)
         while len(out) < MAX_MESSAGES_PER_PUMP:
             for msg, addr in self.udp.poll(time.monotonic()):
-                self.tlog.record(msg.get_msgbuf(), time.time())
+                if self.tlog is not None:
+                    self.tlog.record(msg.get_msgbuf(), time.time())
                 if self._note(msg, addr):
                     out.append(msg)
             remaining = deadline - time.monotonic()
