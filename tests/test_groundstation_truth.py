@@ -21,9 +21,9 @@ from test_groundstation_e2e import fly, verify  # noqa: E402
 #: A held-out case of the field profile (the gains were tuned on others).
 FIELD_SEED = "7"
 #: Vehicle time per wall time. A mission flies itself: 20. Offboard setpoints must reach the vehicle within
-#: COM_OF_LOSS_T (1 s of vehicle time), and a loaded machine delays the ground station by 50-100 ms: 10, as the
-#: seed profile's offboard test.
-SPEEDUP = {"mission": "20", "offboard": "10"}
+#: COM_OF_LOSS_T (1 s of vehicle time), and the ground station, logging the truth at 50 Hz beside the estimate,
+#: stalls for 100 ms now and then: 5 (a CI run at 10x lost OFFBOARD before the helix; `fly` now says so).
+SPEEDUP = {"mission": "20", "offboard": "5"}
 #: Helix waypoints of the mission (few: the upload is not what is tested here).
 MISSION_POINTS = "20"
 #: The issue's goal for the truth's cross-track RMS over the helix (m).
