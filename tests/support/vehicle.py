@@ -6,20 +6,16 @@ import json
 import os
 import select
 import signal
-import socket
 import subprocess
 import sys
 import time
 from pathlib import Path
 
+from flightstack.testing import free_udp_port  # noqa: F401 - one definition, the plugin's; re-exported
+
 ROOT = Path(__file__).resolve().parents[2]
 
 
-def free_udp_port() -> int:
-    """A UDP port on 127.0.0.1 that is free right now."""
-    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
 
 
 class VehicleProcess:
