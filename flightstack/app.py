@@ -26,8 +26,8 @@ from flightstack import frames, warmup
 from flightstack.mavlink import dialect as dialect_module
 from flightstack.mavlink.link import PEER_TIMEOUT_S, LinkUrl, UdpLink
 from flightstack.mavlink.server import POWER_REBOOT, POWER_SHUTDOWN, MavlinkServer
-from flightstack.mavlink.streams import SystemTimeStream
 from flightstack.params import ParamStore
+from flightstack.ports import instance_links
 from flightstack.state import VehicleState
 from flightstack.vehicle import CONTROLLER_ORDER, Vehicle
 from sitl import WindField
@@ -87,9 +87,9 @@ class RunConfig:
 
 
 def default_links(instance: int) -> list[tuple[str, str, int | None]]:
-    """PX4 SITL's layout: GCS link 18570+N -> 14550 (normal), API link 14580+N -> 14540+N (onboard)."""
-    return [(f"udpout:127.0.0.1:{14550}", "normal", 18570 + instance),
-            (f"udpout:127.0.0.1:{14540 + instance}", "onboard", 14580 + instance)]
+    """Instance N's links (flightstack.ports): GCS 18570+N -> 14550 (normal), API 14580+N -> 14540+N (onboard),
+    PX4 SITL's layout except where it collides (instance 10 and from 40 on the API link sends elsewhere)."""
+    return instance_links(instance)
 
 
 class App:
@@ -141,7 +141,6 @@ class App:
             self.state.attach_missions(self.server.missions)
         for link in self.links:
             link.peer_timeout_s = PEER_TIMEOUT_S * max(1.0, config.speedup)  # 10 s of the peer's (wall) time
-        SystemTimeStream.boot_unix_us = int(boot_unix_s * 1e6)
         self._stop = False
         self._warming = False
         self._counters_requested = False
@@ -181,7 +180,7 @@ class App:
         self.vehicle.close()
         self.vehicle = self._new_vehicle()
         self.server.replace_vehicle(self.vehicle)
-        SystemTimeStream.boot_unix_us = int(time.time() * 1e6)
+        self.server.set_boot_time(time.time())
         print("flightstack: rebooted", file=sys.stderr, flush=True)
 
     def _report_state(self, text: str) -> None:
@@ -198,10 +197,11 @@ class App:
         """Ask the loop to print its counters line at the next I/O tick (SIGUSR1 handler)."""
         self._counters_requested = True
 
-    def print_counters(self) -> None:
-        """One stdout line `flightstack counters {json}`: what every link and handler dropped or refused."""
+    def print_counters(self, extra: dict | None = None) -> None:
+        """One stdout line `flightstack counters {json}`: what every link and handler dropped or refused (with the
+        `extra` keys, a fleet's sysid and instance)."""
         self._counters_requested = False
-        report = dict(self.server.counters(), sim_time_s=round(self.vehicle.now_s, 6),
+        report = dict(self.server.counters(), **(extra or {}), sim_time_s=round(self.vehicle.now_s, 6),
                       max_loop_gap_ms=round(self.max_loop_gap_s * 1000.0, 3),
                       max_loop_gap_cpu_ms=round(self.max_loop_gap_cpu_s * 1000.0, 3))
         if self.state is not None:
@@ -217,10 +217,17 @@ class App:
                 self.state.flush()
             self.state.close()
 
+    def describe_links(self) -> str:
+        """`sysid S: profile:mode:host:port (local P), ...`: this vehicle's links (a fleet's ready line)."""
+        return f"sysid {self.config.system_id}: " + ", ".join(self._link_parts())
+
+    def _link_parts(self) -> list[str]:
+        return [f"{lk.profile}:{lk.url.mode}:{lk.url.host}:{lk.url.port} (local {lk.local_port})"
+                for lk in self.links]
+
     def describe(self) -> str:
         """One line naming the links, for the log and for tests to wait on."""
-        parts = [f"{lk.profile}:{lk.url.mode}:{lk.url.host}:{lk.url.port} (local {lk.local_port})"
-                 for lk in self.links]
+        parts = self._link_parts()
         profile = "" if self.config.profile == "seed" else f" profile {self.config.profile} seed {self.config.seed}"
         return "flightstack ready: sysid {} controller {} gains {} speedup {:g} signing {}{}; links {}".format(
             self.config.system_id, self.config.controller, self.config.gains, self.config.speedup,

@@ -93,7 +93,9 @@ def build_parser() -> argparse.ArgumentParser:
     run = sub.add_parser("run", help="run the emulated PX4-like vehicle over MAVLink/UDP",
                          description="Start the simulated quadrotor and speak MAVLink 2 like a PX4 SITL instance. "
                                      "Without --mavlink: a GCS link bound on 18570+N sending to 127.0.0.1:14550 "
-                                     "and an API link bound on 14580+N sending to 127.0.0.1:14540+N.")
+                                     "and an API link bound on 14580+N sending to 127.0.0.1:14540+N (24540+N for "
+                                     "N = 10 and N >= 40, where PX4's layout collides). --count runs many such "
+                                     "instances.")
     run.add_argument("--controller", default=None,
                      help="inner loop: pd, smc or bsc (parameter CTRL_TYPE; default pd, or the stored value)")
     run.add_argument("--gains", default=None,
@@ -107,7 +109,16 @@ def build_parser() -> argparse.ArgumentParser:
     run.add_argument("--speedup", type=finite_float, default=1.0, help="sim time per wall time (1 = real time)")
     run.add_argument("--mavlink", action="append", default=[], metavar="URL",
                      help="udpin:HOST:PORT or udpout:HOST:PORT[,onboard]; repeatable")
-    run.add_argument("--instance", type=int, default=0, help="PX4 SITL instance number N (ports)")
+    run.add_argument("--instance", type=int, default=0,
+                     help="PX4 SITL instance number N (ports); with --count the first vehicle's")
+    run.add_argument("--count", type=int, default=None, metavar="N",
+                     help="run N vehicles (instances 0..N-1, sysids SYSID..SYSID+N-1, homes on a grid) in one "
+                          "process per core; see flightstack.fleet for the ports")
+    run.add_argument("--spacing", type=finite_float, default=None, metavar="M",
+                     help="with --count: metres between neighbouring homes on the grid (default 5)")
+    run.add_argument("--processes", type=int, default=None, metavar="K",
+                     help="with --count: how many processes host the vehicles (default one per core)")
+    run.add_argument("--fleet-part", default=None, help=argparse.SUPPRESS)  # START:STOP, a child of --count
     run.add_argument("--sysid", type=int, default=None,
                      help="MAVLink system id 1-250 (parameter MAV_SYS_ID; default 1, or the stored value)")
     run.add_argument("--home", type=vector3, default=None, help="home LAT,LON,ALT (deg, deg, m AMSL)")
@@ -178,8 +189,9 @@ def cmd_run(args: argparse.Namespace) -> int:
         raise CliError(f"unknown gain set {args.gains!r} (choose from {', '.join(GAIN_SETS)})")
     if not 0.01 <= args.speedup <= 10000:
         raise CliError("--speedup must be between 0.01 and 10000")
-    if not 0 <= args.instance <= 99:
-        raise CliError("--instance must be between 0 and 99")
+    from flightstack.ports import MAX_INSTANCE
+    if not 0 <= args.instance <= (MAX_INSTANCE if args.count is not None else 99):
+        raise CliError("--instance must be between 0 and 99 (0 and 999 with --count)")
     if not 1 <= args.sysid <= 250:
         raise CliError("--sysid must be between 1 and 250")
     if args.wind_at < 0:
@@ -212,9 +224,61 @@ def cmd_run(args: argparse.Namespace) -> int:
                        profile=args.profile, seed=args.seed)
     if args.state_dir is not None and not args.state_dir.strip():
         raise CliError("--state-dir needs a directory")
+    if args.count is not None:
+        return _run_fleet(args, config)
+    if args.spacing is not None or args.processes is not None:
+        raise CliError("--spacing and --processes go with --count")
     try:
         return run_main(config)
     except (OSError, ValueError, StateError) as exc:
+        raise CliError(str(exc)) from None
+
+
+def _run_fleet(args: argparse.Namespace, base) -> int:
+    """`run --count N`: validate the fleet's options, then host a slice (--fleet-part) or start the processes."""
+    import os
+
+    from flightstack import fleet
+    from flightstack.ports import MAX_INSTANCE
+
+    count = args.count
+    if not 1 <= count <= fleet.MAX_COUNT:
+        raise CliError(f"--count must be between 1 and {fleet.MAX_COUNT}")
+    if args.mavlink:
+        raise CliError("--count gives every vehicle its own ports: --mavlink does not go with it")
+    if base.instance + count - 1 > MAX_INSTANCE:
+        raise CliError(f"--count {count} from --instance {base.instance} needs instances up to "
+                       f"{base.instance + count - 1}; the port layout has 0-{MAX_INSTANCE}")
+    if base.system_id + count - 1 > 250:
+        raise CliError(f"--count {count} from sysid {base.system_id} needs sysids up to {base.system_id + count - 1};"
+                       " MAVLink vehicles have 1-250")
+    spacing_m = fleet.DEFAULT_SPACING_M if args.spacing is None else args.spacing
+    if not 0.5 <= spacing_m <= 1000.0:
+        raise CliError("--spacing must be between 0.5 and 1000 m")
+    processes = min(os.cpu_count() or 1, count) if args.processes is None else args.processes
+    if not 1 <= processes <= count:
+        raise CliError(f"--processes must be between 1 and the count ({count})")
+    if args.fleet_part is not None:
+        try:
+            start, stop = (int(v) for v in args.fleet_part.split(":"))
+        except ValueError:
+            raise CliError("--fleet-part must be START:STOP") from None
+        if not 0 <= start < stop <= count:
+            raise CliError("--fleet-part must be START:STOP within the count")
+        instances = range(start, stop)
+    else:
+        try:
+            fleet.check_ports(count, base.instance)
+        except OSError as exc:
+            raise CliError(str(exc)) from None
+        if processes > 1:
+            return fleet.run_fleet([sys.executable, "-m", "flightstack", *args.argv, "--fleet-part"], count,
+                                   processes)
+        instances = range(count)
+    configs = [fleet.instance_config(base, i, count, spacing_m) for i in instances]
+    try:
+        return fleet.run_part(configs)
+    except (OSError, ValueError) as exc:
         raise CliError(str(exc)) from None
 
 
@@ -292,6 +356,7 @@ def main(argv: list[str] | None = None) -> int:
     """Entry point of the `flightstack` console script."""
     parser = build_parser()
     args = parser.parse_args(argv)
+    args.argv = list(sys.argv[1:] if argv is None else argv)  # as given: `run --count` passes it to its processes
     try:
         return args.func(args)
     except CliError as exc:

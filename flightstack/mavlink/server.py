@@ -190,6 +190,7 @@ class MavlinkServer:
         self.power_request: int | None = None
         #: signing timestamp (10 us since 2015) of boot; the vehicle's outgoing timestamps are that + its sim time
         self.signing_boot_timestamp = signing.unix_to_timestamp(boot_unix_s)
+        self.set_boot_time(boot_unix_s)
         self.signing = signing.SignatureChecker(None, self.signing_boot_timestamp)
         self._on_signing_key = on_signing_key
         self.set_signing_key(signing_key)
@@ -202,6 +203,16 @@ class MavlinkServer:
         d = self.dialect
         self._commands = {} if d is None else {getattr(d, name): getattr(self, method)
                                                for name, method in COMMAND_HANDLERS.items()}
+
+    def set_boot_time(self, boot_unix_s: float) -> None:
+        """The Unix time of the vehicle's boot (s), which SYSTEM_TIME adds to its sim time on every link."""
+        for ls in self.links:
+            ls.streams["SYSTEM_TIME"].boot_unix_us = int(boot_unix_s * 1e6)
+
+    @property
+    def fds(self) -> list[int]:
+        """The file descriptors of the links' sockets (for a poll shared by many vehicles: flightstack.fleet)."""
+        return list(self._fds)
 
     def set_signing_key(self, key: bytes | None) -> None:
         """Enforce signing with `key` on every link (None or all zeros: off); outgoing frames are signed with it."""
@@ -277,6 +288,12 @@ class MavlinkServer:
         ready = self._poller.poll(max(0.0, timeout_s) * 1000.0)
         if not ready:
             return False
+        self.answer(ready)
+        return True
+
+    def answer(self, ready: list[tuple[int, int]]) -> None:
+        """Drain the links a poll found readable (fd, event), answer at once and set `answered` (wait's second
+        half: a fleet polls the sockets of all its vehicles at once and hands each server its own)."""
         self._snap = None
         if self.signing.enabled:
             self._lift_signing_timestamps()
@@ -285,7 +302,6 @@ class MavlinkServer:
         for ls in self.links:
             answered |= ls.link.flush()
         self.answered = answered
-        return True
 
     def _receive(self, ready: list, now_s: float) -> None:
         """Drain the readable links and dispatch what they parsed; expire silent peers of the others."""

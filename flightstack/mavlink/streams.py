@@ -641,8 +641,10 @@ def _ratio(value: float) -> float:
 
 class SystemTimeStream(Stream):
     message = "SYSTEM_TIME"
-    #: Unix time at boot (us), set by the app from one wall-clock read at start-up.
-    boot_unix_us = 0
+    def __init__(self, interval_us: int) -> None:
+        super().__init__(interval_us)
+        #: Unix time at boot (us), set by the server (MavlinkServer.set_boot_time) from the app's wall-clock read.
+        self.boot_unix_us = 0
 
     def fill(self, m, vehicle, snap):
         m.time_unix_usec = self.boot_unix_us + snap.time_us

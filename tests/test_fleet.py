@@ -1,0 +1,252 @@
+"""`flightstack run --count N`: many vehicles, each its own PX4 SITL instance, in one process per core."""
+
+from __future__ import annotations
+
+import os
+import socket
+import subprocess
+import sys
+import time
+
+import numpy as np
+import pytest
+
+from flightstack import frames, ports
+from flightstack.app import DEFAULT_HOME, RunConfig
+from flightstack.fleet import instance_config, partition
+from flightstack.mavlink import dialect
+from tests.support.vehicle import ROOT, VehicleProcess
+
+MAV_MODE_FLAG_SAFETY_ARMED = 128
+
+
+# ----- the port layout and the grid -----
+
+def test_ports_are_px4s_where_px4_has_no_collision_and_disjoint_for_every_instance():
+    # GIVEN every instance the layout allows
+    instances = range(ports.MAX_INSTANCE + 1)
+    binds = [p for i in instances for _u, _k, p in ports.instance_links(i)]
+    api_dests = [ports.api_dest_port(i) for i in instances]
+    # THEN PX4 SITL's ports where they collide with nothing (ROMFS px4-rc.mavlink)
+    for i in list(range(10)) + list(range(11, 40)):
+        assert ports.instance_links(i) == [("udpout:127.0.0.1:14550", "normal", 18570 + i),
+                                           (f"udpout:127.0.0.1:{14540 + i}", "onboard", 14580 + i)]
+    # AND no bind port twice, no destination twice, no destination a bind port or QGC's 14550
+    assert len(set(binds)) == len(binds)
+    assert len(set(api_dests)) == len(api_dests)
+    assert not set(api_dests) & set(binds)
+    assert ports.GCS_DEST_PORT not in api_dests and ports.GCS_DEST_PORT not in binds
+    assert max(binds + api_dests) < 65536
+
+
+@pytest.mark.parametrize("count", [1, 2, 7, 20, 100])
+def test_homes_lie_on_a_grid_spacing_apart_around_the_home(count):
+    # GIVEN a fleet of `count` around Zurich, 5 m apart
+    base = RunConfig(home=DEFAULT_HOME)
+    configs = [instance_config(base, j, count, 5.0) for j in range(count)]
+    proj = frames.LocalProjection(*DEFAULT_HOME)
+    local = np.array([proj.to_local(*c.home)[:2] for c in configs])
+    # THEN no two share a point: the nearest neighbour of each is the spacing away (a square grid)
+    if count > 1:
+        d = np.linalg.norm(local[:, None, :] - local[None, :, :], axis=2) + np.eye(count) * 1e9
+        assert d.min(axis=1) == pytest.approx(np.full(count, 5.0), abs=1e-3)
+    # AND the grid is centred on the home, at its altitude
+    rows = -(-count // int(np.ceil(np.sqrt(count))))
+    assert np.abs(local.mean(axis=0)).max() <= 5.0 * max(1, rows) / 2
+    assert all(c.home[2] == pytest.approx(DEFAULT_HOME[2], abs=1e-6) for c in configs)
+    # AND each vehicle is instance j with sysid 1 + j and case seed 1 + j
+    assert [c.instance for c in configs] == list(range(count))
+    assert [c.system_id for c in configs] == [1 + j for j in range(count)]
+    assert [c.seed for c in configs] == [1 + j for j in range(count)]
+    assert [c.links for c in configs] == [ports.instance_links(j) for j in range(count)]
+
+
+def test_the_processes_share_the_vehicles_in_contiguous_slices():
+    for count, processes in ((1, 1), (5, 2), (100, 2), (7, 3)):
+        slices = partition(count, processes)
+        assert [i for s in slices for i in s] == list(range(count))
+        assert max(map(len, slices)) - min(map(len, slices)) <= 1
+
+
+# ----- real fleets -----
+
+def free_instances(count: int) -> int:
+    """A first instance from which every port of a fleet of `count` (binds and API destinations) is free."""
+    for first in range(600, ports.MAX_INSTANCE - count, 37):
+        wanted = [p for i in range(first, first + count)
+                  for p in [ports.api_dest_port(i)] + [b for _u, _k, b in ports.instance_links(i)]]
+        socks = []
+        try:
+            for p in wanted:
+                s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+                socks.append(s)
+                s.bind(("127.0.0.1", p))
+            return first
+        except OSError:
+            continue
+        finally:
+            for s in socks:
+                s.close()
+    raise RuntimeError("no free instance range")
+
+
+def children_of(pid: int) -> list[int]:
+    out = []
+    for entry in os.listdir("/proc"):
+        if entry.isdigit():
+            try:
+                with open(f"/proc/{entry}/stat") as f:
+                    if int(f.read().rpartition(")")[2].split()[1]) == pid:
+                        out.append(int(entry))
+            except OSError:
+                continue
+    return out
+
+
+class ApiReader:
+    """The API destination ports of a fleet: HEARTBEATs and GLOBAL_POSITION_INT per sysid, commands back."""
+
+    def __init__(self, first: int, count: int) -> None:
+        self.d = dialect.load()
+        self.socks = []
+        for i in range(first, first + count):
+            s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+            s.bind(("127.0.0.1", ports.api_dest_port(i)))
+            s.settimeout(0.2)
+            self.socks.append(s)
+        self.mav = self.d.MAVLink(None, srcSystem=255, srcComponent=190)
+        self.parsers = [self.d.MAVLink(None) for _ in self.socks]
+        for p in self.parsers:
+            p.robust_parsing = True
+        self.addr: dict[int, tuple] = {}
+
+    def drain(self, k: int) -> None:
+        """Forget what vehicle k's API link sent so far (a backlog from while the others were read)."""
+        self.socks[k].setblocking(False)
+        try:
+            while True:
+                try:
+                    _, self.addr[k] = self.socks[k].recvfrom(65535)
+                except BlockingIOError:
+                    break
+        finally:
+            self.socks[k].settimeout(0.2)
+        self.parsers[k] = self.d.MAVLink(None)
+        self.parsers[k].robust_parsing = True
+
+    def collect(self, k: int, names: set[str], wall_s: float, until=None) -> list:
+        """Messages of these names that vehicle k's API link sends within wall_s (or until one satisfies until)."""
+        self.drain(k)
+        out = []
+        end = time.monotonic() + wall_s
+        while time.monotonic() < end and not (until and out and until(out[-1])):
+            try:
+                data, addr = self.socks[k].recvfrom(65535)
+            except TimeoutError:
+                continue
+            self.addr[k] = addr
+            for m in self.parsers[k].parse_buffer(data) or []:
+                if m.get_type() in names:
+                    out.append(m)
+        return out
+
+    def send(self, k: int, msg) -> None:
+        self.socks[k].sendto(msg.pack(self.mav), self.addr[k])
+
+    def close(self) -> None:
+        for s in self.socks:
+            s.close()
+
+
+def test_a_fleet_of_three_in_two_processes_is_three_independent_px4_instances():
+    count = 3
+    first = free_instances(count)
+    reader = ApiReader(first, count)
+    try:
+        with VehicleProcess("--count", str(count), "--instance", str(first), "--processes", "2",
+                            "--speedup", "10") as fleet:
+            # THEN one ready line names every vehicle's links on its instance's ports
+            for j in range(count):
+                i = first + j
+                assert (f"sysid {1 + j}: normal:udpout:127.0.0.1:14550 (local {18570 + i}), "
+                        f"onboard:udpout:127.0.0.1:{ports.api_dest_port(i)} (local {14580 + i})") in fleet.ready
+            assert fleet.ready.startswith(f"flightstack ready: {count} vehicles")
+            # AND two processes host them, stopped with the command
+            kids = children_of(fleet.proc.pid)
+            assert len(kids) == 2
+            # AND each API port hears its own vehicle only, at its own home on the grid
+            homes = []
+            for k in range(count):
+                msgs = reader.collect(k, {"HEARTBEAT", "GLOBAL_POSITION_INT"}, 1.5)
+                assert {m.get_srcSystem() for m in msgs} == {1 + k}
+                pos = [m for m in msgs if m.get_type() == "GLOBAL_POSITION_INT"]
+                assert pos
+                homes.append((pos[-1].lat / 1e7, pos[-1].lon / 1e7))
+            proj = frames.LocalProjection(*DEFAULT_HOME)
+            local = np.array([proj.to_local(lat, lon, DEFAULT_HOME[2])[:2] for lat, lon in homes])
+            assert np.linalg.norm(local[0] - local[1]) == pytest.approx(5.0, abs=0.2)
+            # WHEN the middle vehicle is armed and takes off through its API link
+            reader.drain(1)
+            reader.send(1, reader.mav.command_long_encode(2, 1, 400, 0, 1, 0, 0, 0, 0, 0, 0))
+            reader.send(1, reader.mav.command_long_encode(2, 1, 22, 0, *[float("nan")] * 7))
+            acks = reader.collect(1, {"COMMAND_ACK"}, 5.0, until=lambda m: m.command == 22)
+            assert [(m.command, m.result) for m in acks] == [(400, 0), (22, 0)]
+            # THEN it flies and the others stand disarmed on the ground
+            armed = []
+            for k in range(count):
+                beat = reader.collect(k, {"HEARTBEAT"}, 5.0, until=lambda m: True)[-1]
+                armed.append(bool(beat.base_mode & MAV_MODE_FLAG_SAFETY_ARMED))
+            assert armed == [False, True, False]
+            # WHEN the command is asked for its counters (SIGUSR1)
+            lines = []
+            import json
+            fleet.proc.send_signal(__import__("signal").SIGUSR1)
+            for _ in range(count):
+                lines.append(json.loads(fleet._line_starting("flightstack counters ", 10.0)[20:]))
+            # THEN one line per vehicle, named by sysid
+            assert sorted(c["sysid"] for c in lines) == [1, 2, 3]
+            assert fleet.stop() == 0
+        # AND SIGTERM stopped every process of the fleet
+        deadline = time.monotonic() + 10.0
+        while time.monotonic() < deadline and any(os.path.exists(f"/proc/{p}") for p in kids):
+            time.sleep(0.05)
+        assert not [p for p in kids if os.path.exists(f"/proc/{p}")]
+    finally:
+        reader.close()
+
+
+def run_cli(*args: str) -> subprocess.CompletedProcess:
+    return subprocess.run([sys.executable, "-m", "flightstack", "run", *args], cwd=ROOT, capture_output=True,
+                          text=True, timeout=120)
+
+
+def test_a_fleet_whose_ports_cannot_all_be_bound_is_refused_with_one_line():
+    first = free_instances(3)
+    # GIVEN the second vehicle's GCS port taken by someone else
+    blocker = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    blocker.bind(("127.0.0.1", 18570 + first + 1))
+    try:
+        r = run_cli("--count", "3", "--instance", str(first))
+    finally:
+        blocker.close()
+    # THEN one clear line, exit 2, no vehicle started
+    assert r.returncode == 2
+    assert r.stderr.strip().count("\n") == 0 and "Traceback" not in r.stderr
+    assert f"port {18570 + first + 1}" in r.stderr and "ready" not in r.stdout
+
+
+@pytest.mark.parametrize("args, words", [
+    (("--count", "0"), "--count must be between 1"),
+    (("--count", "251"), "--count must be between 1"),
+    (("--count", "3", "--sysid", "249"), "sysids up to 251"),
+    (("--count", "2", "--mavlink", "udpout:127.0.0.1:14550"), "--mavlink does not go with it"),
+    (("--count", "2", "--instance", "999"), "instances up to 1000"),
+    (("--count", "2", "--spacing", "0"), "--spacing must be between"),
+    (("--count", "2", "--processes", "3"), "--processes must be between 1 and the count"),
+    (("--spacing", "5"), "--spacing and --processes go with --count"),
+])
+def test_bad_fleet_options_are_one_line_and_exit_2(args, words):
+    r = run_cli(*args)
+    assert r.returncode == 2
+    assert words in r.stderr and "Traceback" not in r.stderr
+    assert r.stderr.strip().count("\n") == 0
