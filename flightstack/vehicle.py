@@ -515,8 +515,7 @@ class Vehicle:
         elif idle:
             self.bank.reset()
             self.command[:] = 0.0
-            for _ in range(n):
-                self.quad.step(0.0, self._zero3)
+            self.quad.step_held(0.0, self._zero3, n)
         elif aref is not None:
             thrust_sum = self._step_attitude(aref, n, dt)
         elif self.bank.blend_left_s > 0.0:

@@ -171,6 +171,19 @@ def rk4_step(x: np.ndarray, cmd: np.ndarray, t: float, dt: float, wind: np.ndarr
     apply_ground(x, cmd, params)
 
 
+@njit(cache=True)
+def rk4_steps_held(x: np.ndarray, u1: float, tau: np.ndarray, ticks0: int, step_us: int, n: int, wind: np.ndarray,
+                   params: np.ndarray, applied: np.ndarray, work: np.ndarray) -> bool:
+    """n RK4 steps under one command (thrust N, body torques N m) clipped once into `applied`, the k-th from sim
+    time (ticks0 + k) * step_us us: what n calls of Quadrotor.step with that command do, bit for bit (an idle
+    vehicle's chunk). True if the command was clipped."""
+    clipped = clip_command(u1, tau, params, applied)
+    dt = step_us * 1e-6
+    for k in range(n):
+        rk4_step(x, applied, ((ticks0 + k) * step_us) * 1e-6, dt, wind, params, work)
+    return clipped
+
+
 def initial_state(position_m=(0.0, 0.0, 0.0), velocity_m_s=(0.0, 0.0, 0.0), euler_zxy_rad=(0.0, 0.0, 0.0),
                   omega_rad_s=(0.0, 0.0, 0.0)) -> np.ndarray:
     """A state vector (layout X_*) from position, velocity (world z-up), ZXY Euler angles and body rates."""

@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 
 from sitl.clock import SimClock
-from sitl.dynamics import O_SIZE, X_OMEGA, X_POS, X_QUAT, X_SIZE, X_VEL, clip_command, observe, rk4_step
+from sitl.dynamics import O_SIZE, X_OMEGA, X_POS, X_QUAT, X_SIZE, X_VEL, clip_command, observe, rk4_step, rk4_steps_held
 from sitl.params import QuadrotorParams
 from sitl.wind import WindField
 
@@ -81,4 +81,13 @@ class Quadrotor:
         self.last_clipped = clip_command(float(thrust_n), tau, self._p, self._cmd)
         rk4_step(self.x, self._cmd, self.clock.time_s, self.clock.step_s, self._w, self._p, self._work)
         self.clock.advance()
+        return self.last_clipped
+
+    def step_held(self, thrust_n: float, torque_n_m: np.ndarray, n: int) -> bool:
+        """n steps under one command (thrust N, body torques N m, clipped to the limits) in one compiled call: n
+        calls of `step` bit for bit; True if clipped."""
+        clock = self.clock
+        self.last_clipped = rk4_steps_held(self.x, float(thrust_n), torque_n_m, clock.ticks, clock.step_us, n,
+                                           self._w, self._p, self._cmd, self._work)
+        clock.ticks += n
         return self.last_clipped

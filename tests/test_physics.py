@@ -516,3 +516,24 @@ def test_vehicle_resting_in_wind_lifts_off_and_drifts_downwind():
     assert v[0] > 0.0 > v[1]
     tau = M / K_DRAG
     assert v[0] == pytest.approx(3.0 * (1.0 - math.exp(-1.0 / tau)), rel=1e-3)
+
+
+@pytest.mark.parametrize("start", ["on the ground", "falling from 3 m, tumbling", "on the ground in a wind step"])
+def test_n_held_steps_in_one_compiled_call_are_n_single_steps_bit_for_bit(start):
+    # GIVEN two identical quadrotors (an idle vehicle's chunk is Quadrotor.step_held)
+    from sitl.dynamics import initial_state
+
+    wind = WindField.step((4.0, -2.0, 0.0), 0.0105) if "wind" in start else WindField.none()
+    x0 = (initial_state(position_m=(1.0, 2.0, 3.0), euler_zxy_rad=(0.2, -0.1, 0.5), omega_rad_s=(1.0, 0.5, -2.0))
+          if "falling" in start else initial_state())
+    a, b = Quadrotor(wind=wind, state=x0), Quadrotor(wind=wind, state=x0)
+    torque = np.array([1e-4, -2e-4, 0.0])
+    # WHEN one steps 10 ticks at a time, three times, and the other one tick at a time
+    for _ in range(3):
+        a.step_held(0.5, torque, 10)
+        for _ in range(10):
+            b.step(0.5, torque)
+    # THEN the same state, clock and applied command, to the last bit
+    assert a.x.tobytes() == b.x.tobytes()
+    assert a.clock.ticks == b.clock.ticks == 30
+    assert a.applied_thrust_n == b.applied_thrust_n

@@ -19,6 +19,7 @@ import socket
 from dataclasses import dataclass, field
 from types import ModuleType
 
+from flightstack.mavlink.fastpack import FramePacker
 from flightstack.mavlink.signing import SignatureChecker, Verdict, configure_outgoing
 
 #: How many peers a udpin link answers at most, and how long (sim s) a silent peer is remembered.
@@ -99,6 +100,8 @@ class UdpLink:
         self.name = name or f"{self.url.mode}:{self.url.host}:{self.url.port}"
         self.dialect = dialect
         self.mav = dialect.MAVLink(None, srcSystem=system_id, srcComponent=component_id)
+        #: frames as pymavlink's msg.pack(mav), bit for bit, at less CPU per frame (flightstack.mavlink.fastpack)
+        self._pack = FramePacker(self.mav).pack
         self._parser = dialect.MAVLink(None, srcSystem=system_id, srcComponent=component_id)
         self._parser.robust_parsing = True
         self.stats = LinkStats()
@@ -232,7 +235,7 @@ class UdpLink:
         """Frame a message with this link's ids and its next sequence number (one counter per link, as PX4's
         per-channel one: receivers count lost frames by the gaps)."""
         mav = self.mav
-        buf = msg.pack(mav)
+        buf = self._pack(msg)
         mav.seq = (mav.seq + 1) & 0xFF
         return buf
 
@@ -244,7 +247,7 @@ class UdpLink:
         if not dests:
             return
         mav = self.mav
-        buf = msg.pack(mav)
+        buf = self._pack(msg)
         mav.seq = (mav.seq + 1) & 0xFF  # as in pack(), inlined: this is the path of every telemetry frame
         broadcast = self._broadcast
         if len(broadcast) + len(buf) > MAX_SEND_DATAGRAM:
