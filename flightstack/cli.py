@@ -118,6 +118,9 @@ def build_parser() -> argparse.ArgumentParser:
                      help="with --count: metres between neighbouring homes on the grid (default 5)")
     run.add_argument("--processes", type=int, default=None, metavar="K",
                      help="with --count: how many processes host the vehicles (default one per core)")
+    run.add_argument("--gcs-port", type=int, default=None, metavar="PORT",
+                     help="with --count: the UDP port on 127.0.0.1 every GCS link sends to (default 14550, "
+                          "QGroundControl's)")
     run.add_argument("--fleet-part", default=None, help=argparse.SUPPRESS)  # START:STOP, a child of --count
     run.add_argument("--sysid", type=int, default=None,
                      help="MAVLink system id 1-250 (parameter MAV_SYS_ID; default 1, or the stored value)")
@@ -226,8 +229,8 @@ def cmd_run(args: argparse.Namespace) -> int:
         raise CliError("--state-dir needs a directory")
     if args.count is not None:
         return _run_fleet(args, config)
-    if args.spacing is not None or args.processes is not None:
-        raise CliError("--spacing and --processes go with --count")
+    if args.spacing is not None or args.processes is not None or args.gcs_port is not None:
+        raise CliError("--spacing, --processes and --gcs-port go with --count")
     try:
         return run_main(config)
     except (OSError, ValueError, StateError) as exc:
@@ -255,6 +258,10 @@ def _run_fleet(args: argparse.Namespace, base) -> int:
     spacing_m = fleet.DEFAULT_SPACING_M if args.spacing is None else args.spacing
     if not 0.5 <= spacing_m <= 1000.0:
         raise CliError("--spacing must be between 0.5 and 1000 m")
+    from flightstack.ports import GCS_DEST_PORT
+    gcs_port = GCS_DEST_PORT if args.gcs_port is None else args.gcs_port
+    if not 1 <= gcs_port <= 65535:
+        raise CliError("--gcs-port must be a UDP port (1-65535)")
     processes = min(os.cpu_count() or 1, count) if args.processes is None else args.processes
     if not 1 <= processes <= count:
         raise CliError(f"--processes must be between 1 and the count ({count})")
@@ -275,7 +282,7 @@ def _run_fleet(args: argparse.Namespace, base) -> int:
             return fleet.run_fleet([sys.executable, "-m", "flightstack", *args.argv, "--fleet-part"], count,
                                    processes)
         instances = range(count)
-    configs = [fleet.instance_config(base, i, count, spacing_m) for i in instances]
+    configs = [fleet.instance_config(base, i, count, spacing_m, gcs_port) for i in instances]
     try:
         return fleet.run_part(configs)
     except (OSError, ValueError) as exc:

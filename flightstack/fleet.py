@@ -37,7 +37,7 @@ from flightstack.app import (
     RunConfig,
 )
 from flightstack.mavlink.server import POWER_SHUTDOWN
-from flightstack.ports import instance_links
+from flightstack.ports import GCS_DEST_PORT, instance_links
 
 #: The most vehicles one command starts: MAVLink's vehicle system ids are 1-250.
 MAX_COUNT = 250
@@ -72,7 +72,8 @@ def grid_offset_m(instance: int, count: int, spacing_m: float) -> tuple[float, f
     return ((row - (rows - 1) / 2.0) * spacing_m, (col - (side - 1) / 2.0) * spacing_m)
 
 
-def instance_config(base: RunConfig, index: int, count: int, spacing_m: float) -> RunConfig:
+def instance_config(base: RunConfig, index: int, count: int, spacing_m: float,
+                    gcs_port: int = GCS_DEST_PORT) -> RunConfig:
     """Vehicle `index` (0..count-1) of a fleet built from the command's options (`base`, whose instance is the
     first one's): instance base.instance + index (ports), sysid base.system_id + index, its home on the grid, case
     seed base.seed + index, state directory DIR/index."""
@@ -80,7 +81,8 @@ def instance_config(base: RunConfig, index: int, count: int, spacing_m: float) -
     home = frames.LocalProjection(*base.home).to_global(north_m, east_m, 0.0)
     instance = base.instance + index
     state_dir = None if base.state_dir is None else os.path.join(base.state_dir, str(index))
-    return replace(base, instance=instance, links=instance_links(instance), system_id=base.system_id + index,
+    return replace(base, instance=instance, links=instance_links(instance, gcs_port=gcs_port),
+                   system_id=base.system_id + index,
                    home=tuple(float(v) for v in home), seed=base.seed + index, state_dir=state_dir)
 
 

@@ -24,7 +24,9 @@ def api_dest_port(instance: int) -> int:
     return port
 
 
-def instance_links(instance: int, host: str = "127.0.0.1") -> list[tuple[str, str, int | None]]:
-    """Instance i's links as (url, profile, bind port): GCS 18570+i -> 14550 (normal), API 14580+i -> api_dest_port."""
-    return [(f"udpout:{host}:{GCS_DEST_PORT}", "normal", GCS_BIND_BASE + instance),
+def instance_links(instance: int, host: str = "127.0.0.1", gcs_port: int = GCS_DEST_PORT) -> list[tuple[str, str,
+                                                                                                     int | None]]:
+    """Instance i's links as (url, profile, bind port): GCS 18570+i -> gcs_port (14550: QGroundControl's; normal
+    profile), API 14580+i -> api_dest_port(i) (onboard)."""
+    return [(f"udpout:{host}:{gcs_port}", "normal", GCS_BIND_BASE + instance),
             (f"udpout:{host}:{api_dest_port(instance)}", "onboard", API_BIND_BASE + instance)]

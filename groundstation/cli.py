@@ -38,6 +38,10 @@ def build_parser() -> argparse.ArgumentParser:
     fl.add_argument("--rerun", default=None, metavar="URL", help="also stream to a running Rerun viewer")
     fl.add_argument("--timeout", type=float, default=30.0, help="wall seconds to wait for each step")
     fl.add_argument("--json", action="store_true", help="print the summary as one JSON object")
+    fl.add_argument("--vehicles", type=int, default=None, metavar="N",
+                    help="fly a swarm: the first N vehicles heard on --connect, each its own helix at once")
+    fl.add_argument("--sysids", default=None, metavar="LIST",
+                    help="fly a swarm: the vehicles of these system ids (comma-separated)")
     fl.set_defaults(func=cmd_fly)
 
     sm = sub.add_parser("summary", help="recompute a flight's figures from its .rrd log (no viewer needed)")
@@ -90,6 +94,9 @@ def cmd_fly(args: argparse.Namespace) -> int:
     def stop(signum, _frame):
         raise KeyboardInterrupt(signal.Signals(signum).name)
 
+    if args.vehicles is not None or args.sysids is not None:
+        return _fly_swarm(args, config, recorder, stop)
+
     # both installed explicitly: a SIGINT ignored by whoever started us (a background job of a script) would
     # otherwise be ignored here too, and the flight would go on after Ctrl-C or `kill -INT`
     signal.signal(signal.SIGTERM, stop)
@@ -126,6 +133,52 @@ def cmd_fly(args: argparse.Namespace) -> int:
         if summary.get("log"):
             print(f"log so far: {summary['log']}", file=sys.stderr)
     return code
+
+
+def _fly_swarm(args: argparse.Namespace, config, recorder, stop) -> int:
+    """`fly --vehicles N` / `--sysids LIST`: every vehicle's helix at once; one line per vehicle, the swarm's."""
+    import signal
+
+    from groundstation.link import FlightError
+    from groundstation.swarm import fly_swarm
+
+    if args.vehicles is not None and args.sysids is not None:
+        raise CliError("--vehicles and --sysids: give one of them")
+    sysids = None
+    if args.sysids is not None:
+        try:
+            sysids = sorted({int(v) for v in args.sysids.split(",")})
+        except ValueError:
+            raise CliError("--sysids must be system ids separated by commas, e.g. 1,2,3") from None
+        if not sysids or not all(1 <= v <= 250 for v in sysids):
+            raise CliError("--sysids must be system ids between 1 and 250")
+    if args.vehicles is not None and not 1 <= args.vehicles <= 250:
+        raise CliError("--vehicles must be between 1 and 250")
+    signal.signal(signal.SIGTERM, stop)
+    signal.signal(signal.SIGINT, stop)
+    quiet = args.json
+    try:
+        summary = fly_swarm(config, recorder, args.vehicles, sysids,
+                            on_line=(lambda _t: None) if quiet else (lambda t: print(t, flush=True)))
+    except FlightError as exc:
+        summary = {"ok": False, "error": str(exc)}
+    except KeyboardInterrupt as exc:
+        summary = {"ok": False, "error": f"interrupted ({exc or 'SIGINT'})"}
+    if args.json:
+        print(json.dumps(summary))
+    elif "error" in summary:
+        print(f"groundstation: error: {summary['error']}", file=sys.stderr)
+    else:
+        worst, median = summary["worst_max_cross_track_m"], summary["median_max_cross_track_m"]
+        figures = "" if worst is None else (f": max cross-track worst {worst * 100:.2f} cm, median "
+                                            f"{median * 100:.2f} cm")
+        print(f"swarm: {summary['completed']} of {summary['vehicles']} vehicles flew the helix{figures}")
+        for sysid, error in summary["failed"].items():
+            print(f"  sysid {sysid} failed: {error}")
+        print(f"logs: {summary['log_dir']}")
+    if "error" in summary:
+        return 1 if not summary["error"].startswith("interrupted") else 130
+    return 0 if summary["ok"] else 1
 
 
 def cmd_summary(args: argparse.Namespace) -> int:

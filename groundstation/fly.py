@@ -50,6 +50,8 @@ class FlightConfig:
     timeout_s: float = 30.0
     points: int | None = None
     signing_key: bytes | None = field(default=None, repr=False)  # MAVLink 2 signing key (never logged)
+    log_stem: str | None = None  # the log's file name without suffix (default <UTC stamp>-<controller>-<via>)
+    quiet: bool = False  # no status line on the terminal (a swarm's flights share it)
 
 
 def mode_name(hb) -> str:
@@ -62,8 +64,8 @@ def mode_name(hb) -> str:
 class Progress:
     """One status line on a terminal (nothing when not on a terminal)."""
 
-    def __init__(self) -> None:
-        self.tty = sys.stderr.isatty()
+    def __init__(self, quiet: bool = False) -> None:
+        self.tty = sys.stderr.isatty() and not quiet
         self._last = 0.0
 
     def show(self, text: str) -> None:
@@ -86,14 +88,23 @@ class Progress:
 class Flight:
     """One helix flight: connect, check, upload or stream, arm, fly, land, summarise."""
 
-    def __init__(self, config: FlightConfig, recorder_factory) -> None:
+    def __init__(self, config: FlightConfig, recorder_factory, link: VehicleLink | None = None,
+                 before_arm=None) -> None:
+        """A flight on a link of its own (config.connect), or on `link` (a swarm's view of its shared socket,
+        whose on_message this flight takes over); before_arm(link), if given, is called once the flight is ready
+        to arm (a swarm starts its vehicles together)."""
         self.config = config
         self.helix = config.helix
         self.recorder = None
         self._recorder_factory = recorder_factory
-        self.link = VehicleLink(config.connect, on_message=self._on_message, signing_key=config.signing_key,
-                                tlog=TlogWriter())
-        self.progress = Progress()
+        if link is None:
+            link = VehicleLink(config.connect, on_message=self._on_message, signing_key=config.signing_key,
+                               tlog=TlogWriter())
+        else:
+            link.on_message = self._on_message
+        self.link = link
+        self._before_arm = before_arm
+        self.progress = Progress(config.quiet)
         self.track_t: list[float] = []
         self.track_ned: list[tuple[float, float, float]] = []
         self.window: tuple[float, float] | None = None
@@ -161,7 +172,8 @@ class Flight:
     # ----- steps -----
     def _open_log(self) -> None:
         stamp = time.strftime("%Y%m%dT%H%M%SZ", time.gmtime())
-        path = self.config.log_dir / f"{stamp}-{self.controller}-{self.config.via}.rrd"
+        stem = self.config.log_stem or f"{stamp}-{self.controller}-{self.config.via}"
+        path = self.config.log_dir / f"{stem}.rrd"
         self.recorder = self._recorder_factory(path, self.helix, self.controller, self.config.via,
                                                self.config.rerun_url)
         self.log_path = path
@@ -246,6 +258,9 @@ class Flight:
         return msg.latitude / 1e7, msg.longitude / 1e7, msg.altitude / 1000.0
 
     def _arm(self) -> None:
+        if self._before_arm is not None:
+            gate, self._before_arm = self._before_arm, None
+            gate(self.link)
         d = self.link.dialect
         result = self.link.command(d.MAV_CMD_COMPONENT_ARM_DISARM, [1])
         if result != d.MAV_RESULT_ACCEPTED:

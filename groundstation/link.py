@@ -13,7 +13,9 @@ from __future__ import annotations
 
 import math
 import select
+import threading
 import time
+from collections import deque
 from collections.abc import Callable
 
 from flightstack.mavlink import dialect as dialect_module
@@ -39,8 +41,116 @@ LINK_LOSS_S = 3.5
 #: so that at --speedup X the vehicle still sees 1 Hz of its own time (its link-loss failsafe, COM_DL_LOSS_T,
 #: counts sim seconds).
 GCS_HEARTBEAT_S = 1.0
+#: Vehicles one shared socket answers at most (flightstack run --count's limit: MAVLink's system ids).
+MAX_SWARM_VEHICLES = 250
 #: Messages handled per pump at most (bounds one call's work).
 MAX_MESSAGES_PER_PUMP = 2000
+
+
+class Inbox:
+    """The messages a shared socket's router thread received from one vehicle, for that vehicle's link."""
+
+    def __init__(self) -> None:
+        self._items: deque = deque()
+        self._ready = threading.Condition()
+
+    def put(self, item) -> None:
+        """Add a (message, address) (the router thread)."""
+        with self._ready:
+            self._items.append(item)
+            self._ready.notify()
+
+    def take(self, limit: int) -> list:
+        """Up to `limit` (message, address) in arrival order."""
+        with self._ready:
+            n = min(limit, len(self._items))
+            return [self._items.popleft() for _ in range(n)]
+
+    def wait(self, timeout_s: float) -> None:
+        """Wait up to timeout_s (wall) for something to take."""
+        with self._ready:
+            if not self._items:
+                self._ready.wait(max(0.0, timeout_s))
+
+
+class SharedSocket:
+    """One UDP socket many vehicles send to (a ground station's 14550): a thread parses what arrives (the same
+    parser, peer rules and signature checks as one link's) and routes each message by its system id to the link
+    of that vehicle; the HEARTBEATs of every vehicle it hears, for discovery."""
+
+    def __init__(self, url: str, signing_key: bytes | None = None, system_id: int = 255,
+                 component_id: int = 190) -> None:
+        self.dialect = dialect_module.load()
+        try:
+            self.udp = UdpLink(url, self.dialect, system_id, component_id, profile="gcs")
+        except LinkUrlError as exc:
+            raise FlightError(str(exc)) from None
+        self.udp.peer_timeout_s = LINK_LOSS_S * 3
+        self.udp.max_peers = MAX_SWARM_VEHICLES
+        self.checker = signing.SignatureChecker(signing_key, signing.unix_to_timestamp(time.time()))
+        self.udp.set_signing(self.checker, 0)
+        self._inboxes: dict[int, Inbox] = {}
+        #: system id -> wall time (monotonic) of its latest trusted vehicle HEARTBEAT
+        self.vehicles: dict[int, float] = {}
+        self._heard = threading.Condition()
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._route, name="groundstation-router", daemon=True)
+        self._thread.start()
+
+    def _route(self) -> None:
+        d = self.dialect
+        while not self._stop.is_set():
+            select.select([self.udp.sock], [], [], 0.05)
+            try:
+                received = self.udp.poll(time.monotonic())
+            except OSError:
+                continue
+            for msg, addr in received:
+                src = msg.get_srcSystem()
+                if (msg.get_type() == "HEARTBEAT" and msg.type != d.MAV_TYPE_GCS
+                        and msg.autopilot != d.MAV_AUTOPILOT_INVALID
+                        and (not self.checker.enabled or addr in self.udp.peers)):
+                    with self._heard:
+                        self.vehicles[src] = time.monotonic()
+                        self._heard.notify_all()
+                inbox = self._inboxes.get(src)
+                if inbox is not None:
+                    inbox.put((msg, addr))
+
+    def discover(self, count: int | None, sysids: list[int] | None, timeout_s: float) -> list[int]:
+        """The system ids of the vehicles heard within timeout_s (wall): as soon as `count` of them, or all of
+        `sysids`, are heard; what was heard by then otherwise."""
+        end = time.monotonic() + timeout_s
+        with self._heard:
+            while True:
+                heard = sorted(self.vehicles)
+                if sysids is not None:
+                    if set(sysids) <= set(heard):
+                        return sorted(sysids)
+                elif count is not None and len(heard) >= count:
+                    return heard[:count]
+                remaining = end - time.monotonic()
+                if remaining <= 0:
+                    return [s for s in heard if sysids is None or s in sysids]
+                self._heard.wait(min(remaining, 0.1))
+
+    def subscribe(self, system_id: int) -> Inbox:
+        """The inbox of vehicle `system_id`'s messages from now on."""
+        inbox = self._inboxes[system_id] = Inbox()
+        return inbox
+
+    def unsubscribe(self, system_id: int) -> None:
+        """Stop routing `system_id`'s messages."""
+        self._inboxes.pop(system_id, None)
+
+    def close(self) -> None:
+        """Stop the router and close the socket."""
+        self._stop.set()
+        self._thread.join(timeout=2.0)
+        try:
+            self.udp.close()
+        except OSError:
+            pass
 
 
 class FlightError(Exception):
@@ -71,22 +181,35 @@ class VehicleLink:
     """One connection to one vehicle; every received message also goes to `on_message` (the recorder)."""
 
     def __init__(self, url: str, on_message: Callable | None = None, system_id: int = 255,
-                 component_id: int = 190, signing_key: bytes | None = None, tlog: TlogWriter | None = None) -> None:
+                 component_id: int = 190, signing_key: bytes | None = None, tlog: TlogWriter | None = None,
+                 shared: SharedSocket | None = None, target_system: int = 0) -> None:
+        """A link of its own on `url`, or (with `shared`) one vehicle's view of a socket many vehicles send to
+        (groundstation.swarm): its messages routed to this link by `target_system`, sent from the shared
+        socket with a sequence of this link's own."""
         self.dialect = dialect_module.load()
-        try:
-            self.udp = UdpLink(url, self.dialect, system_id, component_id, profile="gcs")
-        except LinkUrlError as exc:
-            raise FlightError(str(exc)) from None
-        self.udp.peer_timeout_s = LINK_LOSS_S * 3
-        self.checker = signing.SignatureChecker(signing_key, signing.unix_to_timestamp(time.time()))
-        self.udp.set_signing(self.checker, 0)
-        self.mav = self.udp.mav
+        self.shared = shared
+        self.inbox: Inbox | None = None
+        if shared is None:
+            try:
+                self.udp = UdpLink(url, self.dialect, system_id, component_id, profile="gcs")
+            except LinkUrlError as exc:
+                raise FlightError(str(exc)) from None
+            self.udp.peer_timeout_s = LINK_LOSS_S * 3
+            self.checker = signing.SignatureChecker(signing_key, signing.unix_to_timestamp(time.time()))
+            self.udp.set_signing(self.checker, 0)
+            self.mav = self.udp.mav
+        else:
+            self.udp = shared.udp
+            self.checker = shared.checker
+            self.mav = self.dialect.MAVLink(None, srcSystem=system_id, srcComponent=component_id)
+            signing.configure_outgoing(self.mav, self.checker.key if self.checker.enabled else None, 0)
+            self.inbox = shared.subscribe(target_system)
         self.mav.file = _ToVehicle(self)
         self.vehicle_addr: tuple[str, int] | None = None
         self.on_message = on_message
         #: where every frame received and sent goes with its wall-clock time (`groundstation fly`'s .tlog), or None
         self.tlog = tlog
-        self.target_system = 0
+        self.target_system = target_system
         self.target_component = 1
         self.last_heartbeat_wall = 0.0
         self.last_heard_wall = 0.0  # any message from the vehicle (after its first HEARTBEAT)
@@ -99,6 +222,9 @@ class VehicleLink:
         """Close the socket and the .tlog."""
         if self.tlog is not None:
             self.tlog.close()
+        if self.shared is not None:
+            self.shared.unsubscribe(self.target_system)
+            return
         try:
             self.udp.close()
         except OSError:
@@ -117,8 +243,10 @@ class VehicleLink:
             self._last_gcs_heartbeat_sim = self.sim_time_s
         out = []
         deadline = now + max(0.0, timeout_s)
+        inbox = self.inbox
         while len(out) < MAX_MESSAGES_PER_PUMP:
-            for msg, addr in self.udp.poll(time.monotonic()):
+            received = self.udp.poll(time.monotonic()) if inbox is None else inbox.take(MAX_MESSAGES_PER_PUMP)
+            for msg, addr in received:
                 if self.tlog is not None:
                     self.tlog.record(msg.get_msgbuf(), time.time())
                 if self._note(msg, addr):
@@ -126,7 +254,10 @@ class VehicleLink:
             remaining = deadline - time.monotonic()
             if out or remaining <= 0:
                 break
-            select.select([self.udp.sock], [], [], remaining)
+            if inbox is None:
+                select.select([self.udp.sock], [], [], remaining)
+            else:
+                inbox.wait(remaining)
         return out
 
     def _note(self, msg, addr) -> bool:

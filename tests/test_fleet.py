@@ -243,10 +243,63 @@ def test_a_fleet_whose_ports_cannot_all_be_bound_is_refused_with_one_line():
     (("--count", "2", "--instance", "999"), "instances up to 1000"),
     (("--count", "2", "--spacing", "0"), "--spacing must be between"),
     (("--count", "2", "--processes", "3"), "--processes must be between 1 and the count"),
-    (("--spacing", "5"), "--spacing and --processes go with --count"),
+    (("--spacing", "5"), "--spacing, --processes and --gcs-port go with --count"),
+    (("--count", "2", "--gcs-port", "70000"), "--gcs-port must be a UDP port"),
 ])
 def test_bad_fleet_options_are_one_line_and_exit_2(args, words):
     r = run_cli(*args)
     assert r.returncode == 2
     assert words in r.stderr and "Traceback" not in r.stderr
     assert r.stderr.strip().count("\n") == 0
+
+
+# ----- a swarm flown by one ground station -----
+
+def test_one_ground_station_flies_the_helix_mission_on_every_vehicle_of_a_swarm(tmp_path):
+    # GIVEN a fleet of three on free ports, its GCS links sending to one ground-station port
+    from flightstack.testing import free_udp_port
+
+    count = 3
+    first = free_instances(count)
+    gcs = free_udp_port()
+    with VehicleProcess("--count", str(count), "--instance", str(first), "--gcs-port", str(gcs), "--speedup",
+                        "10") as fleet:
+        assert f"normal:udpout:127.0.0.1:{gcs}" in fleet.ready
+        # WHEN `groundstation fly --vehicles 3` listens there, as QGroundControl on 14550
+        r = subprocess.run([sys.executable, "-m", "groundstation", "fly", "--vehicles", str(count), "--connect",
+                            f"udpin:127.0.0.1:{gcs}", "--log-dir", str(tmp_path), "--json"], cwd=ROOT,
+                           capture_output=True, text=True, timeout=300)
+        assert fleet.alive()
+    # THEN every vehicle flew its own helix (centred on its home) within the seed profile's bound
+    import json
+
+    summary = json.loads(r.stdout)
+    assert r.returncode == 0, summary
+    assert summary["ok"] and summary["vehicles"] == count and summary["completed"] == count
+    assert summary["failed"] == {}
+    assert summary["worst_max_cross_track_m"] <= 0.05
+    by = summary["by_sysid"]
+    assert sorted(by) == ["1", "2", "3"]
+    for sysid, one in by.items():
+        assert one["ok"] and one["duration_s"] >= 45.0, (sysid, one)
+        assert os.path.exists(one["log"])
+    assert summary["median_max_cross_track_m"] == sorted(v["max_cross_track_m"] for v in by.values())[1]
+
+
+def test_a_vehicle_that_never_answers_is_reported_by_sysid_and_the_others_fly(tmp_path):
+    # GIVEN one vehicle (sysid 1) and a ground station asked for sysids 1 and 7
+    from flightstack.testing import free_udp_port
+
+    first = free_instances(1)
+    gcs = free_udp_port()
+    with VehicleProcess("--count", "1", "--instance", str(first), "--gcs-port", str(gcs), "--speedup", "10"):
+        r = subprocess.run([sys.executable, "-m", "groundstation", "fly", "--sysids", "1,7", "--connect",
+                            f"udpin:127.0.0.1:{gcs}", "--log-dir", str(tmp_path), "--timeout", "5", "--json"],
+                           cwd=ROOT, capture_output=True, text=True, timeout=300)
+    import json
+
+    summary = json.loads(r.stdout)
+    # THEN vehicle 1 flew, vehicle 7 is named as never answering, and the exit code says the swarm did not all fly
+    assert r.returncode == 1
+    assert summary["completed"] == 1 and summary["by_sysid"]["1"]["ok"]
+    assert "never answered" in summary["failed"]["7"]

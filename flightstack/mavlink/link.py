@@ -106,6 +106,8 @@ class UdpLink:
         self._parser.robust_parsing = True
         self.stats = LinkStats()
         self.peers: dict[tuple[str, int], float] = {}
+        #: how many peers it answers at most (a ground station's socket that a swarm sends to: one per vehicle)
+        self.max_peers = MAX_PEERS
         #: Silence (sim s) after which a peer is forgotten; the app scales PEER_TIMEOUT_S by the speedup.
         self.peer_timeout_s = PEER_TIMEOUT_S
         self.remote: tuple[str, int] | None = None
@@ -212,7 +214,7 @@ class UdpLink:
                 continue
             if not authenticated:
                 pass  # e.g. an unsigned HEARTBEAT on a signed link: handled, but no telemetry for its sender
-            elif addr in self.peers or len(self.peers) < MAX_PEERS:
+            elif addr in self.peers or len(self.peers) < self.max_peers:
                 if addr not in self.peers:
                     self._dests = None
                 self.peers[addr] = now_s
