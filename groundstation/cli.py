@@ -11,6 +11,14 @@ import numpy as np
 from flightstack.cli import CliError, add_helix_arguments, helix_from_args
 from flightstack.reference.layout import R_POS, R_VEL
 
+#: `replay --web` defaults: this machine only, Rerun's own default ports (its --web-viewer-port and --port).
+REPLAY_BIND = "127.0.0.1"
+REPLAY_WEB_PORT = 9090
+REPLAY_GRPC_PORT = 9876
+#: Wall seconds `replay --web` waits for the viewer's page to answer, and for the viewer to stop when asked.
+REPLAY_READY_S = 60.0
+REPLAY_STOP_S = 10.0
+
 
 def build_parser() -> argparse.ArgumentParser:
     """The argument parser of `groundstation`."""
@@ -48,6 +56,14 @@ def build_parser() -> argparse.ArgumentParser:
     rp = sub.add_parser("replay", help="open a .rrd log in the Rerun viewer shipped with rerun-sdk")
     rp.add_argument("log", help="the .rrd file")
     rp.add_argument("--web", action="store_true", help="serve the web viewer (headless machines) and print its address")
+    rp.add_argument("--bind", default=None, metavar="ADDR",
+                    help=f"with --web: IP address to serve on (default {REPLAY_BIND}, this machine only; "
+                         "0.0.0.0 or :: = every interface)")
+    rp.add_argument("--web-port", default=None, metavar="PORT",
+                    help=f"with --web: HTTP port of the viewer page (default {REPLAY_WEB_PORT})")
+    rp.add_argument("--grpc-port", default=None, metavar="PORT",
+                    help=f"with --web: port of the gRPC server the page reads the log from "
+                         f"(default {REPLAY_GRPC_PORT})")
     rp.set_defaults(func=cmd_replay)
 
     ms = sub.add_parser("mission", help="write the helix as a mission file (QGC WPL 110) for MAVProxy / QGC")
@@ -165,24 +181,162 @@ def truth_line(summary: dict) -> str | None:
     return None
 
 
+def _port(option: str, text: str | None, default: int) -> int:
+    """A TCP port 1..65535 from an option's text (default if None); CliError otherwise."""
+    if text is None:
+        return default
+    try:
+        port = int(text)
+    except ValueError:
+        port = -1
+    if not 1 <= port <= 65535:
+        raise CliError(f"{option} must be a TCP port 1-65535, got {text!r}")
+    return port
+
+
+def replay_web_options(args: argparse.Namespace) -> tuple[str, int, int]:
+    """(bind IP, web port, gRPC port) of `replay`; CliError for a bad address or port, or options without --web."""
+    import ipaddress
+
+    given = [name for name, v in (("--bind", args.bind), ("--web-port", args.web_port),
+                                  ("--grpc-port", args.grpc_port)) if v is not None]
+    if given and not args.web:
+        raise CliError(f"{', '.join(given)}: only with --web (the native viewer takes no address)")
+    bind = REPLAY_BIND if args.bind is None else args.bind
+    try:
+        bind = str(ipaddress.ip_address(bind))
+    except ValueError:
+        raise CliError(f"--bind must be an IP address (e.g. 127.0.0.1, 0.0.0.0, ::), got {bind!r}") from None
+    web_port = _port("--web-port", args.web_port, REPLAY_WEB_PORT)
+    grpc_port = _port("--grpc-port", args.grpc_port, REPLAY_GRPC_PORT)
+    if web_port == grpc_port:
+        raise CliError("--web-port and --grpc-port must differ")
+    return bind, web_port, grpc_port
+
+
+def _reach(bind: str) -> str:
+    """The IP address a client on this machine reaches a server bound on `bind` at (a wildcard: loopback)."""
+    import ipaddress
+
+    ip = ipaddress.ip_address(bind)
+    if ip.is_unspecified:
+        ip = ipaddress.ip_address("::1" if ip.version == 6 else "127.0.0.1")
+    return str(ip)
+
+
+def replay_url(bind: str, web_port: int, grpc_port: int) -> str:
+    """The address of the served viewer page with its log source (a wildcard bind is reached on loopback)."""
+    from urllib.parse import quote
+
+    ip = _reach(bind)
+    host = f"[{ip}]" if ":" in ip else ip
+    source = f"rerun+http://{host}:{grpc_port}/proxy"
+    return f"http://{host}:{web_port}/?url={quote(source, safe='')}"
+
+
+def _check_free(bind: str, port: int, option: str) -> None:
+    import socket
+
+    family = socket.AF_INET6 if ":" in bind else socket.AF_INET
+    with socket.socket(family, socket.SOCK_STREAM) as s:
+        s.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
+        try:
+            s.bind((bind, port))
+        except OSError as exc:
+            raise CliError(f"cannot serve on {bind} port {port} ({option}): {exc.strerror}") from None
+
+
+def _answers(bind: str, port: int) -> bool:
+    import socket
+
+    try:
+        with socket.create_connection((_reach(bind), port), timeout=1.0):
+            return True
+    except OSError:
+        return False
+
+
 def cmd_replay(args: argparse.Namespace) -> int:
-    """Open the log in the viewer from the same rerun-sdk wheel (the .rrd needs that version)."""
+    """Open the log in the viewer from the same rerun-sdk wheel (the .rrd needs that version).
+
+    --web: serve the web viewer (`rerun --serve-web`, no browser started) on --bind (127.0.0.1 unless told), print
+    its address once the page answers, and stop the viewer's whole process group on Ctrl-C / SIGTERM."""
     import os
+    import signal
     import subprocess
+    import time
     from pathlib import Path
 
+    bind, web_port, grpc_port = replay_web_options(args)
     if not Path(args.log).is_file():
         raise CliError(f"no such log file: {args.log}")
     rerun = Path(sys.executable).parent / "rerun"
-    command = [str(rerun), "--web-viewer", args.log] if args.web else [str(rerun), args.log]
-    if args.web:
-        print("serving the web viewer; open the address it prints in a browser (Ctrl-C to stop)", flush=True)
+    if not args.web:
+        try:
+            return subprocess.call([str(rerun), args.log], env=dict(os.environ))
+        except OSError as exc:
+            raise CliError(f"cannot start the Rerun viewer: {exc}") from None
+        except KeyboardInterrupt:
+            return 130
+    _check_free(bind, web_port, "--web-port")
+    _check_free(bind, grpc_port, "--grpc-port")
+    command = [str(rerun), "--serve-web", "--bind", bind, "--web-viewer-port", str(web_port), "--port",
+               str(grpc_port), args.log]
+
+    def stop(signum, _frame):
+        raise KeyboardInterrupt(signal.Signals(signum).name)
+
+    signal.signal(signal.SIGTERM, stop)
+    signal.signal(signal.SIGINT, stop)
     try:
-        return subprocess.call(command, env=dict(os.environ))
+        viewer = subprocess.Popen(command, env=dict(os.environ), start_new_session=True)
     except OSError as exc:
         raise CliError(f"cannot start the Rerun viewer: {exc}") from None
+    try:
+        deadline = time.monotonic() + REPLAY_READY_S
+        while not _answers(bind, web_port):
+            if viewer.poll() is not None:
+                raise CliError(f"the Rerun web viewer stopped (exit {viewer.returncode}) before serving")
+            if time.monotonic() > deadline:
+                raise CliError(f"the Rerun web viewer did not answer on port {web_port} in {REPLAY_READY_S:g} s")
+            time.sleep(0.05)
+        print(f"serving the web viewer on {bind}: open {replay_url(bind, web_port, grpc_port)} (Ctrl-C to stop)",
+              flush=True)
+        return viewer.wait()
     except KeyboardInterrupt:
         return 130
+    finally:
+        _stop_group(viewer)
+
+
+def _stop_group(proc) -> None:
+    """SIGTERM the process group of `proc` (a new session: the rerun wrapper and the viewer it runs), SIGKILL what
+    is left of it after REPLAY_STOP_S."""
+    import os
+    import signal
+    import subprocess
+    import time
+
+    try:
+        os.killpg(proc.pid, signal.SIGTERM)
+    except ProcessLookupError:
+        pass
+    deadline = time.monotonic() + REPLAY_STOP_S
+    try:
+        proc.wait(timeout=REPLAY_STOP_S)
+    except subprocess.TimeoutExpired:
+        pass
+    while time.monotonic() < deadline:
+        try:
+            os.killpg(proc.pid, 0)
+        except ProcessLookupError:
+            return
+        time.sleep(0.05)
+    try:
+        os.killpg(proc.pid, signal.SIGKILL)
+    except ProcessLookupError:
+        pass
+    proc.wait()
 
 
 def cmd_mission(args: argparse.Namespace) -> int:

@@ -14,7 +14,11 @@ Entity layout (local NED metres, `world` is ViewCoordinates FRD, i.e. NED):
     world/reference             static LineStrips3D: the analytic helix (ENU helix centred on home -> NED)
     world/vehicle               Transform3D: LOCAL_POSITION_NED translation + latest ATTITUDE_QUATERNION
     world/vehicle/body          static Arrows3D: body axes (FRD: x red, y green, z blue)
-    world/path                  Points3D, one point per LOCAL_POSITION_NED (the flown trail)
+    world/vehicle/quad          static LineStrips3D: the + quadrotor (arms and rotor discs on the body x and y axes at
+                                the airframe's arm length; the front rotor, body +x, in QUAD_FRONT_COLOUR)
+    world/path                  Points3D, one point per LOCAL_POSITION_NED (the flown trail; read by the summary)
+    world/path_line             LineStrips3D, one segment per LOCAL_POSITION_NED (from the previous position), coloured
+                                by its cross-track error to the helix (PATH_ERROR_COLOURS); the 3D view draws this
     world/setpoint              Points3D, POSITION_TARGET_LOCAL_NED position
     world/truth                 Transform3D: the ground truth's pose (HIL_STATE_QUATERNION), as world/vehicle
     world/truth/body            static Arrows3D: the truth's body axes (lighter colours)
@@ -36,6 +40,10 @@ Entity layout (local NED metres, `world` is ViewCoordinates FRD, i.e. NED):
     status/mission              TextLog "mission item N reached" (MISSION_ITEM_REACHED)
     status/helix                TextLog "helix start" / "helix end" (mark_helix_start / mark_helix_end)
     status/truth                TextLog: whether the ground truth is logged and why not (note_truth)
+
+The default blueprint opens on the sim_time timeline (TimePanel), following the latest data: a 3D view of /world
+(every entity but the world/path points, which the line draws), the time series beside it, and the status log docked
+along the bottom.
 
 Ground truth: a realistic vehicle profile flies on an estimate, and every telemetry stream is that estimate; the
 simulated truth comes only as HIL_STATE_QUATERNION (global lat / lon / alt), when asked for. The recorder
@@ -60,6 +68,7 @@ import numpy as np
 import rerun as rr
 import rerun.blueprint as rrb
 
+from flightstack import frames
 from flightstack.frames import LocalProjection
 from flightstack.reference.helix import Helix
 from groundstation import summary
@@ -83,8 +92,10 @@ from groundstation.summary import (
     LOG_FORMAT,
     REACHED_TEXT,
 )
+from sitl.airframe import N_ROTORS, Airframe
 
-__all__ = ["FLUSH_ROWS", "FLUSH_WALL_S", "FlightRecorder", "default_blueprint", "px4_mode_name"]
+__all__ = ["E_PATH_LINE", "E_QUAD", "FLUSH_ROWS", "FLUSH_WALL_S", "FlightRecorder", "default_blueprint",
+           "path_colours", "px4_mode_name", "quad_strips_frd"]
 
 #: Buffered rows (all entities together) that trigger a send.
 FLUSH_ROWS = 4096
@@ -110,6 +121,30 @@ _INFO = rr.TextLogLevel.INFO
 #: Colours (RGB) of the flown trail (the estimate) and of the ground truth's trail.
 ESTIMATE_COLOUR = (255, 140, 0)
 TRUTH_COLOUR = (0, 200, 80)
+#: The reference helix: grey, thinner than the flown line.
+REFERENCE_COLOUR = (150, 150, 150)
+REFERENCE_RADIUS_M = 0.008
+#: The flown line's colour by cross-track error: (error m, RGB) stops, linear in between, the last colour beyond
+#: (cyan on the helix, yellow at 5 cm, red from 15 cm: the seed's PD tracks within ~7.5 cm, Table 4.3).
+PATH_ERROR_COLOURS = ((0.0, (0, 200, 255)), (0.05, (255, 210, 0)), (0.15, (255, 0, 60)))
+PATH_LINE_RADIUS_M = 0.02
+#: The commanded setpoints' points: thinner than the flown line, which they would hide.
+SETPOINT_COLOUR = (0, 160, 255)
+SETPOINT_RADIUS_M = 0.006
+#: The 3D view's camera: from the helix's centre along this NED direction (south-west and up), this many diagonals
+#: of the helix's bounding box away.
+EYE_DIRECTION_NED = (-0.6, -0.6, -0.5)
+EYE_DISTANCE_SPANS = 1.2
+#: The quadrotor drawing: rotor disc radius as a fraction of the arm length (a drawing choice: the airframe table has
+#: no propeller size), segments per disc, line radius, colours (front rotor = body +x).
+QUAD_ROTOR_RADIUS_FRACTION = 0.45
+QUAD_RING_SEGMENTS = 24
+QUAD_LINE_RADIUS_M = 0.004
+QUAD_COLOUR = (40, 40, 40)
+QUAD_FRONT_COLOUR = (230, 30, 30)
+#: New entities (beside summary's E_*, which the summary reads back).
+E_PATH_LINE = "world/path_line"
+E_QUAD = "world/vehicle/quad"
 #: MAVLink integer scales: degrees * 1e7 (lat / lon), millimetres (altitude).
 _DEG_E7 = 1e7
 _MM_PER_M = 1000.0
@@ -129,30 +164,72 @@ def px4_mode_name(custom_mode: int) -> str:
     return name or f"MODE({main}/{sub})"
 
 
-def default_blueprint() -> rrb.Blueprint:
-    """3D view of /world with the trail beside time series (errors, attitude, rates, control, battery) and logs."""
+def path_colours(cross_track_m: np.ndarray) -> np.ndarray:
+    """RGB (N x 3, uint8) of the flown line for cross-track errors (N,) in m, by PATH_ERROR_COLOURS."""
+    d = np.asarray(cross_track_m, dtype=np.float64).reshape(-1)
+    stops = np.array([s[0] for s in PATH_ERROR_COLOURS])
+    rgb = np.array([s[1] for s in PATH_ERROR_COLOURS], dtype=np.float64)
+    out = np.stack([np.interp(d, stops, rgb[:, k]) for k in range(3)], axis=1)
+    return np.rint(out).astype(np.uint8)
+
+
+def quad_strips_frd(arm_length_m: float) -> list[np.ndarray]:
+    """Line strips (each K x 3, body FRD m) of the seed's + quadrotor: the two arms, then one disc per rotor.
+
+    Rotor i sits on the body x / y axes at the arm length (sitl/rotors.py: 1 on +x, 2 on +y, 3 on -x, 4 on -y, body
+    FLU), converted to FRD by flightstack.frames; the first disc is the front rotor (+x)."""
+    angles = np.arange(N_ROTORS) * (2.0 * np.pi / N_ROTORS)
+    rotors_flu = arm_length_m * np.stack([np.cos(angles), np.sin(angles), np.zeros(N_ROTORS)], axis=1)
+    rotors = frames.flu_to_frd(np.round(rotors_flu, 12))
+    ring = np.linspace(0.0, 2.0 * np.pi, QUAD_RING_SEGMENTS + 1)
+    disc = QUAD_ROTOR_RADIUS_FRACTION * arm_length_m * np.stack([np.cos(ring), np.sin(ring), np.zeros(ring.size)],
+                                                                 axis=1)
+    arms = [np.stack([rotors[0], rotors[2]]), np.stack([rotors[1], rotors[3]])]
+    return arms + [r + disc for r in rotors]
+
+
+def helix_eye(helix: Helix) -> rrb.EyeControls3D:
+    """An orbit camera on the helix's bounding box centre (NED m), from above and to the south-west, NED up = -z."""
+    ref = summary.helix_reference_ned(helix, REFERENCE_POINTS)
+    low, high = ref.min(axis=0), ref.max(axis=0)
+    centre = (low + high) / 2.0
+    span = float(np.linalg.norm(high - low))
+    return rrb.EyeControls3D(position=centre + EYE_DISTANCE_SPANS * span * np.asarray(EYE_DIRECTION_NED),
+                             look_target=centre, eye_up=[0.0, 0.0, -1.0])
+
+
+def default_blueprint(helix: Helix | None = None) -> rrb.Blueprint:
+    """Opens on sim_time: 3D view of /world (flown line, reference, quad) beside the time series, status log docked.
+
+    helix: frame the 3D view on it (helix_eye); None = the viewer's own framing of the scene."""
     trail = rrb.VisibleTimeRange("sim_time", start=rrb.TimeRangeBoundary.infinite(),
                                  end=rrb.TimeRangeBoundary.cursor_relative())
-    return rrb.Blueprint(
-        rrb.Horizontal(
-            rrb.Spatial3DView(origin="/world", name="flight (NED)", time_ranges=trail),
-            rrb.Vertical(
-                rrb.TimeSeriesView(origin="/errors", name="tracking error (m)"),
-                rrb.Tabs(
-                    rrb.TimeSeriesView(origin="/attitude", name="attitude (rad)"),
-                    rrb.TimeSeriesView(origin="/rates", name="body rates (rad/s)"),
-                    rrb.TimeSeriesView(origin="/position", contents=["/position/**", "/setpoint/**", "/truth/**"],
-                                       name="position / setpoint / truth (m)"),
-                ),
-                rrb.Tabs(
-                    rrb.TimeSeriesView(origin="/control", name="inner loop: thrust (N), torques (N m)"),
-                    rrb.TimeSeriesView(origin="/battery", name="battery"),
-                ),
-                rrb.TextLogView(origin="/status", name="status"),
-                row_shares=[2, 2, 2, 1],
-            ),
-            column_shares=[3, 2],
+    plots = rrb.Vertical(
+        rrb.TimeSeriesView(origin="/errors", name="tracking error (m)"),
+        rrb.Tabs(
+            rrb.TimeSeriesView(origin="/attitude", name="attitude (rad)"),
+            rrb.TimeSeriesView(origin="/rates", name="body rates (rad/s)"),
+            rrb.TimeSeriesView(origin="/position", contents=["/position/**", "/setpoint/**", "/truth/**"],
+                               name="position / setpoint / truth (m)"),
         ),
+        rrb.Tabs(
+            rrb.TimeSeriesView(origin="/control", name="inner loop: thrust (N), torques (N m)"),
+            rrb.TimeSeriesView(origin="/battery", name="battery"),
+        ),
+    )
+    return rrb.Blueprint(
+        rrb.Vertical(
+            rrb.Horizontal(
+                rrb.Spatial3DView(origin="/world", name="flight (NED)", time_ranges=trail,
+                                  contents=["+ /world/**", f"- /{E_PATH}"],
+                                  eye_controls=None if helix is None else helix_eye(helix)),
+                plots,
+                column_shares=[3, 2],
+            ),
+            rrb.TextLogView(origin="/status", name="status"),
+            row_shares=[4, 1],
+        ),
+        rrb.TimePanel(timeline="sim_time", state="collapsed", play_state="following"),
         collapse_panels=True,
     )
 
@@ -170,15 +247,15 @@ class FlightRecorder:
     def __init__(self, path: str | Path, helix: Helix, controller: str = "", via: str = "",
                  rerun_url: str | None = None, app_id: str = "flightstack", *,
                  helix_items: tuple[int, int] | None = None, flush_rows: int = FLUSH_ROWS,
-                 flush_wall_s: float = FLUSH_WALL_S) -> None:
+                 flush_wall_s: float = FLUSH_WALL_S, arm_length_m: float | None = None) -> None:
         """Open the recording at `path` (parent directories created; an existing file is replaced).
 
         helix: the reference flown (logged as world/reference and in the metadata); controller, via: free text
         for the metadata (via "mission" / "offboard" selects the mode of the helix window, see summary);
         rerun_url: also stream to a viewer, e.g. "rerun+http://127.0.0.1:9876/proxy" (with nobody listening,
         opening blocks ~5 s, data is buffered in memory and close() warns); helix_items: (first, last) mission seq
-        of the helix waypoints (summary.mission_helix_items), for the helix window. ValueError if the file cannot
-        be opened.
+        of the helix waypoints (summary.mission_helix_items), for the helix window; arm_length_m: of the quadrotor
+        drawn at the vehicle's pose (default: sitl.airframe.Airframe's). ValueError if the file cannot be opened.
         """
         self.path = Path(path)
         self.helix = helix
@@ -187,6 +264,9 @@ class FlightRecorder:
         self.rerun_url = rerun_url
         self.live_error: str | None = None
         self.helix_items = None if helix_items is None else (int(helix_items[0]), int(helix_items[1]))
+        self.arm_length_m = Airframe().arm_length_m if arm_length_m is None else float(arm_length_m)
+        if not (math.isfinite(self.arm_length_m) and self.arm_length_m > 0):
+            raise ValueError(f"arm_length_m must be a positive number of metres, got {arm_length_m!r}")
         self._flush_rows = max(1, int(flush_rows))
         self._flush_wall_s = float(flush_wall_s)
         self._lock = threading.RLock()
@@ -203,7 +283,7 @@ class FlightRecorder:
         except (RuntimeError, ValueError) as exc:
             raise ValueError(f"cannot open the Rerun sinks for {self.path}: {exc}") from None
         try:
-            self.rec.set_sinks(*sinks, default_blueprint=default_blueprint())
+            self.rec.set_sinks(*sinks, default_blueprint=default_blueprint(helix))
         except RuntimeError as exc:  # e.g. the path is a directory
             raise ValueError(f"cannot open the Rerun log {self.path}: {exc}") from None
 
@@ -229,6 +309,7 @@ class FlightRecorder:
         # live data (same precision as the file: positions float32, times integer ns)
         self._track: list[tuple[int, float, float, float]] = []
         self._truth_track: list[tuple[int, float, float, float]] = []
+        self._line_end: np.ndarray | None = None  # the last position of world/path_line (NED m)
         #: (sim s, (north, east, down) m) of the latest truth sample logged, None if the latest was not logged.
         self.last_truth: tuple[float, tuple[float, float, float]] | None = None
         self.truth_dropped = 0  # HIL_STATE_QUATERNION before GPS_GLOBAL_ORIGIN: not logged
@@ -282,14 +363,21 @@ class FlightRecorder:
         rec.log(E_META, rr.TextDocument(json.dumps(meta, indent=2), media_type=rr.MediaType.TEXT), static=True)
         rec.log("world", rr.ViewCoordinates.FRD, static=True)
         ref = summary.helix_reference_ned(self.helix, REFERENCE_POINTS)
-        rec.log(E_REFERENCE, rr.LineStrips3D([ref], colors=[[120, 120, 120]], radii=[0.01]), static=True)
+        rec.log(E_REFERENCE, rr.LineStrips3D([ref], colors=[REFERENCE_COLOUR], radii=[REFERENCE_RADIUS_M]),
+                static=True)
         rec.log("world/vehicle/body", rr.Arrows3D(vectors=np.eye(3) * 0.3, colors=[[255, 0, 0], [0, 200, 0],
                                                                                    [0, 0, 255]]), static=True)
+        quad = quad_strips_frd(self.arm_length_m)
+        quad_colours = [QUAD_COLOUR] * len(quad)
+        quad_colours[2] = QUAD_FRONT_COLOUR  # the first disc: the front rotor
+        rec.log(E_QUAD, rr.LineStrips3D(quad, colors=quad_colours, radii=[QUAD_LINE_RADIUS_M]), static=True)
+        rec.log(E_PATH_LINE, rr.LineStrips3D.from_fields(radii=[PATH_LINE_RADIUS_M]), static=True)
         rec.log(E_PATH, rr.Points3D.from_fields(radii=[0.015], colors=[ESTIMATE_COLOUR]), static=True)
         rec.log(E_TRUTH_PATH, rr.Points3D.from_fields(radii=[0.015], colors=[TRUTH_COLOUR]), static=True)
         rec.log(E_TRUTH + "/body", rr.Arrows3D(vectors=np.eye(3) * 0.2, colors=[[255, 150, 150], [150, 230, 150],
                                                                                 [150, 150, 255]]), static=True)
-        rec.log("world/setpoint", rr.Points3D.from_fields(radii=[0.03], colors=[[0, 160, 255]]), static=True)
+        rec.log("world/setpoint", rr.Points3D.from_fields(radii=[SETPOINT_RADIUS_M], colors=[SETPOINT_COLOUR]),
+                static=True)
         rec.log(E_TRUTH_ERRORS, rr.SeriesLines(names=["truth cross-track"], colors=[TRUTH_COLOUR]), static=True)
         for path, names in (("position/ned", ["north", "east", "down"]), ("setpoint/ned", ["north", "east", "down"]),
                             ("truth/ned", ["truth north", "truth east", "truth down"]),
@@ -556,13 +644,25 @@ class FlightRecorder:
         self._columns(trail, t, w, rr.Points3D.columns(positions=xyz))
         self._columns(series, t, w, _scalar_columns(xyz))
 
+    def _send_line(self, t: np.ndarray, w: np.ndarray, xyz: np.ndarray) -> None:
+        """Positions (N x 3 NED m) as segments from the previous position on world/path_line, coloured by error."""
+        starts = np.empty_like(xyz)
+        starts[0] = xyz[0] if self._line_end is None else self._line_end
+        starts[1:] = xyz[:-1]
+        self._line_end = xyz[-1].copy()
+        colours = path_colours(summary.cross_track_m(xyz, self.helix))
+        self._columns(E_PATH_LINE, t, w, rr.LineStrips3D.columns(strips=np.stack([starts, xyz], axis=1),
+                                                                 colors=colours))
+
     def _send(self) -> None:
         self._pending = 0
         self._last_flush = time.monotonic()
         col = self._columns
         if self._pos:
             rows, self._pos = self._pos, []
-            self._send_poses("world/vehicle", E_PATH, "position/ned", *self._take(rows))
+            t, w, v = self._take(rows)
+            self._send_poses("world/vehicle", E_PATH, "position/ned", t, w, v)
+            self._send_line(t, w, v[:, 0:3])
         if self._truth:
             rows, self._truth = self._truth, []
             self._send_poses(E_TRUTH, E_TRUTH_PATH, "truth/ned", *self._take(rows))
