@@ -136,10 +136,11 @@ SETPOINT_RADIUS_M = 0.006
 EYE_DIRECTION_NED = (-0.6, -0.6, -0.5)
 EYE_DISTANCE_SPANS = 1.2
 #: The quadrotor drawing: rotor disc radius as a fraction of the arm length (a drawing choice: the airframe table has
-#: no propeller size), segments per disc, line radius, colours (front rotor = body +x).
+#: no propeller size), segments per disc, line radius in screen points (drawn true to scale, the 17 cm vehicle stays
+#: visible beside a metres-wide helix), colours (front rotor = body +x).
 QUAD_ROTOR_RADIUS_FRACTION = 0.45
 QUAD_RING_SEGMENTS = 24
-QUAD_LINE_RADIUS_M = 0.004
+QUAD_LINE_RADIUS_UI = 1.0
 QUAD_COLOUR = (40, 40, 40)
 QUAD_FRONT_COLOUR = (230, 30, 30)
 #: New entities (beside summary's E_*, which the summary reads back).
@@ -370,7 +371,8 @@ class FlightRecorder:
         quad = quad_strips_frd(self.arm_length_m)
         quad_colours = [QUAD_COLOUR] * len(quad)
         quad_colours[2] = QUAD_FRONT_COLOUR  # the first disc: the front rotor
-        rec.log(E_QUAD, rr.LineStrips3D(quad, colors=quad_colours, radii=[QUAD_LINE_RADIUS_M]), static=True)
+        rec.log(E_QUAD, rr.LineStrips3D(quad, colors=quad_colours, radii=rr.Radius.ui_points([QUAD_LINE_RADIUS_UI])),
+                static=True)
         rec.log(E_PATH_LINE, rr.LineStrips3D.from_fields(radii=[PATH_LINE_RADIUS_M]), static=True)
         rec.log(E_PATH, rr.Points3D.from_fields(radii=[0.015], colors=[ESTIMATE_COLOUR]), static=True)
         rec.log(E_TRUTH_PATH, rr.Points3D.from_fields(radii=[0.015], colors=[TRUTH_COLOUR]), static=True)

@@ -11,6 +11,7 @@ from __future__ import annotations
 import math
 import subprocess
 import sys
+import uuid
 from pathlib import Path
 
 import numpy as np
@@ -483,3 +484,117 @@ def test_a_log_without_truth_summarizes_and_says_so(tmp_path, flown, messages, c
     assert main(["summary", str(tmp_path / "seed.rrd")]) == 0
     out = capsys.readouterr().out
     assert reason in out and "cross-track to the helix" in out
+
+
+def _blueprint(path: Path) -> dict[str, dict]:
+    """{blueprint entity path: {component column: first row's value}} of the file's default blueprint."""
+    import rerun as rr
+
+    reader = rr.chunk.RrdReader(str(path))
+    out: dict[str, dict] = {}
+    for c in reader.stream(store=reader.blueprints()[0]).collect().stream().to_chunks():
+        batch = c.to_record_batch()
+        row = out.setdefault(c.entity_path, {})
+        for name in batch.schema.names:
+            if ":" in name and "log_time" not in name:
+                row[name] = batch[name].to_pylist()[0]
+    return out
+
+
+def _chunks(path: Path, entity: str) -> list:
+    import rerun as rr
+
+    return [c for c in rr.chunk.RrdReader(str(path)).stream().collect().stream().to_chunks()
+            if c.entity_path == entity]
+
+
+def _rgb(packed) -> np.ndarray:
+    """N x 3 RGB of Rerun's packed 0xRRGGBBAA colours."""
+    p = np.asarray(packed, dtype=np.uint32)
+    return np.stack([(p >> 24) & 0xFF, (p >> 16) & 0xFF, (p >> 8) & 0xFF], axis=1).astype(np.uint8)
+
+
+def test_the_blueprint_opens_on_sim_time_with_the_line_quad_and_docked_status_log(flown):
+    """GIVEN the recorded flight WHEN its default blueprint is read back from the file THEN the time panel opens on
+    sim_time following the data, the root splits the 3D view and plots from a status log docked along the bottom,
+    and the 3D view of /world draws everything but the world/path points (the line draws the path)."""
+    bp = _blueprint(flown[0])
+    assert bp["/time_panel"]["TimePanelBlueprint:timeline"] == ["sim_time"]
+    assert bp["/time_panel"]["TimePanelBlueprint:play_state"] == [3]  # PlayState.Following
+    views = {k: v for k, v in bp.items() if k.startswith("/view/") and "ViewBlueprint:class_identifier" in v}
+    root_id = uuid.UUID(bytes=bytes(bp["/viewport"]["ViewportBlueprint:root_container"][0]))
+    root = bp[f"/container/{root_id}"]
+    assert root["ContainerBlueprint:container_kind"] == [3]  # vertical
+    assert root["ContainerBlueprint:row_shares"][0] > root["ContainerBlueprint:row_shares"][1]
+    docked = views["/" + root["ContainerBlueprint:contents"][-1]]
+    assert docked["ViewBlueprint:class_identifier"] == ["TextLog"]
+    assert docked["ViewBlueprint:space_origin"] == ["/status"]
+    (space,) = [k for k, v in views.items() if v["ViewBlueprint:class_identifier"] == ["3D"]]
+    assert bp[space + "/ViewContents"]["ViewContents:query"] == ["+ /world/**", "- /world/path"]
+    ref = helix_reference_ned(HELIX, 2000)
+    eye = bp[space + "/EyeControls3D"]
+    np.testing.assert_allclose(eye["EyeControls3D:look_target"][0], (ref.min(axis=0) + ref.max(axis=0)) / 2,
+                               atol=1e-5)  # framed on the helix
+    assert eye["EyeControls3D:position"][0][2] < ref[:, 2].min(), "the camera looks down from above the helix"
+
+
+def test_the_flown_line_joins_the_positions_coloured_by_cross_track_error(flown):
+    """GIVEN the recorded flight (on the helix OFFSET_M out; straight up at home, R off it, before) WHEN
+    world/path_line is read back THEN it has one segment per position, from the previous position to this one,
+    coloured by path_colours of that position's cross-track error: OFFSET_M's colour on the helix, the last
+    (red) colour at home."""
+    import pyarrow as pa
+
+    from groundstation.recorder import PATH_ERROR_COLOURS, path_colours
+
+    path, _rec = flown
+    table = pa.Table.from_batches([c.to_record_batch() for c in _chunks(path, "/world/path_line")
+                                   if not c.is_static]).sort_by("sim_time")
+    times, positions = expected_track()
+    np.testing.assert_array_equal(table["sim_time"].cast(pa.int64()).to_numpy(), np.rint(times * 1e9))
+    strips = table["LineStrips3D:strips"].combine_chunks().flatten().flatten().flatten()
+    seg = np.asarray(strips.to_numpy(zero_copy_only=False), dtype=np.float64).reshape(-1, 2, 3)
+    np.testing.assert_array_equal(seg[:, 1], positions)
+    np.testing.assert_array_equal(seg[1:, 0], positions[:-1])
+    colours = _rgb(table["LineStrips3D:colors"].combine_chunks().flatten().to_numpy(zero_copy_only=False))
+    np.testing.assert_array_equal(colours, path_colours(cross_track_m(positions, HELIX)))
+    on_helix = (times > HELIX_START_S + 0.1) & (times < HELIX_END_S - 0.1)
+    assert (colours[on_helix] == path_colours([OFFSET_M])[0]).all()
+    assert (colours[times < TAKEOFF_S] == PATH_ERROR_COLOURS[-1][1]).all()
+
+
+def test_path_colours_follow_the_stops():
+    """path_colours is each stop's colour at the stop, linear between stops and the end colours beyond them."""
+    from groundstation.recorder import PATH_ERROR_COLOURS, path_colours
+
+    (e0, c0), (e1, c1) = PATH_ERROR_COLOURS[0], PATH_ERROR_COLOURS[1]
+    got = path_colours([e0 - 1.0, e0, (e0 + e1) / 2, e1, PATH_ERROR_COLOURS[-1][0] + 10.0])
+    assert got.dtype == np.uint8 and got.shape == (5, 3)
+    assert got[0].tolist() == list(c0) and got[1].tolist() == list(c0) and got[3].tolist() == list(c1)
+    np.testing.assert_allclose(got[2], (np.array(c0) + np.array(c1)) / 2, atol=0.5)
+    assert got[4].tolist() == list(PATH_ERROR_COLOURS[-1][1])
+
+
+def test_the_quad_is_a_static_plus_quadrotor_under_the_vehicle_pose(flown):
+    """GIVEN the recorded flight WHEN world/vehicle/quad is read back THEN it is static only (it follows the pose of
+    world/vehicle at no cost per frame) and draws the + airframe: two arms through the centre along body x and y
+    of the airframe's arm length each way, and one disc centred on each arm end."""
+    from sitl.airframe import Airframe
+
+    path, _rec = flown
+    chunks = _chunks(path, "/world/vehicle/quad")
+    assert chunks and all(c.is_static for c in chunks)
+    strips = chunks[-1].to_record_batch()["LineStrips3D:strips"].to_pylist()[0]
+    arm = Airframe().arm_length_m
+    arms = [np.asarray(s) for s in strips[:2]]
+    np.testing.assert_allclose(arms[0], [[arm, 0, 0], [-arm, 0, 0]], atol=1e-6)
+    np.testing.assert_allclose(arms[1], [[0, -arm, 0], [0, arm, 0]], atol=1e-6)  # FLU +y (rotor 2) is FRD -y
+    discs = [np.asarray(s) for s in strips[2:]]
+    centres = [d[:-1].mean(axis=0) for d in discs]  # closed rings: the last point is the first
+    np.testing.assert_allclose(centres, [[arm, 0, 0], [0, -arm, 0], [-arm, 0, 0], [0, arm, 0]], atol=1e-6)
+    for d, c in zip(discs, centres, strict=True):
+        np.testing.assert_allclose(d[0], d[-1], atol=1e-7)
+        radius = np.linalg.norm(d - c, axis=1)
+        assert 0 < radius.min() and np.ptp(radius) < 1e-6 and radius.max() < arm, "a disc inside its arm's reach"
+    transforms = [c for c in _chunks(path, "/world/vehicle") if not c.is_static]
+    assert sum(c.num_rows for c in transforms) == expected_track()[0].size
