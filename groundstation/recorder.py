@@ -335,6 +335,9 @@ class FlightRecorder:
             "HIL_STATE_QUATERNION": self._on_hil_state_quaternion,
         }
         self._log_static()
+        # the flown line's colours need the helix's KD-tree (~0.5 s to build): build it now, not in the first send
+        # of a flight (a stall there delays the offboard setpoints)
+        summary.cross_track_m(np.zeros((1, 3)), helix)
 
     # -----------------------------------------------------------------------------------------------------------
     # static content
