@@ -300,7 +300,8 @@ def cmd_replay(args: argparse.Namespace) -> int:
             if time.monotonic() > deadline:
                 raise CliError(f"the Rerun web viewer did not answer on port {web_port} in {REPLAY_READY_S:g} s")
             time.sleep(0.05)
-        print(f"serving the web viewer on {bind}: open {replay_url(bind, web_port, grpc_port)} (Ctrl-C to stop)",
+        shown = f"[{bind}]" if ":" in bind else bind
+        print(f"serving the web viewer on {shown}: open {replay_url(bind, web_port, grpc_port)} (Ctrl-C to stop)",
               flush=True)
         return viewer.wait()
     except KeyboardInterrupt:

@@ -28,10 +28,16 @@ ROOT = Path(__file__).resolve().parents[1]
 _LISTEN = "0A"
 
 
-def free_tcp_port() -> int:
-    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
+def free_tcp_ports(n: int) -> list[int]:
+    """n distinct free TCP ports on 127.0.0.1 (all held open together while picked)."""
+    socks = [socket.socket(socket.AF_INET, socket.SOCK_STREAM) for _ in range(n)]
+    try:
+        for s in socks:
+            s.bind(("127.0.0.1", 0))
+        return [s.getsockname()[1] for s in socks]
+    finally:
+        for s in socks:
+            s.close()
 
 
 @pytest.fixture(scope="module")
@@ -116,7 +122,7 @@ def test_the_web_viewer_listens_on_loopback_only_and_stops_with_its_process_grou
     """GIVEN a log WHEN `replay --web` serves it with default --bind THEN once it says it is serving, the viewer's
     processes listen on the web and gRPC ports on 127.0.0.1 and on nothing else (no 0.0.0.0, no ::), the page
     answers on 127.0.0.1, and SIGTERM to replay stops every process it started (exit 130)."""
-    web, grpc = free_tcp_port(), free_tcp_port()
+    web, grpc = free_tcp_ports(2)
     env = dict(os.environ, PYTHONPATH=str(ROOT))
     proc = subprocess.Popen([sys.executable, "-m", "groundstation", "replay", "--web", "--web-port", str(web),
                              "--grpc-port", str(grpc), str(log)], stdout=subprocess.PIPE,
