@@ -100,12 +100,13 @@ def cmd_fly(args: argparse.Namespace) -> int:
     config = FlightConfig(connect=args.connect, via=args.via, helix=helix, log_dir=Path(args.log_dir),
                           rerun_url=args.rerun, timeout_s=args.timeout, points=args.points, signing_key=key)
 
-    def recorder(path, helix, controller, via, rerun_url):
+    def recorder(path, helix, controller, via, rerun_url, **swarm):
         from groundstation.recorder import FlightRecorder
         from groundstation.summary import mission_helix_items
 
         items = mission_helix_items(args.points) if via == "mission" else None
-        return FlightRecorder(path, helix, controller=controller, via=via, rerun_url=rerun_url, helix_items=items)
+        return FlightRecorder(path, helix, controller=controller, via=via, rerun_url=rerun_url, helix_items=items,
+                              **swarm)
 
     def stop(signum, _frame):
         raise KeyboardInterrupt(signal.Signals(signum).name)
@@ -191,7 +192,7 @@ def _fly_swarm(args: argparse.Namespace, config, recorder, stop) -> int:
         print(f"swarm: {summary['completed']} of {summary['vehicles']} vehicles flew the helix{figures}")
         for sysid, error in summary["failed"].items():
             print(f"  sysid {sysid} failed: {error}")
-        print(f"logs: {summary['log_dir']}")
+        print(f"log: {summary['log']}")
     if "error" in summary:
         return 1 if not summary["error"].startswith("interrupted") else 130
     return 0 if summary["ok"] else 1

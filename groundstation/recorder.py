@@ -235,6 +235,139 @@ def default_blueprint(helix: Helix | None = None) -> rrb.Blueprint:
     )
 
 
+def _open_stream(path: Path, app_id: str, rerun_url: str | None, blueprint: rrb.Blueprint) -> rr.RecordingStream:
+    """A recording stream into the file at path (directories created), teed to rerun_url if given; ValueError."""
+    try:
+        path.parent.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise ValueError(f"cannot create the directory of {path}: {exc.strerror}") from None
+    rec = rr.RecordingStream(app_id)
+    try:
+        sinks = [rr.FileSink(str(path))]
+        if rerun_url:
+            sinks.append(rr.GrpcSink(rerun_url))
+    except (RuntimeError, ValueError) as exc:
+        raise ValueError(f"cannot open the Rerun sinks for {path}: {exc}") from None
+    try:
+        rec.set_sinks(*sinks, default_blueprint=blueprint)
+    except RuntimeError as exc:  # e.g. the path is a directory
+        raise ValueError(f"cannot open the Rerun log {path}: {exc}") from None
+    return rec
+
+
+def swarm_entity(system_id: int, path: str) -> str:
+    """Where a single vehicle's entity goes in a swarm's recording: world/X -> world/vehicles/<id>/X (the 3D
+    scene), anything else -> vehicles/<id>/<path> (time series, status); `world` itself is shared."""
+    p = path.lstrip("/")
+    if p == "world":
+        return p
+    if p.startswith("world/"):
+        return f"world/vehicles/{system_id}/{p[len('world/'):]}"
+    return f"vehicles/{system_id}/{p}"
+
+
+def swarm_blueprint(system_ids: list[int]) -> rrb.Blueprint:
+    """Opens on sim_time: every vehicle in one 3D view, one tab per vehicle of its errors and attitude, the status."""
+    trail = rrb.VisibleTimeRange("sim_time", start=rrb.TimeRangeBoundary.infinite(),
+                                 end=rrb.TimeRangeBoundary.cursor_relative())
+    hidden = [f"- /{swarm_entity(s, E_PATH)}" for s in system_ids]
+    per_vehicle = rrb.Tabs(*[rrb.Vertical(
+        rrb.TimeSeriesView(origin=f"/vehicles/{s}/errors", name=f"sysid {s}: tracking error (m)"),
+        rrb.TimeSeriesView(origin=f"/vehicles/{s}/attitude", name=f"sysid {s}: attitude (rad)"),
+        name=f"sysid {s}") for s in system_ids])
+    return rrb.Blueprint(
+        rrb.Vertical(
+            rrb.Horizontal(rrb.Spatial3DView(origin="/world", name="swarm (NED)", time_ranges=trail,
+                                             contents=["+ /world/**", *hidden]),
+                           per_vehicle, column_shares=[3, 2]),
+            rrb.TextLogView(origin="/vehicles", name="status"),
+            row_shares=[4, 1],
+        ),
+        rrb.TimePanel(timeline="sim_time", state="collapsed", play_state="following"),
+        collapse_panels=True,
+    )
+
+
+class SwarmRecording:
+    """One .rrd for a swarm (groundstation fly --vehicles): each vehicle's FlightRecorder logs into it through a
+    view that puts its entities under its system id (swarm_entity), and each vehicle's local NED frame is placed
+    at its origin's offset from the first vehicle's (a static Transform3D on world/vehicles/<id>)."""
+
+    def __init__(self, path: str | Path, system_ids: list[int], app_id: str = "flightstack",
+                 rerun_url: str | None = None) -> None:
+        self.path = Path(path)
+        self.system_ids = list(system_ids)
+        self.rec = _open_stream(self.path, app_id, rerun_url, swarm_blueprint(self.system_ids))
+        self.rec.send_recording_name(f"swarm of {len(self.system_ids)}")
+        self.rec.log("world", rr.ViewCoordinates.FRD, static=True)
+        self.rec.log("meta", rr.TextDocument(json.dumps({"format": LOG_FORMAT, "swarm": self.system_ids}),
+                                             media_type=rr.MediaType.TEXT), static=True)
+        self._origins: dict[int, LocalProjection] = {}
+        self._lock = threading.Lock()
+        self._closed = False
+
+    def view(self, system_id: int) -> _VehicleView:
+        """The stream a vehicle's recorder logs into."""
+        return _VehicleView(self, int(system_id))
+
+    def place(self, system_id: int, projection: LocalProjection) -> None:
+        """Put vehicle system_id's local NED frame (its origin `projection`) into the swarm's 3D scene, at its
+        offset from the first vehicle's (the lowest system id; the others wait for it)."""
+        with self._lock:
+            self._origins[system_id] = projection
+            reference = self._origins.get(self.system_ids[0])
+            if reference is None:
+                return
+            todo = list(self._origins.items()) if system_id == self.system_ids[0] else [(system_id, projection)]
+        for sysid, origin in todo:
+            offset = reference.to_local(*origin.home)
+            self.rec.log(f"world/vehicles/{sysid}", rr.Transform3D(translation=[float(v) for v in offset]),
+                         static=True)
+
+    def close(self) -> None:
+        """Flush and close the file (after every vehicle's recorder closed)."""
+        with self._lock:
+            if self._closed:
+                return
+            self._closed = True
+        self.rec.flush()
+        self.rec.disconnect()
+
+
+class _VehicleView:
+    """A RecordingStream look-alike for one vehicle of a SwarmRecording (log, send_columns, flush)."""
+
+    def __init__(self, swarm: SwarmRecording, system_id: int) -> None:
+        self.swarm = swarm
+        self.system_id = system_id
+
+    def log(self, path: str, *args, **kwargs) -> None:
+        if path.lstrip("/") == "world":
+            return  # the swarm's own
+        self.swarm.rec.log(swarm_entity(self.system_id, path), *args, **kwargs)
+
+    def send_columns(self, path: str, *args, **kwargs) -> None:
+        self.swarm.rec.send_columns(swarm_entity(self.system_id, path), *args, **kwargs)
+
+    def place(self, projection: LocalProjection) -> None:
+        self.swarm.place(self.system_id, projection)
+
+    def get_recording_id(self) -> str:
+        return self.swarm.rec.get_recording_id()
+
+    def send_recording_name(self, _name: str) -> None:
+        """The swarm's recording has its own name."""
+
+    def send_property(self, name: str, values) -> None:
+        self.swarm.rec.send_property(f"{name}_{self.system_id}", values)
+
+    def flush(self) -> None:
+        self.swarm.rec.flush()
+
+    def disconnect(self) -> None:
+        """The swarm's file stays open for the other vehicles (SwarmRecording.close closes it)."""
+
+
 def _scalar_columns(values: np.ndarray):
     return rr.Scalars.columns(scalars=values)
 
@@ -248,7 +381,8 @@ class FlightRecorder:
     def __init__(self, path: str | Path, helix: Helix, controller: str = "", via: str = "",
                  rerun_url: str | None = None, app_id: str = "flightstack", *,
                  helix_items: tuple[int, int] | None = None, flush_rows: int = FLUSH_ROWS,
-                 flush_wall_s: float = FLUSH_WALL_S, arm_length_m: float | None = None) -> None:
+                 flush_wall_s: float = FLUSH_WALL_S, arm_length_m: float | None = None,
+                 swarm: SwarmRecording | None = None, system_id: int = 0) -> None:
         """Open the recording at `path` (parent directories created; an existing file is replaced).
 
         helix: the reference flown (logged as world/reference and in the metadata); controller, via: free text
@@ -257,6 +391,8 @@ class FlightRecorder:
         opening blocks ~5 s, data is buffered in memory and close() warns); helix_items: (first, last) mission seq
         of the helix waypoints (summary.mission_helix_items), for the helix window; arm_length_m: of the quadrotor
         drawn at the vehicle's pose (default: sitl.airframe.Airframe's). ValueError if the file cannot be opened.
+        swarm, system_id: log into the swarm's one recording (its file; `path` is ignored), this vehicle's
+        entities under world/vehicles/<system_id>/ and vehicles/<system_id>/ (SwarmRecording).
         """
         self.path = Path(path)
         self.helix = helix
@@ -272,21 +408,11 @@ class FlightRecorder:
         self._flush_wall_s = float(flush_wall_s)
         self._lock = threading.RLock()
         self._closed = False
-        try:
-            self.path.parent.mkdir(parents=True, exist_ok=True)
-        except OSError as exc:
-            raise ValueError(f"cannot create the directory of {self.path}: {exc.strerror}") from None
-        self.rec = rr.RecordingStream(app_id)
-        try:
-            sinks = [rr.FileSink(str(self.path))]
-            if rerun_url:
-                sinks.append(rr.GrpcSink(rerun_url))
-        except (RuntimeError, ValueError) as exc:
-            raise ValueError(f"cannot open the Rerun sinks for {self.path}: {exc}") from None
-        try:
-            self.rec.set_sinks(*sinks, default_blueprint=default_blueprint(helix))
-        except RuntimeError as exc:  # e.g. the path is a directory
-            raise ValueError(f"cannot open the Rerun log {self.path}: {exc}") from None
+        if swarm is not None:
+            self.path = swarm.path
+            self.rec = swarm.view(system_id)
+        else:
+            self.rec = _open_stream(self.path, app_id, rerun_url, default_blueprint(helix))
 
         # latest state
         self._t_ns = 0
@@ -436,6 +562,8 @@ class FlightRecorder:
         if origin != self._origin_int:
             self._origin_int = origin
             self._projection = LocalProjection(origin[0] / _DEG_E7, origin[1] / _DEG_E7, origin[2] / _MM_PER_M)
+            if isinstance(self.rec, _VehicleView):
+                self.rec.place(self._projection)
         return False
 
     def _on_hil_state_quaternion(self, msg, w):

@@ -5,7 +5,9 @@ finds the vehicles by their HEARTBEATs, and flies each one's helix (mission cent
 setpoints) in a thread of its own with the single-vehicle flight (groundstation.fly.Flight) over that vehicle's
 view of the socket. The vehicles are armed together: each flight waits at a gate, pumping its link, until every
 flight still going has reached it. A vehicle that never answers or fails is reported by its system id and does
-not stop the others. Each vehicle's log is `<log dir>/<UTC stamp>-swarm-<via>/sysid-<S>.rrd`.
+not stop the others. All are logged into one recording, `<log dir>/<UTC stamp>-swarm-<via>.rrd`
+(groundstation.recorder.SwarmRecording: world/vehicles/<sysid>/... in one 3D scene, vehicles/<sysid>/... for the
+time series and status).
 """
 
 from __future__ import annotations
@@ -17,6 +19,7 @@ from dataclasses import replace
 
 from groundstation.fly import Flight, FlightConfig
 from groundstation.link import FlightError, SharedSocket, VehicleLink
+from groundstation.recorder import SwarmRecording
 
 #: Wall seconds a flight waits at the start gate for the others before it goes alone.
 GATE_TIMEOUT_S = 120.0
@@ -62,7 +65,12 @@ def fly_swarm(config: FlightConfig, recorder_factory, count: int | None, sysids:
         on_line(f"groundstation: {len(found)} vehicles: sysids {', '.join(map(str, found))}"
                 + (f" (of {count} asked)" if count is not None and len(found) < count else ""))
         stamp = time.strftime("%Y%m%dT%H%M%SZ", time.gmtime())
-        log_dir = config.log_dir / f"{stamp}-swarm-{config.via}"
+        log_stem = f"{stamp}-swarm-{config.via}"
+        log_path = config.log_dir / f"{log_stem}.rrd"
+        try:
+            recording = SwarmRecording(log_path, found, rerun_url=config.rerun_url)
+        except ValueError as exc:
+            raise FlightError(str(exc)) from None
         gate = StartGate(len(found))
         results: dict[int, dict] = {}
         threads = []
@@ -74,9 +82,12 @@ def fly_swarm(config: FlightConfig, recorder_factory, count: int | None, sysids:
                 arrived.append(True)
                 gate.arrive(link)
 
+            def recorder(path, helix, controller, via, _rerun_url):
+                return recorder_factory(path, helix, controller, via, None, swarm=recording, system_id=sysid)
+
             link = VehicleLink(config.connect, shared=shared, target_system=sysid)
-            cfg = replace(config, log_dir=log_dir, log_stem=f"sysid-{sysid}", quiet=True)
-            flight = Flight(cfg, recorder_factory, link=link, before_arm=at_gate)
+            cfg = replace(config, log_stem=log_stem, quiet=True)
+            flight = Flight(cfg, recorder, link=link, before_arm=at_gate)
             try:
                 results[sysid] = flight.run()
             except FlightError as exc:
@@ -100,14 +111,15 @@ def fly_swarm(config: FlightConfig, recorder_factory, count: int | None, sysids:
             t.start()
         for t in threads:
             t.join()
+        recording.close()
     finally:
         shared.close()
     for sysid in missing:
         results[sysid] = {"ok": False, "error": "never answered (no HEARTBEAT)"}
-    return swarm_summary(results, str(log_dir))
+    return swarm_summary(results, str(log_path))
 
 
-def swarm_summary(results: dict[int, dict], log_dir: str) -> dict:
+def swarm_summary(results: dict[int, dict], log: str) -> dict:
     """Per vehicle and for the swarm: how many completed, worst and median max cross-track (m)."""
     done = {s: r for s, r in results.items() if r.get("ok") and r.get("max_cross_track_m") is not None}
     worst = [r["max_cross_track_m"] for r in done.values()]
@@ -115,4 +127,4 @@ def swarm_summary(results: dict[int, dict], log_dir: str) -> dict:
             "failed": {str(s): r["error"] for s, r in sorted(results.items()) if not r.get("ok")},
             "worst_max_cross_track_m": max(worst) if worst else None,
             "median_max_cross_track_m": statistics.median(worst) if worst else None,
-            "log_dir": log_dir, "by_sysid": {str(s): r for s, r in sorted(results.items())}}
+            "log": log, "by_sysid": {str(s): r for s, r in sorted(results.items())}}

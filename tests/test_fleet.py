@@ -282,7 +282,24 @@ def test_one_ground_station_flies_the_helix_mission_on_every_vehicle_of_a_swarm(
     assert sorted(by) == ["1", "2", "3"]
     for sysid, one in by.items():
         assert one["ok"] and one["duration_s"] >= 45.0, (sysid, one)
-        assert os.path.exists(one["log"])
+        assert one["log"] == summary["log"]
+    # AND one recording holds them all, each vehicle's subtree placed at its home in one 3D scene
+    import pyarrow as pa
+    import rerun as rr
+
+    store = rr.chunk.RrdReader(summary["log"]).stream().collect()
+    paths = {c.entity_path for c in store.stream().to_chunks()}
+    for sysid in by:
+        assert f"/world/vehicles/{sysid}/path" in paths and f"/vehicles/{sysid}/errors/cross_track_m" in paths
+    offsets = {}
+    for c in store.stream().to_chunks():
+        if c.entity_path.startswith("/world/vehicles/") and c.entity_path.count("/") == 3:
+            tbl = pa.Table.from_batches([c.to_record_batch()])
+            col = [n for n in tbl.column_names if n.endswith("translation")][0]
+            offsets[c.entity_path.rsplit("/", 1)[1]] = np.array(tbl[col][0].as_py())
+    assert sorted(offsets) == sorted(by)
+    assert np.linalg.norm(offsets["1"]) < 1e-6
+    assert np.linalg.norm(offsets["2"] - offsets["1"]) == pytest.approx(5.0, abs=0.05)
     assert summary["median_max_cross_track_m"] == sorted(v["max_cross_track_m"] for v in by.values())[1]
 
 
