@@ -309,9 +309,9 @@ def test_a_vehicle_that_never_answers_is_reported_by_sysid_and_the_others_fly(tm
 
     first = free_instances(1)
     gcs = free_udp_port()
-    with VehicleProcess("--count", "1", "--instance", str(first), "--gcs-port", str(gcs), "--speedup", "10"):
+    with VehicleProcess("--count", "1", "--instance", str(first), "--gcs-port", str(gcs), "--speedup", "20"):
         r = subprocess.run([sys.executable, "-m", "groundstation", "fly", "--sysids", "1,7", "--connect",
-                            f"udpin:127.0.0.1:{gcs}", "--log-dir", str(tmp_path), "--timeout", "5", "--json"],
+                            f"udpin:127.0.0.1:{gcs}", "--log-dir", str(tmp_path), "--timeout", "3", "--json"],
                            cwd=ROOT, capture_output=True, text=True, timeout=300)
     import json
 
@@ -320,3 +320,17 @@ def test_a_vehicle_that_never_answers_is_reported_by_sysid_and_the_others_fly(tm
     assert r.returncode == 1
     assert summary["completed"] == 1 and summary["by_sysid"]["1"]["ok"]
     assert "never answered" in summary["failed"]["7"]
+
+
+def test_mavproxy_on_the_ground_station_port_sees_every_vehicle_of_the_swarm(tmp_path):
+    # GIVEN a fleet of three sending to one port, and MAVProxy listening there (as on QGroundControl's 14550)
+    from flightstack.testing import free_udp_port
+    from tests.support.mavproxy_process import MavproxyProcess
+
+    first = free_instances(3)
+    gcs = free_udp_port()
+    with VehicleProcess("--count", "3", "--instance", str(first), "--gcs-port", str(gcs), "--speedup", "2"):
+        with MavproxyProcess(gcs, tmp_path) as mp:
+            # THEN it detects each system by its HEARTBEAT (in whatever order they come)
+            seen = {int(mp.expect(r"Detected vehicle (\d+):1", 30, "a vehicle").group(1)) for _ in range(3)}
+            assert seen == {1, 2, 3}
