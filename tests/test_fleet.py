@@ -334,3 +334,69 @@ def test_mavproxy_on_the_ground_station_port_sees_every_vehicle_of_the_swarm(tmp
             # THEN it detects each system by its HEARTBEAT (in whatever order they come)
             seen = {int(mp.expect(r"Detected vehicle (\d+):1", 30, "a vehicle").group(1)) for _ in range(3)}
             assert seen == {1, 2, 3}
+
+
+def test_mavsdk_flies_the_first_middle_and_last_vehicle_of_a_swarm_on_their_api_ports():
+    # GIVEN a fleet of five (instances from 40 on: API destinations in the collision-free range)
+
+    from mavsdk.asyncio import ComponentType, Configuration, Mavsdk
+    from mavsdk.asyncio.plugins.action import ActionAsync
+    from mavsdk.asyncio.plugins.telemetry import TelemetryAsync
+
+    from tests.support.mavsdk_session import await_bounded, run
+
+    count = 5
+    first = free_instances(count)
+
+    async def first_where(gen, predicate, timeout_s: float, what: str):
+        """The first item of a MAVSDK stream satisfying predicate (bounded), then the stream closed."""
+        async def scan():
+            async for item in gen:
+                if predicate(item):
+                    return item
+        try:
+            return await await_bounded(scan(), timeout_s, what)
+        finally:
+            await gen.aclose()
+
+    async def fly(index: int) -> float:
+        """MAVSDK on vehicle index's API port: arm, take off, land; the highest altitude seen (m)."""
+        mavsdk = Mavsdk(Configuration.create_with_component_type(ComponentType.GROUND_STATION))
+        try:
+            await await_bounded(mavsdk.add_any_connection(f"udpin://127.0.0.1:{ports.api_dest_port(first + index)}"),
+                                10, "connect")
+            drone = await mavsdk.first_autopilot(timeout_s=15)
+            assert drone is not None
+            telemetry, action = TelemetryAsync(drone), ActionAsync(drone)
+            try:
+                await first_where(telemetry.subscribe_health(), lambda h: h.is_armable, 20, "armable")
+                await await_bounded(action.arm(), 10, "arm")
+                await await_bounded(action.takeoff(), 10, "takeoff")
+                pos = await first_where(telemetry.subscribe_position(), lambda p: p.relative_altitude_m > 2.0, 30,
+                                        "above 2 m")
+                await await_bounded(action.land(), 10, "land")
+                await first_where(telemetry.subscribe_armed(), lambda armed: not armed, 60, "landed and disarmed")
+                return pos.relative_altitude_m
+            finally:
+                telemetry.destroy()
+                action.destroy()
+        finally:
+            mavsdk.destroy()
+
+    with VehicleProcess("--count", str(count), "--instance", str(first), "--speedup", "5") as fleet:
+        # WHEN MAVSDK flies vehicles 0, N/2 and N-1, one after the other
+        flown = [run(fly(index), 90) for index in (0, count // 2, count - 1)]
+        # THEN each took off above 2 m and landed
+        assert all(top > 2.0 for top in flown)
+        # AND the fleet served them all and is still running; each vehicle's counters show only its own link used
+        counters = []
+        import json
+        import signal
+
+        fleet.proc.send_signal(signal.SIGUSR1)
+        for _ in range(count):
+            counters.append(json.loads(fleet._line_starting("flightstack counters ", 10.0)[20:]))
+        by_sysid = {c["sysid"]: c for c in counters}
+        for sysid in range(1, count + 1):
+            api = [v for k, v in by_sysid[sysid]["links"].items() if k != "udpout:127.0.0.1:14550"][0]
+            assert (api["messages"] > 0) == (sysid in (1, 1 + count // 2, count)), (sysid, api)
