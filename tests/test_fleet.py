@@ -400,3 +400,49 @@ def test_mavsdk_flies_the_first_middle_and_last_vehicle_of_a_swarm_on_their_api_
         for sysid in range(1, count + 1):
             api = [v for k, v in by_sysid[sysid]["links"].items() if k != "udpout:127.0.0.1:14550"][0]
             assert (api["messages"] > 0) == (sysid in (1, 1 + count // 2, count)), (sysid, api)
+
+
+def test_junk_and_a_nan_setpoint_at_one_vehicle_leave_the_others_streaming_at_their_rates():
+    # GIVEN a fleet of three, read on their API ports
+    import json
+    import signal
+
+    count = 3
+    first = free_instances(count)
+    reader = ApiReader(first, count)
+    rng = np.random.default_rng(13)
+    try:
+        with VehicleProcess("--count", str(count), "--instance", str(first), "--speedup", "2") as fleet:
+            for k in range(count):
+                reader.collect(k, {"HEARTBEAT"}, 5.0, until=lambda m: True)
+            # WHEN the middle vehicle gets a NaN position setpoint and a flood of junk on both its ports
+            nan = float("nan")
+            reader.send(1, reader.mav.set_position_target_local_ned_encode(0, 2, 1, 1, 0b110111111000, nan, nan,
+                                                                           nan, 0, 0, 0, 0, 0, 0, 0, 0))
+            junk = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+            try:
+                for n in range(3000):
+                    data = bytes(rng.integers(0, 256, size=int(rng.integers(1, 300)), dtype=np.uint8))
+                    if n % 3 == 0:
+                        data = b"\xfd" + data  # a MAVLink 2 start byte, then garbage
+                    junk.sendto(data, ("127.0.0.1", (18570 if n % 2 else 14580) + first + 1))
+            finally:
+                junk.close()
+            # THEN the other two stream ATTITUDE on their API links at the onboard rate (100 Hz of vehicle time)
+            for k in (0, 2):
+                att = reader.collect(k, {"ATTITUDE"}, 1.5)
+                span_s = (att[-1].time_boot_ms - att[0].time_boot_ms) / 1000.0
+                assert span_s > 1.0 and (len(att) - 1) / span_s == pytest.approx(100.0, rel=0.1)
+            # AND only the middle vehicle saw the junk and refused the setpoint; it still streams too
+            assert reader.collect(1, {"ATTITUDE"}, 1.0)
+            fleet.proc.send_signal(signal.SIGUSR1)
+            counters = [json.loads(fleet._line_starting("flightstack counters ", 10.0)[20:]) for _ in range(count)]
+            by = {c["sysid"]: c for c in counters}
+            for sysid in (1, 3):
+                links = by[sysid]["links"].values()
+                assert sum(v["dropped_bad"] + v["dropped_unknown"] for v in links) == 0
+                assert by[sysid]["server"]["bad_fields"] == 0
+            assert sum(v["datagrams"] for v in by[2]["links"].values()) >= 1000
+            assert by[2]["server"]["bad_fields"] >= 1
+    finally:
+        reader.close()
