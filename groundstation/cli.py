@@ -45,6 +45,19 @@ def build_parser() -> argparse.ArgumentParser:
     sm.add_argument("--json", action="store_true", help="one JSON object")
     sm.set_defaults(func=cmd_summary)
 
+    im = sub.add_parser("import", help="convert a MAVLink telemetry log (.tlog) into the ground station's Rerun layout",
+                        description="Convert a .tlog (QGroundControl, MAVProxy, `groundstation fly`; any MAVLink "
+                                    "vehicle) into a .rrd that `groundstation summary` and `replay` read. A damaged "
+                                    "log is converted up to the damage, with a warning naming its byte offset. The "
+                                    "helix options say which helix the flight may have flown (as given to fly).")
+    im.add_argument("tlog", help="the .tlog file")
+    im.add_argument("--out", default=None, metavar="FILE.rrd", help="the .rrd to write (default: FILE-imported.rrd)")
+    im.add_argument("--sysid", type=int, default=None, metavar="N",
+                    help="the vehicle's system id (default: the first vehicle HEARTBEAT's)")
+    add_helix_arguments(im)
+    im.add_argument("--json", action="store_true", help="one JSON object")
+    im.set_defaults(func=cmd_import)
+
     rp = sub.add_parser("replay", help="open a .rrd log in the Rerun viewer shipped with rerun-sdk")
     rp.add_argument("log", help="the .rrd file")
     rp.add_argument("--web", action="store_true", help="serve the web viewer (headless machines) and print its address")
@@ -144,12 +157,50 @@ def cmd_summary(args: argparse.Namespace) -> int:
     if summary.get("max_cross_track_m") is not None:
         print(f"cross-track to the helix: max {summary['max_cross_track_m'] * 100:.2f} cm, "
               f"RMS {summary['rms_cross_track_m'] * 100:.2f} cm (window: {summary.get('window_rule')})")
+    flown = flight_line(summary)
+    if flown:
+        print(flown)
     truth = truth_line(summary)
     if truth:
         print(truth)
     if not summary.get("complete", True):
         print("note: the file has no footer (the recording was cut)")
     return 0
+
+
+def cmd_import(args: argparse.Namespace) -> int:
+    """Convert a .tlog to a .rrd; print what was converted (and a warning for a damaged log)."""
+    from groundstation.tlog_import import import_tlog
+
+    helix = helix_from_args(args)
+    if args.sysid is not None and not 1 <= args.sysid <= 255:
+        raise CliError("--sysid must be between 1 and 255")
+    try:
+        result = import_tlog(args.tlog, args.out, args.sysid, helix)
+    except ValueError as exc:
+        raise CliError(str(exc)) from None
+    if result.damage:
+        print(f"groundstation: warning: {args.tlog} is damaged at {result.damage}; converted the "
+              f"{result.records} records before it", file=sys.stderr)
+    if args.json:
+        print(json.dumps({"out": str(result.out), "frames": result.frames, "records": result.records,
+                          "damage": result.damage, "sysid": result.sysid, "autopilot": result.autopilot,
+                          "helix": result.helix, "positions": result.positions, "unknown_kinds": result.unknown_kinds,
+                          "other_systems": result.other_systems, "seconds": result.seconds}))
+        return 0
+    print(f"{result.out}: {result.frames} frames of system {result.sysid} ({result.positions} positions"
+          f"{', a helix mission' if result.helix else ''}) from {result.records} records in {result.seconds:.2f} s; "
+          f"{len(result.unknown_kinds)} kinds not in the layout (named on /status/import)")
+    return 0
+
+
+def flight_line(summary: dict) -> str | None:
+    """The human line of what a flight without a helix was (duration, distance, max altitude, modes)."""
+    if summary.get("helix", True):
+        return None
+    alt = summary.get("max_altitude_m")
+    return (f"no helix in this log: a flight of {summary['duration_s']:.1f} s, {summary['distance_m']:.1f} m flown, "
+            f"max altitude {'?' if alt is None else f'{alt:.1f}'} m, modes: {', '.join(summary['modes']) or 'none'}")
 
 
 def truth_line(summary: dict) -> str | None:

@@ -61,7 +61,9 @@ __all__ = [
     "helix_from_meta",
     "helix_reference_ned",
     "helix_window_from_events",
+    "flight_figures",
     "flight_metrics",
+    "has_helix",
     "metrics_from_track",
     "mission_helix_items",
     "read_log",
@@ -95,6 +97,16 @@ E_TRUTH_PATH = "world/truth_path"
 E_TRUTH_STATUS = "status/truth"
 E_ERRORS = "errors/cross_track_m"
 E_TRUTH_ERRORS = "errors/truth/cross_track_m"
+E_VEHICLE = "world/vehicle"
+E_SETPOINT = "world/setpoint"
+E_POSITION = "position/ned"
+E_SETPOINT_SERIES = "setpoint/ned"
+E_TRUTH_SERIES = "truth/ned"
+E_ATTITUDE = "attitude"  # /roll, /pitch, /yaw
+E_RATES = "rates"  # /p, /q, /r
+E_BATTERY_VOLTAGE = "battery/voltage_v"
+E_BATTERY_REMAINING = "battery/remaining"
+E_IMPORT = "status/import"  # groundstation import: what was not converted, and damage
 #: Prefix of the truth's figures in a summary (flight_metrics).
 TRUTH_PREFIX = "truth_"
 
@@ -106,8 +118,11 @@ Window = tuple[float | None, float | None]
 # ---------------------------------------------------------------------------------------------------------------
 
 
-def helix_reference_ned(helix: Helix, n: int = 2000) -> np.ndarray:
-    """n points (n x 3) of the analytic helix in local NED metres (the helix is centred on home)."""
+def helix_reference_ned(helix: Helix | None, n: int = 2000) -> np.ndarray:
+    """n points (n x 3) of the analytic helix in local NED metres (the helix is centred on home); none (0 x 3) for
+    helix None (an imported flight that flew no helix)."""
+    if helix is None:
+        return np.zeros((0, 3))
     return frames.enu_to_ned(helix.curve(n))
 
 
@@ -421,19 +436,59 @@ def read_log(path) -> dict:
     return out
 
 
+def flight_figures(times_s, positions_ned_m, mode_changes) -> dict:
+    """What a flight was, helix or not: samples, duration_s and t_start_s / t_end_s (sim s), distance_m (the
+    length of the flown track, local NED m), max_altitude_m (highest -down, m above the local origin) and modes (each
+    mode flown, in order of first appearance)."""
+    t = np.asarray(times_s, dtype=float).reshape(-1)
+    p = np.asarray(positions_ned_m, dtype=float).reshape(-1, 3)
+    keep = np.isfinite(t) & np.all(np.isfinite(p), axis=1)
+    order = np.argsort(t[keep], kind="stable")
+    t, p = t[keep][order], p[keep][order]
+    modes: list[str] = []
+    for _t, mode, _armed in mode_changes:
+        if mode not in modes:
+            modes.append(mode)
+    return {
+        "samples": int(t.size),
+        "duration_s": float(t[-1] - t[0]) if t.size else 0.0,
+        "t_start_s": float(t[0]) if t.size else None,
+        "t_end_s": float(t[-1]) if t.size else None,
+        "distance_m": float(np.linalg.norm(np.diff(p, axis=0), axis=1).sum()) if t.size > 1 else 0.0,
+        "max_altitude_m": float(-p[:, 2].min()) if t.size else None,
+        "modes": modes,
+    }
+
+
+def has_helix(meta: dict) -> bool:
+    """Whether a log's metadata names a helix (an imported flight that flew none has an empty one)."""
+    return isinstance(meta.get("helix"), dict) and bool(meta["helix"])
+
+
 def summarize(path) -> dict:
     """Metrics recomputed from the log alone (helix and window from what was logged); ValueError if unreadable.
 
     The dict is `flight_metrics`'s (the estimate's figures, the truth's prefixed truth_) plus window_rule,
-    controller, via, complete and path.
+    controller, via, complete and path, and flight_figures' distance_m, max_altitude_m and modes; helix says whether
+    the log has one. A log without a helix (`groundstation import` of any other flight) has flight_figures' keys,
+    max_cross_track_m None and window_rule None.
     """
     log = read_log(path)
     meta = log["meta"]
+    figures = flight_figures(log["times_s"], log["positions_ned_m"], log["mode_changes"])
+    common = {"controller": meta.get("controller", ""), "via": meta.get("via", ""), "complete": log["complete"],
+              "path": log["path"], "source": meta.get("source")}
+    if not has_helix(meta):
+        out = dict(figures, helix=False, window_rule=None, max_cross_track_m=None, rms_cross_track_m=None,
+                   mean_cross_track_m=None, truth_logged=bool(log["truth_times_s"].size),
+                   truth_status=log["truth_status"])
+        out.update(common)
+        return out
     helix = helix_from_meta(meta)
     window, rule = helix_window_from_events(log["mode_changes"], log["reached"], log["helix_markers"],
                                             meta.get("helix_items"), meta.get("via", ""))
     out = flight_metrics(log["times_s"], log["positions_ned_m"], log["truth_times_s"], log["truth_positions_ned_m"],
                          helix, window, meta.get("via", ""), log["truth_status"])
-    out.update(window_rule=rule, controller=meta.get("controller", ""), via=meta.get("via", ""),
-               complete=log["complete"], path=log["path"])
+    out.update(window_rule=rule, helix=True, distance_m=figures["distance_m"],
+               max_altitude_m=figures["max_altitude_m"], modes=figures["modes"], **common)
     return out
