@@ -487,7 +487,7 @@ def import_tlog(tlog: str | Path, out: str | Path | None = None, sysid: int | No
     source = {"tlog": str(tlog), "sysid": vehicle, "autopilot": autopilot, "mav_type": mav_type,
               "records": len(records), "damage": records.damage}
     recorder = _ImportRecorder(out, helix if items else None, _controller(frames, autopilot),
-                               "mission" if items else "", items, source)
+                               "mission" if items else "import", items, source)
     try:
         recorder.rec.send_recording_name(f"imported {tlog.name}")
         w = _Writer(recorder.rec, frames)
