@@ -217,16 +217,24 @@ def message_dtype(cls) -> np.dtype:
 
 
 def decode(buf: np.ndarray, records: Records, index: np.ndarray, cls) -> np.ndarray:
-    """Payloads of records[index] (all of message class cls) as a structured array, truncated payloads zero-padded."""
+    """Payloads of records[index] (all of message class cls) as a structured array, truncated payloads zero-padded
+    (MAVLink 2 drops trailing zero bytes)."""
     dt = message_dtype(cls)
     full = dt.itemsize
     index = np.asarray(index, dtype=np.int64)
     if index.size == 0:
         return np.zeros(0, dtype=dt)
-    cols = np.arange(full, dtype=np.int64)
-    start = records.payload_offset[index][:, None]
-    length = np.minimum(records.payload_len[index], full)[:, None]  # a newer dialect's extensions: dropped
-    inside = cols[None, :] < length
-    gathered = buf[np.where(inside, start + cols[None, :], 0)]
-    gathered = np.where(inside, gathered, 0).astype(np.uint8)
-    return np.ascontiguousarray(gathered).view(dt).reshape(-1)
+    out = np.zeros((index.size, full), dtype=np.uint8)
+    _gather(buf, records.payload_offset[index], records.payload_len[index], out)
+    return out.view(dt).reshape(-1)
+
+
+@njit(cache=True, nogil=True)
+def _gather(buf, offsets, lengths, out):  # pragma: no cover - compiled
+    """Copy each payload into its zeroed row of out (a newer dialect's extra extension bytes are dropped)."""
+    full = out.shape[1]
+    for i in range(offsets.shape[0]):
+        n = min(lengths[i], full)
+        o = offsets[i]
+        for k in range(n):
+            out[i, k] = buf[o + k]
