@@ -420,7 +420,7 @@ def _log_truth(w: _Writer, f: _Frames) -> None:
     w.columns(E_TRUTH_SERIES, pos[placed], rr.Scalars.columns(scalars=xyz), t_ns=t[placed])
 
 
-def _log_events(w: _Writer, f: _Frames, records: Records, sysid: int, mav_type: int) -> tuple[dict, dict]:
+def _log_events(w: _Writer, f: _Frames, records: Records, sysid: int) -> tuple[dict, dict]:
     """Mode changes, STATUSTEXT, MISSION_ITEM_REACHED, and the kinds not converted; ({kind: n}, {sysid: n})."""
     info = rr.TextLogLevel.INFO
     pos = f.positions(HEARTBEAT)
@@ -492,7 +492,7 @@ def import_tlog(tlog: str | Path, out: str | Path | None = None, sysid: int | No
         recorder.rec.send_recording_name(f"imported {tlog.name}")
         w = _Writer(recorder.rec, frames)
         positions = _log_telemetry(w, frames)
-        unknown, others = _log_events(w, frames, records, vehicle, mav_type)
+        unknown, others = _log_events(w, frames, records, vehicle)
         if records.damage:
             last = frames.rows.size - 1
             if last >= 0:

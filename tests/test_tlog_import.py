@@ -281,6 +281,23 @@ def test_bad_input_is_one_line_exit_2_and_nothing_written(tmp_path, capsys):
 # ---------------------------------------------------------------------------------------------------------------
 
 
+def test_sysid_picks_the_vehicle(tmp_path, capsys):
+    """Two vehicles in one log: the default is the first vehicle HEARTBEAT's system (not the GCS's, which comes
+    first), --sysid N converts the other one."""
+    first = flight_frames(20, circle_m=5.0)
+    second = [mav2.MAVLink(None).parse_buffer(f)[0] for f in flight_frames(30, circle_m=3.0)[1:]]  # no GCS
+    v2 = encoder(2, 1)
+    frames = first + [m.pack(v2) for m in second]
+    write_tlog(tmp_path / "two.tlog", frames)
+    for args, sysid, n, radius in (([], 1, 20, 5.0), (["--sysid", "2"], 2, 30, 3.0)):
+        out = tmp_path / f"s{sysid}.rrd"
+        done = cli(capsys, "import", str(tmp_path / "two.tlog"), "--out", str(out), "--json", *args)
+        assert done.returncode == 0, done.stderr
+        assert json.loads(done.stdout)["sysid"] == sysid
+        log = read_log(out)
+        assert log["times_s"].size == n and np.allclose(log["positions_ned_m"][0], [radius, 0.0, 0.0])
+
+
 def test_mode_names_by_autopilot():
     assert mode_name(12, 2, PX4_MISSION) == "AUTO.MISSION"
     assert mode_name(3, 2, 3) == "AUTO" and mode_name(3, 2, 5) == "LOITER" and mode_name(3, 13, 6) == "RTL"
