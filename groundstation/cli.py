@@ -189,7 +189,7 @@ def cmd_import(args: argparse.Namespace) -> int:
                           "other_systems": result.other_systems, "seconds": result.seconds}))
         return 0
     print(f"{result.out}: {result.frames} frames of system {result.sysid} ({result.positions} positions"
-          f"{', a helix mission' if result.helix else ''}) from {result.records} records in {result.seconds:.2f} s; "
+          f"{', a helix flight' if result.helix else ''}) from {result.records} records in {result.seconds:.2f} s; "
           f"{len(result.unknown_kinds)} kinds not in the layout (named on /status/import)")
     return 0
 

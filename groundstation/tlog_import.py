@@ -40,6 +40,7 @@ from groundstation.summary import (
     E_ATTITUDE,
     E_BATTERY_REMAINING,
     E_BATTERY_VOLTAGE,
+    E_HELIX,
     E_IMPORT,
     E_MISSION,
     E_MODE,
@@ -55,6 +56,8 @@ from groundstation.summary import (
     E_TRUTH_PATH,
     E_TRUTH_SERIES,
     E_VEHICLE,
+    HELIX_END_TEXT,
+    HELIX_START_TEXT,
     MODE_TEXT,
     REACHED_TEXT,
 )
@@ -88,6 +91,18 @@ UINT16_INVALID = 65535
 LATLON_TOL_E7 = 1
 Z_TOL_M = 1e-3
 CONTROLLERS = ("pd", "smc", "bsc")  # CTRL_TYPE values of flightstack (groundstation.fly)
+#: An offboard helix: at least this many setpoints in the OFFBOARD stretch, this quantile of them within ON_CURVE_M of
+#: the helix, the last within OFFBOARD_END_S of its end; helix times looked up on a grid of OFFBOARD_GRID_S.
+MIN_OFFBOARD_SETPOINTS = 10
+ON_CURVE_QUANTILE = 0.9
+ON_CURVE_M = 1e-3
+OFFBOARD_END_S = 1.0
+OFFBOARD_GRID_S = 1e-4
+START_QUANTILE = 0.95
+MS_S = 1e-3
+SET_POSITION_TARGET_LOCAL_NED = 84
+MAV_FRAME_LOCAL_NED = 1
+POSITION_IGNORED = 0b111  # type_mask bits 0-2: x, y, z ignored
 
 
 @dataclass
@@ -288,6 +303,89 @@ def _helix_match(frames: _Frames, sysid: int, helix: Helix) -> tuple[int, int] |
     return speed + 1, speed + points
 
 
+def _helix_offboard(frames: _Frames, helix: Helix, modes: list[tuple[int, str, bool]]) -> tuple[float, float] | None:
+    """(t_start_s, t_end_s) sim s of the helix flown in the first armed OFFBOARD stretch, when the vehicle's
+    setpoints (POSITION_TARGET_LOCAL_NED) there lie on the helix and reach its end; None otherwise.
+
+    Each setpoint's helix time tau is that of the nearest point of the reference sampled every OFFBOARD_GRID_S, and
+    the start follows from (stamp - tau) over the setpoints past the ramp: with the ground station's own
+    SET_POSITION_TARGET_LOCAL_NED in the log (fly's .tlog), their largest value (1 ms more when all are alike: their
+    stamps are helix times truncated to ms); from the vehicle's echo alone (another GCS's log), its START_QUANTILE
+    (an echo shows the setpoint the ground station sent up to one period ahead, so the values spread below the
+    start; within one period). Rounded to the vehicle's ms clock."""
+    stretch = next(((k, p) for k, (p, mode, armed) in enumerate(modes) if armed and mode == "OFFBOARD"), None)
+    pos = frames.positions(POSITION_TARGET_LOCAL_NED)
+    if stretch is None or not pos.size:
+        return None
+    k, begin = stretch
+    end = modes[k + 1][0] if k + 1 < len(modes) else frames.rows.size
+    inside = (pos >= begin) & (pos < end)
+    if inside.sum() < MIN_OFFBOARD_SETPOINTS:
+        return None
+    sp = frames.get(POSITION_TARGET_LOCAL_NED)[inside]
+    p = np.column_stack([sp["x"], sp["y"], sp["z"]]).astype(np.float64)
+    if np.quantile(summary.cross_track_m(p, helix), ON_CURVE_QUANTILE) > ON_CURVE_M:
+        return None
+    tau = _helix_times(helix, p)
+    if tau.max() < helix.duration_s - OFFBOARD_END_S:
+        return None
+    t = sp["time_boot_ms"].astype(np.float64) / 1e3
+    past_ramp = (tau > helix.ramp_s) & (tau < helix.duration_s - OFFBOARD_END_S)
+    if not past_ramp.any():
+        return None
+    t0 = float(np.quantile(t[past_ramp] - tau[past_ramp], START_QUANTILE))
+    sent = _sent_setpoints(frames)
+    if sent is not None:
+        t_sent, p_sent = sent
+        tau_sent = _helix_times(helix, p_sent)
+        ok = (tau_sent > helix.ramp_s) & (tau_sent < helix.duration_s - OFFBOARD_END_S)
+        ok &= (t_sent > t0 - OFFBOARD_END_S) & (t_sent < t0 + helix.duration_s)
+        if ok.any():
+            # fly stamps each setpoint with int(helix time in ms) of a start on the vehicle's ms clock give or take a
+            # float's rounding: stamp - tau is the start when a stamp came out exact, 1 ms less when truncated; all
+            # alike is taken as all truncated
+            starts = t_sent[ok] - tau_sent[ok]
+            alike = float(starts.max() - starts.min()) < MS_S / 2
+            return _on_ms(float(starts.max()) + (MS_S if alike else 0.0), helix)
+    return _on_ms(t0, helix)
+
+
+def _on_ms(t0_s: float, helix: Helix) -> tuple[float, float]:
+    """The helix window from a start rounded to the vehicle's ms clock."""
+    t0 = round(t0_s / MS_S) * MS_S
+    return t0, t0 + helix.duration_s
+
+
+def _helix_times(helix: Helix, positions_ned_m: np.ndarray) -> np.ndarray:
+    """Helix time (s) of the reference point nearest each NED position, on a grid of OFFBOARD_GRID_S."""
+    from scipy.spatial import cKDTree
+
+    from flightstack import frames as fr
+    from flightstack.reference.layout import R_POS
+
+    grid = np.arange(0.0, helix.duration_s + OFFBOARD_GRID_S / 2, OFFBOARD_GRID_S)
+    ref = fr.enu_to_ned(helix.sample(grid)[:, R_POS:R_POS + 3])
+    _, nearest = cKDTree(ref).query(positions_ned_m)
+    return grid[nearest]
+
+
+def _sent_setpoints(frames: _Frames) -> tuple[np.ndarray, np.ndarray] | None:
+    """(stamps s, NED positions m) of the SET_POSITION_TARGET_LOCAL_NED sent to the vehicle in LOCAL_NED (full
+    position setpoints), None if the log has none."""
+    records = frames.records
+    idx = np.flatnonzero(records.msgid == SET_POSITION_TARGET_LOCAL_NED)
+    if not idx.size:
+        return None
+    msg = decode(frames.buf, records, idx, frames.table.classes[SET_POSITION_TARGET_LOCAL_NED])
+    vehicle = int(records.sysid[frames.rows[0]]) if frames.rows.size else -1
+    keep = (msg["target_system"] == vehicle) & (msg["coordinate_frame"] == MAV_FRAME_LOCAL_NED)
+    keep &= (msg["type_mask"] & POSITION_IGNORED) == 0
+    if not keep.any():
+        return None
+    m = msg[keep]
+    return m["time_boot_ms"].astype(np.float64) / 1e3, np.column_stack([m["x"], m["y"], m["z"]]).astype(np.float64)
+
+
 def _controller(frames: _Frames, autopilot: int) -> str:
     """flightstack's inner loop from a PARAM_VALUE CTRL_TYPE in the log ('' if none)."""
     if autopilot != MAV_AUTOPILOT_PX4 or not frames.positions(PARAM_VALUE).size:
@@ -322,6 +420,14 @@ class _Writer:
             return
         pos = np.array([r[0] for r in rows], dtype=np.int64)
         self.columns(path, pos, rr.TextLog.columns(text=[r[1] for r in rows], level=[str(r[2]) for r in rows]))
+
+    def markers(self, rows: list[tuple[float, str]]) -> None:
+        """(sim s, text) rows on the helix marker entity, each with the receive time of the record nearest in sim
+        time."""
+        t_ns = np.array([round(r[0] * 1e9) for r in rows], dtype=np.int64)
+        pos = np.clip(np.searchsorted(self.frames.clock_ns, t_ns), 0, max(0, self.frames.rows.size - 1))
+        self.columns(E_HELIX, pos, rr.TextLog.columns(text=[r[1] for r in rows],
+                                                      level=[str(rr.TextLogLevel.INFO)] * len(rows)), t_ns=t_ns)
 
 
 def _log_telemetry(w: _Writer, frames: _Frames) -> int:
@@ -420,9 +526,8 @@ def _log_truth(w: _Writer, f: _Frames) -> None:
     w.columns(E_TRUTH_SERIES, pos[placed], rr.Scalars.columns(scalars=xyz), t_ns=t[placed])
 
 
-def _log_events(w: _Writer, f: _Frames, records: Records, sysid: int) -> tuple[dict, dict]:
-    """Mode changes, STATUSTEXT, MISSION_ITEM_REACHED, and the kinds not converted; ({kind: n}, {sysid: n})."""
-    info = rr.TextLogLevel.INFO
+def _mode_changes(f: _Frames) -> list[tuple[int, str, bool]]:
+    """(position into rows, mode, armed) of each change in the autopilot's HEARTBEAT (as the live recorder)."""
     pos = f.positions(HEARTBEAT)
     modes, state = [], None
     if pos.size:
@@ -434,8 +539,16 @@ def _log_events(w: _Writer, f: _Frames, records: Records, sysid: int) -> tuple[d
                    bool(row["base_mode"] & ARMED_FLAG))
             if now != state:
                 state = now
-                modes.append((p, MODE_TEXT.format(mode=now[0], state="armed" if now[1] else "disarmed"), info))
-    w.texts(E_MODE, modes)
+                modes.append((p, *now))
+    return modes
+
+
+def _log_events(w: _Writer, f: _Frames, records: Records, sysid: int,
+                modes: list[tuple[int, str, bool]]) -> tuple[dict, dict]:
+    """Mode changes, STATUSTEXT, MISSION_ITEM_REACHED, and the kinds not converted; ({kind: n}, {sysid: n})."""
+    info = rr.TextLogLevel.INFO
+    w.texts(E_MODE, [(p, MODE_TEXT.format(mode=mode, state="armed" if armed else "disarmed"), info)
+                     for p, mode, armed in modes])
     pos = f.positions(STATUSTEXT)
     if pos.size:
         st = f.get(STATUSTEXT)
@@ -484,15 +597,20 @@ def import_tlog(tlog: str | Path, out: str | Path | None = None, sysid: int | No
     frames = _Frames(buf, records, vehicle)
     helix = Helix() if helix is None else helix
     items = _helix_match(frames, vehicle, helix)
+    modes = _mode_changes(frames)
+    window = None if items else _helix_offboard(frames, helix, modes)
+    via = "mission" if items else "offboard" if window else "import"
     source = {"tlog": str(tlog), "sysid": vehicle, "autopilot": autopilot, "mav_type": mav_type,
               "records": len(records), "damage": records.damage}
-    recorder = _ImportRecorder(out, helix if items else None, _controller(frames, autopilot),
-                               "mission" if items else "import", items, source)
+    recorder = _ImportRecorder(out, helix if (items or window) else None, _controller(frames, autopilot), via, items,
+                               source)
     try:
         recorder.rec.send_recording_name(f"imported {tlog.name}")
         w = _Writer(recorder.rec, frames)
         positions = _log_telemetry(w, frames)
-        unknown, others = _log_events(w, frames, records, vehicle)
+        unknown, others = _log_events(w, frames, records, vehicle, modes)
+        if window is not None:  # the helix window as fly marks it
+            w.markers([(window[0], HELIX_START_TEXT), (window[1], HELIX_END_TEXT)])
         if records.damage:
             last = frames.rows.size - 1
             if last >= 0:
@@ -501,4 +619,5 @@ def import_tlog(tlog: str | Path, out: str | Path | None = None, sysid: int | No
     finally:
         recorder.close()
     return ImportResult(out, int(frames.rows.size), len(records), records.damage, vehicle, autopilot,
-                        items is not None, positions, unknown, others, time.perf_counter() - started)
+                        items is not None or window is not None, positions, unknown, others,
+                        time.perf_counter() - started)

@@ -298,6 +298,54 @@ def test_sysid_picks_the_vehicle(tmp_path, capsys):
         assert log["times_s"].size == n and np.allclose(log["positions_ned_m"][0], [radius, 0.0, 0.0])
 
 
+def test_an_offboard_helix_is_found_from_its_setpoints(tmp_path, capsys):
+    """An OFFBOARD flight whose setpoints are the helix (the vehicle's echo one period late, as fly streams them ahead;
+    fly's own SET_POSITION_TARGET_LOCAL_NED stamped with the helix time truncated to ms) imports as a helix flight:
+    the window starts at the helix start (ms) and the cross-track is the 5 mm the track was offset by. Without the
+    ground station's setpoints (another GCS's log) the start comes from the echo alone, within 20 ms."""
+    from flightstack import frames as fr
+    from flightstack.reference.helix import Helix
+    from flightstack.reference.layout import R_POS
+
+    helix = Helix(duration_s=8.0, ramp_s=2.0)
+    t0 = 12.28 + 0.1  # fly's start: the link's time + 0.1 s, a float a little below 12.38
+    t0_ms = round(t0 * 1e3)
+    v, gcs = encoder(), encoder(255, 190)
+    offboard = 6 << 16
+    recs = [v.heartbeat_encode(2, 12, 129, PX4_LOITER, 4).pack(v)]
+    next_send = t0
+    for k in range(0, int((helix.duration_s + 2.0) * 50)):
+        t_ms = 11380 + 20 * k
+        if k == 10:
+            recs.append(v.heartbeat_encode(2, 12, 129, offboard, 4).pack(v))
+        tau = min(max(0.0, (t_ms + 20 - t0_ms) / 1e3), helix.duration_s)  # the setpoint sent one period ahead
+        sp = fr.enu_to_ned(helix.sample(np.array([tau]))[0, R_POS:R_POS + 3])
+        if t_ms >= t0_ms and next_send <= t0 + helix.duration_s:  # as fly streams: stamps truncated to ms
+            sent = fr.enu_to_ned(helix.sample(np.array([next_send - t0]))[0, R_POS:R_POS + 3])
+            recs.append(gcs.set_position_target_local_ned_encode(int(next_send * 1000), 1, 1, 1, 0b110000000000,
+                                                                 *sent, 0, 0, 0, 0, 0, 0, 0, 0).pack(gcs))
+            next_send += 0.02
+        recs.append(v.position_target_local_ned_encode(t_ms, 1, 0, *sp, 0, 0, 0, 0, 0, 0, 0, 0).pack(v))
+        radial = np.array([sp[0], sp[1], 0.0]) / max(1e-9, math.hypot(sp[0], sp[1]))
+        pos = sp + 0.005 * radial
+        recs.append(v.local_position_ned_encode(t_ms, *pos, 0, 0, 0).pack(v))
+    recs.append(v.heartbeat_encode(2, 12, 129, (4 << 16) | (6 << 24), 4).pack(v))
+    write_tlog(tmp_path / "off.tlog", recs)
+    write_tlog(tmp_path / "echo.tlog", [r for r in recs if r[5] != 255 and r[7] != 84])
+    helix_args = ["--duration", "8", "--ramp", "2"]
+    for name, tolerance_s in (("off", 1e-9), ("echo", 0.021)):
+        out = tmp_path / f"{name}.rrd"
+        done = cli(capsys, "import", str(tmp_path / f"{name}.tlog"), "--out", str(out), "--json", *helix_args)
+        assert done.returncode == 0 and json.loads(done.stdout)["helix"], done.stderr
+        s = summarize(out)
+        assert s["via"] == "offboard" and s["window_rule"] == "markers"
+        assert abs(s["helix_window_s"][0] - t0_ms / 1e3) <= tolerance_s, (name, s["helix_window_s"])
+        assert s["max_cross_track_m"] == pytest.approx(0.005, abs=2e-4)
+    done = cli(capsys, "import", str(tmp_path / "off.tlog"), "--out", str(tmp_path / "other.rrd"), "--json",
+               "--duration", "30")
+    assert not json.loads(done.stdout)["helix"]  # another helix: not this flight's
+
+
 def test_mode_names_by_autopilot():
     assert mode_name(12, 2, PX4_MISSION) == "AUTO.MISSION"
     assert mode_name(3, 2, 3) == "AUTO" and mode_name(3, 2, 5) == "LOITER" and mode_name(3, 13, 6) == "RTL"
@@ -339,6 +387,27 @@ def test_a_flight_without_a_helix_summarizes_what_it_was(tmp_path, capsys):
 # ---------------------------------------------------------------------------------------------------------------
 
 
+#: MAVProxy's modules for the test (its default list runs ~20 idle tasks per received datagram, and a loaded machine
+#: then drops the 10x telemetry, mission items included)
+MAVPROXY_MODULES = "--default-modules=param,wp,mode"
+
+
+def wait_for_item(tlog: Path, seq: int, timeout_s: float) -> bool:
+    """True once the vehicle's MISSION_ITEM_INT seq is in the .tlog (MAVProxy writes its log behind), bounded."""
+    import time
+
+    deadline = time.monotonic() + timeout_s
+    cls = tlog_scan.dialect().classes[73]
+    while time.monotonic() < deadline:
+        data = np.frombuffer(tlog.read_bytes(), np.uint8)
+        records = tlog_scan.scan_records(data)
+        idx = np.flatnonzero((records.msgid == 73) & (records.sysid == 1))
+        if seq in tlog_scan.decode(data, records, idx, cls)["seq"]:
+            return True
+        time.sleep(0.2)
+    return False
+
+
 @pytest.mark.timeout(180)
 def test_mavproxy_and_fly_tlogs_import_to_the_flights_own_summary(tmp_path):
     """A real vehicle at 10x with two GCS links: MAVProxy on one (--master, --logfile), `groundstation fly` flying the
@@ -350,14 +419,17 @@ def test_mavproxy_and_fly_tlogs_import_to_the_flights_own_summary(tmp_path):
     helix_args = ["--duration", "15"]
     with VehicleProcess("--mavlink", f"udpout:127.0.0.1:{mavproxy_port}", "--mavlink", f"udpout:127.0.0.1:{gcs_port}",
                         "--speedup", "10", "--duration", "900"), \
-            MavproxyProcess(mavproxy_port, tmp_path, f"--logfile={mav_tlog}") as mp:
+            MavproxyProcess(mavproxy_port, tmp_path, f"--logfile={mav_tlog}", MAVPROXY_MODULES) as mp:
+        # 20 waypoints: a short mission download for MAVProxy, which drops frames of the 10x telemetry when the
+        # machine is loaded and re-requests items one by one
         done = run_cli("fly", "--connect", f"udpin:127.0.0.1:{gcs_port}", "--log-dir", str(tmp_path), "--json",
-                       *helix_args)
+                       "--points", "20", *helix_args)
         assert done.returncode == 0, (done.stdout, done.stderr)
         mp.send("set wp_use_mission_int 1")
         mp.send("wp list")
-        count = int(mp.expect(r"Requesting (\d+) waypoints", 20, "wp list").group(1))
-        assert int(mp.expect(r"Saved (\d+) waypoints", 20, "the whole mission downloaded").group(1)) == count
+        count = int(mp.expect(r"Requesting (\d+) waypoints", 30, "wp list").group(1))
+        assert int(mp.expect(r"Saved (\d+) waypoints", 60, "the whole mission downloaded").group(1)) == count
+        assert wait_for_item(mav_tlog, count - 1, 20.0), "MAVProxy's log never got the mission's last item"
     live = json.loads(done.stdout)
     own = summarize(live["log"])
     for name, tlog in (("mavproxy", mav_tlog), ("fly", Path(live["tlog"]))):
