@@ -6,6 +6,9 @@ vehicle HEARTBEAT, not a GCS) are grouped by message id, the kinds the layout us
 columns (`send_columns`) to a FlightRecorder's recording, so the static layout, blueprint and colours are the live
 recorder's (groundstation.recorder; entity paths in groundstation.summary).
 
+The track is LOCAL_POSITION_NED; in a log without it, GLOBAL_POSITION_INT projected around the vehicle's
+GPS_GLOBAL_ORIGIN (else HOME_POSITION, else its first fix), with GLOBAL_POSITION_INT then setting the clock.
+
 Time: `sim_time` follows the live recorder's rule: LOCAL_POSITION_NED, ATTITUDE, ATTITUDE_QUATERNION,
 POSITION_TARGET_LOCAL_NED (time_boot_ms) and ACTUATOR_CONTROL_TARGET (time_usec since boot) set the clock; a message
 without a boot time takes the latest one seen; before the first boot time (or in a log with none), the log's
@@ -32,6 +35,7 @@ from pathlib import Path
 import numpy as np
 import rerun as rr
 
+from flightstack import frames as fr
 from flightstack.frames import LocalProjection
 from flightstack.reference.helix import Helix
 from groundstation import summary
@@ -68,6 +72,7 @@ __all__ = ["ImportResult", "import_tlog", "mode_name", "default_out_path"]
 # message ids (common.xml)
 HEARTBEAT, SYS_STATUS, PARAM_VALUE, ATTITUDE, ATTITUDE_QUATERNION, LOCAL_POSITION_NED = 0, 1, 22, 30, 31, 32
 MISSION_ITEM_REACHED, GPS_GLOBAL_ORIGIN, MISSION_ITEM_INT, POSITION_TARGET_LOCAL_NED = 46, 49, 73, 85
+GLOBAL_POSITION_INT = 33
 HIL_STATE_QUATERNION, ACTUATOR_CONTROL_TARGET, BATTERY_STATUS, HOME_POSITION, STATUSTEXT = 115, 140, 147, 242, 253
 #: The kinds the layout logs (the others are named on status/import).
 LAYOUT_KINDS = frozenset({HEARTBEAT, SYS_STATUS, ATTITUDE, ATTITUDE_QUATERNION, LOCAL_POSITION_NED,
@@ -229,6 +234,9 @@ class _Frames:
         self.by_kind = {int(k): order[bounds[i]:bounds[i + 1]] for i, k in enumerate(kinds)}
         self._decoded: dict[int, np.ndarray] = {}
         self.wall_s = records.time_us[self.rows].astype(np.float64) / US_PER_S
+        #: the kind the track comes from: LOCAL_POSITION_NED, or GLOBAL_POSITION_INT in a log without it
+        self.position_kind = LOCAL_POSITION_NED if LOCAL_POSITION_NED in self.by_kind or \
+            GLOBAL_POSITION_INT not in self.by_kind else GLOBAL_POSITION_INT
         self.clock_ns = self._clock()
 
     def positions(self, msgid: int) -> np.ndarray:
@@ -246,7 +254,7 @@ class _Frames:
         """sim ns of every vehicle record: its own boot time for the clock kinds, else the latest one before it."""
         n = self.rows.size
         stamp = np.full(n, -1, dtype=np.int64)
-        for msgid in (LOCAL_POSITION_NED, ATTITUDE, ATTITUDE_QUATERNION, POSITION_TARGET_LOCAL_NED):
+        for msgid in (self.position_kind, ATTITUDE, ATTITUDE_QUATERNION, POSITION_TARGET_LOCAL_NED):
             pos = self.positions(msgid)
             if pos.size:
                 stamp[pos] = self.get(msgid)["time_boot_ms"].astype(np.int64) * NS_PER_MS
@@ -434,15 +442,20 @@ def _log_telemetry(w: _Writer, frames: _Frames) -> int:
     """The pose, trail and series kinds as columns; the number of positions logged."""
     f = frames
     scalars = rr.Scalars.columns
-    pos = f.positions(LOCAL_POSITION_NED)
+    pos = f.positions(f.position_kind)
     if pos.size:
-        lp = f.get(LOCAL_POSITION_NED)
-        xyz = np.column_stack([lp["x"], lp["y"], lp["z"]]).astype(np.float64)
+        xyz = _track_ned(f)
         quat = np.tile([0.0, 0.0, 0.0, 1.0], (pos.size, 1))
         k = f.latest_before(ATTITUDE_QUATERNION, pos)
         if (k >= 0).any():
             aq = f.get(ATTITUDE_QUATERNION)[k[k >= 0]]
             quat[k >= 0] = np.column_stack([aq["q2"], aq["q3"], aq["q4"], aq["q1"]])  # w,x,y,z -> x,y,z,w
+        else:  # no quaternion (ArduPilot sends ATTITUDE): the same attitude from its angles
+            k = f.latest_before(ATTITUDE, pos)
+            if (k >= 0).any():
+                att = f.get(ATTITUDE)[k[k >= 0]]
+                wxyz = fr.quat_from_euler_ned(att["roll"], att["pitch"], att["yaw"]).reshape(-1, 4)
+                quat[k >= 0] = wxyz[:, [1, 2, 3, 0]]
         w.columns(E_VEHICLE, pos, rr.Transform3D.columns(translation=xyz, quaternion=quat))
         w.columns(E_PATH, pos, rr.Points3D.columns(positions=xyz))
         w.columns(E_POSITION, pos, scalars(scalars=xyz))
@@ -468,7 +481,29 @@ def _log_telemetry(w: _Writer, frames: _Frames) -> int:
         w.columns(E_TORQUE, pos[keep], scalars(scalars=c[:, 0:3]))
     _log_battery(w, f)
     _log_truth(w, f)
-    return int(f.positions(LOCAL_POSITION_NED).size)
+    return int(f.positions(f.position_kind).size)
+
+
+def _track_ned(f: _Frames) -> np.ndarray:
+    """The track (N x 3, local NED m): LOCAL_POSITION_NED, or GLOBAL_POSITION_INT projected around the vehicle's
+    GPS_GLOBAL_ORIGIN (else its first HOME_POSITION, else its first fix) as PX4 projects its local frame."""
+    if f.position_kind == LOCAL_POSITION_NED:
+        lp = f.get(LOCAL_POSITION_NED)
+        return np.column_stack([lp["x"], lp["y"], lp["z"]]).astype(np.float64)
+    gp = f.get(GLOBAL_POSITION_INT)
+    origin = None
+    for kind, lat, lon, alt in ((GPS_GLOBAL_ORIGIN, "latitude", "longitude", "altitude"),
+                                (HOME_POSITION, "latitude", "longitude", "altitude")):
+        if f.positions(kind).size:
+            row = f.get(kind)[0]
+            origin = (int(row[lat]), int(row[lon]), int(row[alt]))
+            break
+    if origin is None:
+        origin = (int(gp["lat"][0]), int(gp["lon"][0]), int(gp["alt"][0]))
+    proj = LocalProjection(origin[0] / DEG_E7, origin[1] / DEG_E7, origin[2] / MM_PER_M)
+    n, e, d = proj.to_local(gp["lat"] / DEG_E7, gp["lon"] / DEG_E7, gp["alt"] / MM_PER_M)
+    return np.column_stack([np.atleast_1d(n), np.atleast_1d(e), np.atleast_1d(d)]).astype(np.float32).astype(
+        np.float64)
 
 
 def _log_battery(w: _Writer, f: _Frames) -> None:
@@ -560,7 +595,7 @@ def _log_events(w: _Writer, f: _Frames, records: Records, sysid: int,
                             for p, s in zip(pos.tolist(), f.get(MISSION_ITEM_REACHED)["seq"], strict=True)])
     unknown, notes = {}, []
     for msgid, p in sorted(f.by_kind.items(), key=lambda kv: int(kv[1][0])):
-        if msgid in LAYOUT_KINDS:
+        if msgid in LAYOUT_KINDS or msgid == f.position_kind:
             continue
         cls = f.table.classes.get(msgid)
         name = cls.msgname if cls is not None else f"UNKNOWN_{msgid}"
@@ -608,6 +643,9 @@ def import_tlog(tlog: str | Path, out: str | Path | None = None, sysid: int | No
         recorder.rec.send_recording_name(f"imported {tlog.name}")
         w = _Writer(recorder.rec, frames)
         positions = _log_telemetry(w, frames)
+        if frames.position_kind == GLOBAL_POSITION_INT:
+            w.texts(E_IMPORT, [(int(frames.positions(GLOBAL_POSITION_INT)[0]), "the track is GLOBAL_POSITION_INT in "
+                                "local NED (the log has no LOCAL_POSITION_NED)", rr.TextLogLevel.INFO)])
         unknown, others = _log_events(w, frames, records, vehicle, modes)
         if window is not None:  # the helix window as fly marks it
             w.markers([(window[0], HELIX_START_TEXT), (window[1], HELIX_END_TEXT)])

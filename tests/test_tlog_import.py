@@ -281,6 +281,35 @@ def test_bad_input_is_one_line_exit_2_and_nothing_written(tmp_path, capsys):
 # ---------------------------------------------------------------------------------------------------------------
 
 
+def test_a_log_without_local_position_tracks_global_position(tmp_path, capsys):
+    """An ArduPilot-like log with GLOBAL_POSITION_INT and ATTITUDE only: the track is the fixes in local NED around
+    HOME_POSITION (within the 1e-7 degree quantum), stamped with their boot times, posed with ATTITUDE's angles."""
+    from flightstack.frames import LocalProjection
+
+    home = (47.397742, 8.545594, 488.0)
+    proj = LocalProjection(*home)
+    v = encoder()
+    recs = [v.heartbeat_encode(2, 3, 129, 3, 4).pack(v),
+            v.home_position_encode(int(home[0] * 1e7), int(home[1] * 1e7), int(home[2] * 1e3), 0, 0, 0,
+                                   [1, 0, 0, 0], 0, 0, 0).pack(v)]
+    want = []
+    for k in range(100):
+        north, east, down = 4.0 * math.cos(k / 20), 4.0 * math.sin(k / 20), -0.1 * k
+        lat, lon, alt = proj.to_global_int(north, east, down)
+        want.append((north, east, down))
+        recs.append(v.global_position_int_encode(500 + 100 * k, lat, lon, alt, 0, 0, 0, 0, 0).pack(v))
+        recs.append(v.attitude_encode(500 + 100 * k, 0.0, 0.0, 0.5, 0.0, 0.0, 0.0).pack(v))
+    write_tlog(tmp_path / "g.tlog", recs)
+    done = cli(capsys, "import", str(tmp_path / "g.tlog"), "--out", str(tmp_path / "g.rrd"), "--json")
+    assert done.returncode == 0 and "GLOBAL_POSITION_INT" not in json.loads(done.stdout)["unknown_kinds"]
+    log = read_log(tmp_path / "g.rrd")
+    assert np.allclose(log["times_s"], 0.5 + 0.1 * np.arange(100))
+    assert np.abs(log["positions_ned_m"] - np.array(want)).max() < 0.02  # 1e-7 deg ~ 1.1 cm, alt mm
+    assert any("GLOBAL_POSITION_INT" in t for _, t, _ in log["texts"]["status/import"])
+    s = summarize(tmp_path / "g.rrd")
+    assert s["max_altitude_m"] == pytest.approx(9.9, abs=0.002) and s["modes"] == ["AUTO"]
+
+
 def test_sysid_picks_the_vehicle(tmp_path, capsys):
     """Two vehicles in one log: the default is the first vehicle HEARTBEAT's system (not the GCS's, which comes
     first), --sysid N converts the other one."""
