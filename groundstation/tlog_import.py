@@ -20,7 +20,8 @@ systems, are named once each on `status/import`.
 
 The helix: a log whose mission (MISSION_ITEM_INT, read back from the vehicle or sent to it) is
 groundstation.mission.helix_mission(helix, home, n) of the helix given (the flight's options, as to `fly`) is a
-helix flight (via "mission", the helix waypoints as helix_items); any other log has no helix, and
+helix flight (via "mission", the helix waypoints as helix_items); so is one whose OFFBOARD setpoints lie on that
+helix (via "offboard", the window as fly marks it, see _helix_offboard); any other log has no helix, and
 groundstation.summary describes the flight instead.
 """
 
@@ -39,7 +40,7 @@ from flightstack import frames as fr
 from flightstack.frames import LocalProjection
 from flightstack.reference.helix import Helix
 from groundstation import summary
-from groundstation.recorder import _LEVELS, FlightRecorder, px4_mode_name
+from groundstation.recorder import _LEVELS, FlightRecorder, px4_mode_name  # _LEVELS: its one severity table
 from groundstation.summary import (
     E_ATTITUDE,
     E_BATTERY_REMAINING,
