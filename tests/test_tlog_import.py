@@ -177,18 +177,20 @@ def mutate(data: bytes, rng: np.random.Generator) -> tuple[bytes, int, str]:
     return bytes(b), int(min(i for i in range(len(b)) if b[i] != data[i])), kind
 
 
-def test_fuzzed_tlogs_convert_every_intact_frame_before_the_damage(tmp_path, capsys):
-    """300 seeded mutations (truncation, bit flips, garbage between frames, several flips): the scan never raises,
+@pytest.mark.parametrize("signed", [False, True])
+def test_fuzzed_tlogs_convert_every_intact_frame_before_the_damage(tmp_path, capsys, signed):
+    """300 seeded mutations of a log with unsigned, resp. signed, vehicle frames (truncation, bit flips, garbage
+    between frames, several flips): the scan never raises,
     keeps every record that ends before the first damaged byte exactly as it was, and accepts nothing that is not a
     valid frame (each frame accepted parses in pymavlink with a good CRC); when it stops early, the warning names a
     byte offset at or after the start of the damaged record. The import of each of a few mutants finishes."""
-    frames = flight_frames(40)
+    frames = flight_frames(40, signed=signed)
     path = tmp_path / "clean.tlog"
     offsets = write_tlog(path, frames)
     data = path.read_bytes()
     ends = [o + 8 + len(f) for o, f in zip(offsets, frames, strict=True)]
     originals = set(frames)
-    rng = np.random.default_rng(20261218)
+    rng = np.random.default_rng(20261218 + signed)
     stopped = 0
     for trial in range(300):
         bad, at, kind = mutate(data, rng)
