@@ -312,6 +312,42 @@ def test_a_log_without_local_position_tracks_global_position(tmp_path, capsys):
     assert s["max_altitude_m"] == pytest.approx(9.9, abs=0.002) and s["modes"] == ["AUTO"]
 
 
+def test_a_helix_mission_uploaded_by_mavproxy_is_a_helix_flight(tmp_path, capsys):
+    """`groundstation mission` as a QGC WPL file uploaded by MAVProxy (`wp load`: row 0 is home, lat / lon truncated
+    to 1e-7 deg) is found as the helix mission, its waypoints shifted by the home row; another helix is not."""
+    from flightstack import frames as fr
+    from flightstack.reference.helix import Helix
+    from groundstation.mission import helix_mission, to_qgc_wpl
+
+    helix, home, points = Helix(duration_s=10.0), (47.397742, 8.545594, 488.0), 12
+    rows = [line.split("\t") for line in to_qgc_wpl(helix_mission(helix, home, points), home).splitlines()[1:]]
+    v, gcs = encoder(), encoder(255, 230)
+    recs = [v.heartbeat_encode(2, 12, 129, PX4_MISSION, 4).pack(v),
+            v.home_position_encode(int(home[0] * 1e7), int(home[1] * 1e7), int(home[2] * 1e3), 0, 0, 0,
+                                   [1, 0, 0, 0], 0, 0, 0).pack(v)]
+    for r in rows:
+        command = int(r[3])
+        x, y = (int(float(r[8])), int(float(r[9]))) if command == 178 else (int(float(r[8]) * 1e7),
+                                                                            int(float(r[9]) * 1e7))
+        recs.append(gcs.mission_item_int_encode(1, 1, int(r[0]), int(r[2]), command, int(r[0]) == 0, 1,
+                                                *(float(p) for p in r[4:8]), x, y, float(r[10])).pack(gcs))
+    curve = fr.enu_to_ned(helix.curve(200))
+    for k, p in enumerate(curve):
+        recs.append(v.local_position_ned_encode(1000 + 50 * k, *(p + [0.0, 0.0, -0.003]), 0, 0, 0).pack(v))
+        if k in (0, len(curve) - 1):
+            recs.append(v.mission_item_reached_encode(3 if k == 0 else points + 2).pack(v))
+    write_tlog(tmp_path / "wp.tlog", recs)
+    done = cli(capsys, "import", str(tmp_path / "wp.tlog"), "--out", str(tmp_path / "wp.rrd"), "--json",
+               "--duration", "10")
+    assert done.returncode == 0 and json.loads(done.stdout)["helix"], done.stderr
+    s = summarize(tmp_path / "wp.rrd")
+    assert s["via"] == "mission" and s["window_rule"] == "mission items" and s["samples"] == 200
+    assert s["max_cross_track_m"] == pytest.approx(0.003, abs=1e-4)
+    done = cli(capsys, "import", str(tmp_path / "wp.tlog"), "--out", str(tmp_path / "wp2.rrd"), "--json",
+               "--duration", "10", "--radius", "2.5")
+    assert not json.loads(done.stdout)["helix"]
+
+
 def test_sysid_picks_the_vehicle(tmp_path, capsys):
     """Two vehicles in one log: the default is the first vehicle HEARTBEAT's system (not the GCS's, which comes
     first), --sysid N converts the other one."""
