@@ -463,7 +463,8 @@ class FlightRecorder:
         self._log_static()
         # the flown line's colours need the helix's KD-tree (~0.5 s to build): build it now, not in the first send
         # of a flight (a stall there delays the offboard setpoints)
-        summary.cross_track_m(np.zeros((1, 3)), helix)
+        if helix is not None:
+            summary.cross_track_m(np.zeros((1, 3)), helix)
 
     # -----------------------------------------------------------------------------------------------------------
     # static content
@@ -492,9 +493,10 @@ class FlightRecorder:
             **{f"helix_{k}": float(v) for k, v in meta["helix"].items()}))
         rec.log(E_META, rr.TextDocument(json.dumps(meta, indent=2), media_type=rr.MediaType.TEXT), static=True)
         rec.log("world", rr.ViewCoordinates.FRD, static=True)
-        ref = summary.helix_reference_ned(self.helix, REFERENCE_POINTS)
-        rec.log(E_REFERENCE, rr.LineStrips3D([ref], colors=[REFERENCE_COLOUR], radii=[REFERENCE_RADIUS_M]),
-                static=True)
+        if self.helix is not None:  # an imported flight that flew no helix has no reference
+            ref = summary.helix_reference_ned(self.helix, REFERENCE_POINTS)
+            rec.log(E_REFERENCE, rr.LineStrips3D([ref], colors=[REFERENCE_COLOUR], radii=[REFERENCE_RADIUS_M]),
+                    static=True)
         rec.log("world/vehicle/body", rr.Arrows3D(vectors=np.eye(3) * 0.3, colors=[[255, 0, 0], [0, 200, 0],
                                                                                    [0, 0, 255]]), static=True)
         quad = quad_strips_frd(self.arm_length_m)
@@ -783,7 +785,10 @@ class FlightRecorder:
         starts[0] = xyz[0] if self._line_end is None else self._line_end
         starts[1:] = xyz[:-1]
         self._line_end = xyz[-1].copy()
-        colours = path_colours(summary.cross_track_m(xyz, self.helix))
+        if self.helix is None:  # no reference to measure against: the flown line in one colour
+            colours = np.tile(np.asarray(ESTIMATE_COLOUR, dtype=np.uint8), (xyz.shape[0], 1))
+        else:
+            colours = path_colours(summary.cross_track_m(xyz, self.helix))
         self._columns(E_PATH_LINE, t, w, rr.LineStrips3D.columns(strips=np.stack([starts, xyz], axis=1),
                                                                  colors=colours))
 
