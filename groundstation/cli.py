@@ -222,6 +222,20 @@ def cmd_summary(args: argparse.Namespace) -> int:
     if args.json:
         print(json.dumps(summary))
         return 0
+    if summary.get("swarm"):
+        worst, median = summary["worst_max_cross_track_m"], summary["median_max_cross_track_m"]
+        print(f"{args.log}: a swarm of {summary['vehicles']}, {summary['with_helix']} with a helix"
+              + ("" if worst is None else f": max cross-track worst {worst * 100:.2f} cm, median "
+                                          f"{median * 100:.2f} cm"))
+        for sysid, one in summary["by_sysid"].items():
+            if one.get("max_cross_track_m") is not None:
+                print(f"  sysid {sysid}: max {one['max_cross_track_m'] * 100:.2f} cm, RMS "
+                      f"{one['rms_cross_track_m'] * 100:.2f} cm over {one['duration_s']:.1f} s")
+            else:
+                print(f"  sysid {sysid}: {one.get('error') or flight_line(one) or 'no helix'}")
+        if not summary.get("complete", True):
+            print("note: the file has no footer (the recording was cut)")
+        return 0
     print(f"{args.log}: {summary.get('controller') or '?'} via {summary.get('via') or '?'}, "
           f"{summary['samples']} positions over {summary['duration_s']:.1f} s of vehicle time")
     if summary.get("max_cross_track_m") is not None:

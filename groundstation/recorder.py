@@ -91,6 +91,7 @@ from groundstation.summary import (
     HELIX_START_TEXT,
     LOG_FORMAT,
     REACHED_TEXT,
+    swarm_entity,
 )
 from sitl.airframe import N_ROTORS, Airframe
 
@@ -253,17 +254,6 @@ def _open_stream(path: Path, app_id: str, rerun_url: str | None, blueprint: rrb.
     except RuntimeError as exc:  # e.g. the path is a directory
         raise ValueError(f"cannot open the Rerun log {path}: {exc}") from None
     return rec
-
-
-def swarm_entity(system_id: int, path: str) -> str:
-    """Where a single vehicle's entity goes in a swarm's recording: world/X -> world/vehicles/<id>/X (the 3D
-    scene), anything else -> vehicles/<id>/<path> (time series, status); `world` itself is shared."""
-    p = path.lstrip("/")
-    if p == "world":
-        return p
-    if p.startswith("world/"):
-        return f"world/vehicles/{system_id}/{p[len('world/'):]}"
-    return f"vehicles/{system_id}/{p}"
 
 
 def swarm_blueprint(system_ids: list[int]) -> rrb.Blueprint:

@@ -364,6 +364,56 @@ def read_log(path) -> dict:
     """
     path = Path(path)
     tables, footer = _tables(path)
+    return _read(tables, footer, path)
+
+
+def swarm_entity(system_id: int, path: str) -> str:
+    """Where a single vehicle's entity goes in a swarm's recording: world/X -> world/vehicles/<id>/X (the 3D
+    scene), anything else -> vehicles/<id>/<path> (time series, status); `world` itself is shared."""
+    p = path.lstrip("/")
+    if p == "world":
+        return p
+    if p.startswith("world/"):
+        return f"world/vehicles/{system_id}/{p[len('world/'):]}"
+    return f"vehicles/{system_id}/{p}"
+
+
+def _vehicle_tables(tables: dict, system_id: int) -> dict:
+    """A swarm log's tables of one vehicle, under the single-vehicle entity paths (the inverse of swarm_entity)."""
+    scene, own = f"world/vehicles/{system_id}/", f"vehicles/{system_id}/"
+    out = {}
+    for key, table in tables.items():
+        static = "static:" if key.startswith("static:") else ""
+        name = key[len(static):]
+        if name.startswith(scene):
+            out[static + "world/" + name[len(scene):]] = table
+        elif name.startswith(own):
+            out[static + name[len(own):]] = table
+    return out
+
+
+def swarm_ids(path) -> list[int] | None:
+    """The system ids of a swarm log (groundstation fly --vehicles), None for a single vehicle's log."""
+    tables, _ = _tables(Path(path))
+    return _swarm_ids(tables)
+
+
+def _swarm_ids(tables: dict) -> list[int] | None:
+    meta_table = tables.get("static:" + E_META)
+    if meta_table is None or "TextDocument:text" not in meta_table.column_names:
+        return None
+    try:
+        meta = json.loads(meta_table["TextDocument:text"].to_pylist()[-1][0])
+    except (TypeError, ValueError, IndexError):
+        return None
+    ids = meta.get("swarm") if isinstance(meta, dict) and meta.get("format") == LOG_FORMAT else None
+    if not isinstance(ids, list) or not all(isinstance(v, int) for v in ids):
+        return None
+    return ids
+
+
+def _read(tables: dict, footer: bool, path: Path) -> dict:
+    """read_log's work on the tables of one vehicle."""
     meta_table = tables.get("static:" + E_META)
     if meta_table is None or "TextDocument:text" not in meta_table.column_names:
         raise ValueError(f"{path} is not a flightstack ground-station log (no /{E_META} document)")
@@ -473,7 +523,29 @@ def summarize(path) -> dict:
     the log has one. A log without a helix (`groundstation import` of any other flight) has flight_figures' keys,
     max_cross_track_m None and window_rule None.
     """
-    log = read_log(path)
+    tables, footer = _tables(Path(path))
+    ids = _swarm_ids(tables)
+    if ids is not None:
+        return _summarize_swarm(tables, footer, Path(path), ids)
+    return _summarize(_read(tables, footer, Path(path)))
+
+
+def _summarize_swarm(tables: dict, footer: bool, path: Path, ids: list[int]) -> dict:
+    """A swarm log: every vehicle's summary (by_sysid) and the swarm's worst and median max cross-track (m)."""
+    by = {}
+    for sysid in ids:
+        try:
+            by[str(sysid)] = _summarize(_read(_vehicle_tables(tables, sysid), footer, path))
+        except ValueError as exc:  # a vehicle that never got as far as its metadata (it never answered)
+            by[str(sysid)] = {"error": str(exc)}
+    worst = [v["max_cross_track_m"] for v in by.values() if v.get("max_cross_track_m") is not None]
+    return {"swarm": True, "vehicles": len(ids), "with_helix": len(worst), "complete": footer, "path": str(path),
+            "worst_max_cross_track_m": max(worst) if worst else None,
+            "median_max_cross_track_m": float(np.median(worst)) if worst else None, "by_sysid": by}
+
+
+def _summarize(log: dict) -> dict:
+    """summarize's work on one vehicle's log (read_log's dict)."""
     meta = log["meta"]
     figures = flight_figures(log["times_s"], log["positions_ned_m"], log["mode_changes"])
     common = {"controller": meta.get("controller", ""), "via": meta.get("via", ""), "complete": log["complete"],

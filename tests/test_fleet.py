@@ -300,6 +300,18 @@ def test_one_ground_station_flies_the_helix_mission_on_every_vehicle_of_a_swarm(
     assert sorted(offsets) == sorted(by)
     assert np.linalg.norm(offsets["1"]) < 1e-6
     assert np.linalg.norm(offsets["2"] - offsets["1"]) == pytest.approx(5.0, abs=0.05)
+    # AND `groundstation summary` reads the swarm's log back to the same per-vehicle figures
+    r = subprocess.run([sys.executable, "-m", "groundstation", "summary", summary["log"], "--json"], cwd=ROOT,
+                       capture_output=True, text=True, timeout=120)
+    back = json.loads(r.stdout)
+    assert back["swarm"] and back["vehicles"] == count and back["with_helix"] == count
+    for sysid, one in by.items():
+        assert back["by_sysid"][sysid]["max_cross_track_m"] == pytest.approx(one["max_cross_track_m"], abs=1e-6)
+        assert back["by_sysid"][sysid]["rms_cross_track_m"] == pytest.approx(one["rms_cross_track_m"], abs=1e-6)
+    assert back["worst_max_cross_track_m"] == pytest.approx(summary["worst_max_cross_track_m"], abs=1e-6)
+    text = subprocess.run([sys.executable, "-m", "groundstation", "summary", summary["log"]], cwd=ROOT,
+                          capture_output=True, text=True, timeout=120)
+    assert text.returncode == 0 and "a swarm of 3, 3 with a helix" in text.stdout
     assert summary["median_max_cross_track_m"] == sorted(v["max_cross_track_m"] for v in by.values())[1]
 
 
