@@ -92,7 +92,25 @@ def default_links(instance: int) -> list[tuple[str, str, int | None]]:
     return instance_links(instance)
 
 
-class App:
+class LoopSignals:
+    """The signal handlers of a paced loop (App, flightstack.fleet.Fleet): they set `_stop`, `_counters_requested`."""
+
+    _stop = False
+    _warming = False
+    _counters_requested = False
+
+    def stop(self, *_args) -> None:
+        """Ask the loop to end (signal handler); during the warm-up, end the process at once (exit code 0)."""
+        self._stop = True
+        if self._warming:
+            raise SystemExit(0)
+
+    def request_counters(self, *_args) -> None:
+        """Ask the loop to print its counters at the next I/O tick (SIGUSR1 handler)."""
+        self._counters_requested = True
+
+
+class App(LoopSignals):
     """The emulator process: vehicle, links, server and the paced loop."""
 
     def __init__(self, config: RunConfig) -> None:
@@ -186,16 +204,6 @@ class App:
     def _report_state(self, text: str) -> None:
         print(f"flightstack: {text}", file=sys.stderr, flush=True)
         self.vehicle.say(text[:50], 4)
-
-    def stop(self, *_args) -> None:
-        """Ask the loop to end (signal handler); during the warm-up, end the process at once (exit code 0)."""
-        self._stop = True
-        if self._warming:
-            raise SystemExit(0)
-
-    def request_counters(self, *_args) -> None:
-        """Ask the loop to print its counters line at the next I/O tick (SIGUSR1 handler)."""
-        self._counters_requested = True
 
     def print_counters(self, extra: dict | None = None) -> None:
         """One stdout line `flightstack counters {json}`: what every link and handler dropped or refused (with the

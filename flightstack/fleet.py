@@ -34,6 +34,7 @@ from flightstack.app import (
     TELEMETRY_FLUSH_WALL_S,
     App,
     ExitReason,
+    LoopSignals,
     RunConfig,
 )
 from flightstack.mavlink.server import POWER_SHUTDOWN
@@ -86,7 +87,7 @@ def instance_config(base: RunConfig, index: int, count: int, spacing_m: float,
                    home=tuple(float(v) for v in home), seed=base.seed + index, state_dir=state_dir)
 
 
-class Fleet:
+class Fleet(LoopSignals):
     """Many vehicles (each an App: vehicle, links, server, state) in one process on one paced loop."""
 
     def __init__(self, configs: list[RunConfig]) -> None:
@@ -122,16 +123,6 @@ class Fleet:
             self.apps[0].warm_up()
         finally:
             self._warming = False
-
-    def stop(self, *_args) -> None:
-        """Ask the loop to end (signal handler); during the warm-up, end the process at once (exit code 0)."""
-        self._stop = True
-        if self._warming:
-            raise SystemExit(0)
-
-    def request_counters(self, *_args) -> None:
-        """Print every vehicle's counters line at the next I/O tick (SIGUSR1 handler)."""
-        self._counters_requested = True
 
     def print_counters(self) -> None:
         """One `flightstack counters {json}` line per vehicle (with its `sysid` and `instance`)."""
