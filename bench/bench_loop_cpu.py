@@ -1,6 +1,7 @@
 """CPU time per simulated second of `flightstack run`'s loop, split into physics/control, telemetry and I/O.
 
     .venv/bin/python bench/bench_loop_cpu.py [--sim-seconds 30] [--repeats 3] [--speedup X] [--profile N]
+        [--vehicle seed|lab|field] [--seed S]
 
 An in-process App with the two default link profiles (GCS link normal, API link onboard), both sending to a
 reader in a second process that drains every datagram, armed and taking off (then holding) so the whole loop
@@ -15,7 +16,7 @@ on the machine disturbs less than wall time. Figures per simulated second, best 
 
 1000 ms / total is the speedup one core could sustain. `--speedup X` paces the loop at X instead (what the
 naps between I/O ticks cost shows up in every part). `--profile N` prints the top N functions by own time
-from one cProfile run instead.
+from one cProfile run instead. `--vehicle` picks the vehicle profile (flightstack.profiles) and `--seed` its case.
 """
 
 from __future__ import annotations
@@ -82,10 +83,12 @@ class TimedPoller:
         self.poll = Timed(poller.poll, buckets, "syscalls")
 
 
-def make_app(ports: tuple[int, int], speedup: float = UNPACED) -> App:
-    """An App streaming the normal profile to ports[0] and the onboard profile to ports[1], armed, taking off."""
+def make_app(ports: tuple[int, int], speedup: float = UNPACED, profile: str = "seed", seed: int = 1) -> App:
+    """An App of a vehicle profile and case seed streaming the normal link profile to ports[0] and the onboard one to
+    ports[1], armed, taking off (the gains `flightstack run` picks for the profile)."""
     config = RunConfig(speedup=speedup, links=[(f"udpout:127.0.0.1:{ports[0]}", "normal", None),
-                                               (f"udpout:127.0.0.1:{ports[1]}", "onboard", None)])
+                                               (f"udpout:127.0.0.1:{ports[1]}", "onboard", None)],
+                       profile=profile, seed=seed, gains="tuned" if profile == "seed" else "robust")
     app = App(config)
     while not app.vehicle.ready_to_arm:  # its simulated GPS fix (SIM_GPS_FIX_T), unpaced
         app.vehicle.step(10)
@@ -134,6 +137,8 @@ def main() -> int:
     parser.add_argument("--repeats", type=int, default=3)
     parser.add_argument("--speedup", type=float, default=UNPACED, metavar="X")
     parser.add_argument("--profile", type=int, default=0, metavar="N")
+    parser.add_argument("--vehicle", default="seed", help="vehicle profile: seed, lab or field")
+    parser.add_argument("--seed", type=int, default=1, help="the realistic profile's case seed")
     args = parser.parse_args()
     ports = (free_udp_port(), free_udp_port())
     socks = []
@@ -148,7 +153,7 @@ def main() -> int:
     reader.start()
     for sock in socks:
         sock.close()
-    app = make_app(ports, args.speedup)
+    app = make_app(ports, args.speedup, args.vehicle, args.seed)
     try:
         run_for(app, WARMUP_S)
         if args.profile:
@@ -167,7 +172,8 @@ def main() -> int:
         reader.join(timeout=5)
     best = min(runs, key=lambda r: r["total"])
     pacing = "unpaced" if args.speedup >= UNPACED else f"paced at {args.speedup:g}x"
-    print(f"CPU ms per simulated second ({args.sim_seconds:g} sim s, best of {len(runs)}, {pacing}; "
+    print(f"CPU ms per simulated second, vehicle {args.vehicle} ({args.sim_seconds:g} sim s, best of {len(runs)}, "
+          f"{pacing}; "
           f"telemetry flush every {app_module.TELEMETRY_FLUSH_WALL_S * 1000:g} ms wall)")
     for name, value in best.items():
         print(f"  {name:<16}{value:8.2f}")
