@@ -1,0 +1,56 @@
+"""MAVLink 2 framing of the vehicle's telemetry messages, byte for byte pymavlink's, without its per-frame objects.
+
+pymavlink's `MAVLink_message._pack` builds a header object, strips the payload's trailing zeros one byte at a
+time in Python and runs the CRC through two helper objects: ~3 us a frame, most of a telemetry frame's cost at
+100x real time (~800 frames per sim second on the two default links). `fast_framing` gives one message object
+(a stream's own, refilled every time) a `_pack` that frames it the same way in a few C calls: the payload still
+comes from the generated class's `pack` (its struct), the CRC from the fastcrc function pymavlink itself uses.
+Signed frames (and MAVLink 1) go through pymavlink's own `_pack`. The message's `get_msgbuf()` is the last frame;
+its `_header`, `_payload` and `_crc` are left as built (nothing reads them on an outgoing message).
+"""
+
+from __future__ import annotations
+
+import functools
+import struct
+from types import MethodType, ModuleType
+
+#: MAVLink 2 header after the start byte: len, incompat_flags, compat_flags, seq, sysid, compid, msgid (24 bit).
+_HEADER = struct.Struct("<BBBBBBHB")
+_CRC = struct.Struct("<H")
+_MAGIC_V2 = b"\xfd"
+#: The CRC's initial value (CRC-16/MCRF4XX, X.25).
+_CRC_INIT = 0xFFFF
+
+
+@functools.cache
+def _framer(dialect: ModuleType):
+    """The `_pack` replacement for messages of the dialect (a function of the message, as a method)."""
+    crc16 = dialect.mcrf4xx
+    base_pack = dialect.MAVLink_message._pack
+    header_pack = _HEADER.pack
+    crc_pack = _CRC.pack
+
+    def _pack(msg, mav, crc_extra: int, payload: bytes, force_mavlink1: bool = False) -> bytes:
+        if force_mavlink1 or mav.signing.sign_outgoing:
+            return base_pack(msg, mav, crc_extra, payload, force_mavlink1=force_mavlink1)
+        body = payload.rstrip(b"\x00") or payload[:1]  # MAVLink 2 truncates trailing zeros, keeping one byte
+        msgid = msg._header.msgId
+        covered = header_pack(len(body), 0, 0, mav.seq, mav.srcSystem, mav.srcComponent, msgid & 0xFFFF,
+                              msgid >> 16) + body
+        frame = _MAGIC_V2 + covered + crc_pack(crc16(covered + bytes((crc_extra,)), _CRC_INIT))
+        msg._msgbuf = frame
+        return frame
+
+    return _pack
+
+
+def fast_framing(msg, dialect: ModuleType):
+    """msg (a message of the dialect) framed by this module's packer from now on; msg itself, for chaining. A dialect
+    without fastcrc, or not generated for MAVLink 2, leaves msg to pymavlink."""
+    if getattr(dialect, "mcrf4xx", None) is None or str(getattr(dialect, "WIRE_PROTOCOL_VERSION", "")) != "2.0":
+        return msg
+    msg._pack = MethodType(_framer(dialect), msg)
+    return msg
+
+__all__ = ["fast_framing"]
