@@ -108,7 +108,8 @@ AUX_FIELD = 8  # 3: the magnetometer's earth field, gauss, world (the EKF's refe
 AUX_U1 = 11  # the allocated collective thrust of the last tick, N
 AUX_NOW_T = 12  # sim time of the latest sensing, s
 AUX_LAST_AID_T = 13  # sim time of the last accepted position fusion (GPS or motion capture), s
-AUX_SIZE = 14
+AUX_VALID = 14  # 1.0: the estimate was valid at the last estimator_status (the hysteresis' state), else 0.0
+AUX_SIZE = 15
 # the scratch array (rows of length X_SIZE)
 S_FCMD = 0  # rotor thrust commands [0:4], N
 S_ALLOC = 1  # the allocated wrench [u1, tau] [0:4]
@@ -313,9 +314,53 @@ def realistic_idle(x, n, t0, dt, wind, plant, rp, options, at_rest, obs, cmd):
 
 
 @njit(cache=True)
+def _max_first(a, b, c):
+    """Python's max(a, b, c) (a NaN kept only in first place, as the builtin compares later items against it)."""
+    m = a
+    if b > m:
+        m = b
+    if c > m:
+        m = c
+    return m
+
+
+@njit(cache=True)
 def estimator_status(rp, out):
-    """The EKF's status (flightstack.estimation ST_* layout) into out."""
-    ekf_status(rp[10], rp[11], rp[12], out)
+    """The EKF's status (flightstack.estimation ST_* layout) into out: the filter's own flags, widened by
+    VALID_HYSTERESIS while the estimate was valid at the last call (the hysteresis' state in aux AUX_VALID), and
+    position, velocity and health cleared after NO_AIDING_TIMEOUT_S of dead reckoning."""
+    spec = rp[12]
+    aux = rp[14]
+    ekf_status(rp[10], rp[11], spec, out)
+    if aux[AUX_VALID] > 0.5:
+        att = _max_first(out[ST_ATT_STD], out[ST_ATT_STD + 1], out[ST_ATT_STD + 2])
+        finite = math.isfinite(att + out[ST_EVH] + out[ST_EVV] + out[ST_EPH] + out[ST_EPV])
+        vel = out[ST_EVH] if not out[ST_EVV] > out[ST_EVH] else out[ST_EVV]  # Python's max(evh, evv)
+        att_good = finite and att < VALID_HYSTERESIS * spec[K_ATT_GOOD]
+        vel_good = finite and vel < VALID_HYSTERESIS * spec[K_VEL_GOOD]
+        pos_good = (finite and out[ST_EPH] < VALID_HYSTERESIS * spec[K_EPH_GOOD]
+                    and out[ST_EPV] < VALID_HYSTERESIS * spec[K_EPV_GOOD])
+        out[ST_ATT_GOOD] = 1.0 if att_good else 0.0
+        out[ST_VEL_GOOD] = 1.0 if vel_good else 0.0
+        out[ST_POS_GOOD] = 1.0 if pos_good else 0.0
+        out[ST_HEALTHY] = 1.0 if (att_good and vel_good and pos_good) else 0.0
+    if aux[AUX_NOW_T] - aux[AUX_LAST_AID_T] > NO_AIDING_TIMEOUT_S:
+        out[ST_POS_GOOD] = 0.0
+        out[ST_VEL_GOOD] = 0.0
+        out[ST_HEALTHY] = 0.0
+    aux[AUX_VALID] = 1.0 if out[ST_HEALTHY] > 0.5 else 0.0
+
+
+@njit(cache=True)
+def estimated_x(ekf_x, aux, out):
+    """The estimate in the X_* layout into out: position m, velocity m/s (world z-up), quaternion (w, x, y, z) body
+    to world, body rates rad/s FLU (the latest gyro sample - the bias)."""
+    for i in range(3):
+        out[X_POS + i] = ekf_x[E_POS + i]
+        out[X_VEL + i] = ekf_x[E_VEL + i]
+        out[X_OMEGA + i] = aux[AUX_GYRO + i] - ekf_x[E_GBIAS + i]
+    for i in range(4):
+        out[X_QUAT + i] = ekf_x[E_QUAT + i]
 
 
 class RealisticPlant:
@@ -362,12 +407,6 @@ class RealisticPlant:
         self.sensors = sensors
         self.sensor_out = sens.out
         self.status = np.zeros(ST_SIZE)
-        self._valid = False  # the estimate was valid at the last estimator_status (the hysteresis' state)
-        # the widened thresholds while valid: attitude std rad, velocity std m/s, (eph, epv) m
-        self._valid_att_std = VALID_HYSTERESIS * float(ekf_spec[K_ATT_GOOD])
-        self._valid_vel_std = VALID_HYSTERESIS * float(ekf_spec[K_VEL_GOOD])
-        self._valid_pos_m = (VALID_HYSTERESIS * float(ekf_spec[K_EPH_GOOD]),
-                             VALID_HYSTERESIS * float(ekf_spec[K_EPV_GOOD]))
         self._est_x = np.zeros(X_SIZE)
         self._zero4 = np.zeros(4)
 
@@ -403,22 +442,10 @@ class RealisticPlant:
 
     def estimator_status(self) -> np.ndarray:
         """The EKF's status now (flightstack.estimation ST_* layout; one array refilled on each call): the filter's
-        own flags, with position, velocity and health cleared after NO_AIDING_TIMEOUT_S of dead reckoning."""
-        st = self.status
-        estimator_status(self.arrays, st)
-        if self._valid:  # hysteresis: the thresholds widened by VALID_HYSTERESIS while valid
-            v = st.tolist()
-            att = max(v[ST_ATT_STD], v[ST_ATT_STD + 1], v[ST_ATT_STD + 2])
-            finite = math.isfinite(att + v[ST_EVH] + v[ST_EVV] + v[ST_EPH] + v[ST_EPV])
-            att_good, vel_std, eph, epv = self._valid_att_std, self._valid_vel_std, *self._valid_pos_m
-            good = (finite and att < att_good, finite and max(v[ST_EVH], v[ST_EVV]) < vel_std,
-                    finite and v[ST_EPH] < eph and v[ST_EPV] < epv)
-            st[ST_ATT_GOOD], st[ST_VEL_GOOD], st[ST_POS_GOOD] = (float(g) for g in good)
-            st[ST_HEALTHY] = float(all(good))
-        if self.aux[AUX_NOW_T] - self.aux[AUX_LAST_AID_T] > NO_AIDING_TIMEOUT_S:
-            st[ST_POS_GOOD] = st[ST_VEL_GOOD] = st[ST_HEALTHY] = 0.0
-        self._valid = st[ST_HEALTHY] > 0.5
-        return st
+        own flags with the validity hysteresis, position, velocity and health cleared after NO_AIDING_TIMEOUT_S of
+        dead reckoning (the compiled estimator_status)."""
+        estimator_status(self.arrays, self.status)
+        return self.status
 
     def block_gps(self, blocked: bool) -> None:
         """Withhold the GPS receiver's data from the EKF (and the telemetry) or release it (SIM_GPS_BLOCK)."""
@@ -426,14 +453,9 @@ class RealisticPlant:
 
     def estimated_x(self, obs: np.ndarray) -> np.ndarray:
         """The estimate in the X_* layout: position m, velocity m/s (world z-up), quaternion (w, x, y, z) body to
-        world, body rates rad/s FLU (gyro - bias, from obs); one array refilled on each call."""
-        e = self._est_x
-        ex = self.ekf_x
-        e[0:3] = ex[E_POS:E_POS + 3]
-        e[3:6] = ex[E_VEL:E_VEL + 3]
-        e[6:10] = ex[E_QUAT:E_QUAT + 4]
-        e[10:13] = self.aux[AUX_GYRO:AUX_GYRO + 3] - ex[E_GBIAS:E_GBIAS + 3]
-        return e
+        world, body rates rad/s FLU (gyro - bias); one array refilled on each call."""
+        estimated_x(self.ekf_x, self.aux, self._est_x)
+        return self._est_x
 
 
-__all__ = ["RealisticPlant", "estimator_status", "realistic_idle", "realistic_sense", "realistic_tick"]
+__all__ = ["RealisticPlant", "estimated_x", "estimator_status", "realistic_idle", "realistic_sense", "realistic_tick"]
