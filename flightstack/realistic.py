@@ -325,13 +325,12 @@ def _max_first(a, b, c):
 
 
 @njit(cache=True)
-def estimator_status(rp, out):
+def estimator_status(ekf_x, ekf_p, spec, aux, out):
     """The EKF's status (flightstack.estimation ST_* layout) into out: the filter's own flags, widened by
     VALID_HYSTERESIS while the estimate was valid at the last call (the hysteresis' state in aux AUX_VALID), and
-    position, velocity and health cleared after NO_AIDING_TIMEOUT_S of dead reckoning."""
-    spec = rp[12]
-    aux = rp[14]
-    ekf_status(rp[10], rp[11], spec, out)
+    position, velocity and health cleared after NO_AIDING_TIMEOUT_S of dead reckoning. The RealisticPlant's
+    EKF state, covariance and spec and its aux array (not the arrays tuple: its dispatch costs ~1 us more)."""
+    ekf_status(ekf_x, ekf_p, spec, out)
     if aux[AUX_VALID] > 0.5:
         att = _max_first(out[ST_ATT_STD], out[ST_ATT_STD + 1], out[ST_ATT_STD + 2])
         finite = math.isfinite(att + out[ST_EVH] + out[ST_EVV] + out[ST_EPH] + out[ST_EPV])
@@ -379,7 +378,7 @@ class RealisticPlant:
         sens = sensors.arrays(case.sensor_seed)
         turb_spec, turb_state, turb_rng = case.turbulence.arrays()
         self.ekf_x, self.ekf_p, ekf_work = ekf_arrays()
-        ekf_spec = prof.ekf.packed() if prof.ekf is not None else np.zeros(64)
+        self.ekf_spec = ekf_spec = prof.ekf.packed() if prof.ekf is not None else np.zeros(64)
         self.aux = np.zeros(AUX_SIZE)
         self.aux[AUX_LAST_IMU_T] = -1.0
         self.aux[AUX_LAST_AID_T] = NEVER_AIDED_S
@@ -444,7 +443,7 @@ class RealisticPlant:
         """The EKF's status now (flightstack.estimation ST_* layout; one array refilled on each call): the filter's
         own flags with the validity hysteresis, position, velocity and health cleared after NO_AIDING_TIMEOUT_S of
         dead reckoning (the compiled estimator_status)."""
-        estimator_status(self.arrays, self.status)
+        estimator_status(self.ekf_x, self.ekf_p, self.ekf_spec, self.aux, self.status)
         return self.status
 
     def block_gps(self, blocked: bool) -> None:

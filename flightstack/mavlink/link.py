@@ -252,6 +252,23 @@ class UdpLink:
         broadcast += buf
         self.stats.sent += len(dests)
 
+    def send_all(self, msgs) -> None:
+        """send() each message of msgs in order (the telemetry due at one I/O tick: one call, the same frames)."""
+        dests = self._dests
+        if dests is None:
+            dests = self.destinations()
+        if not dests:
+            return
+        mav = self.mav
+        broadcast = self._broadcast
+        for msg in msgs:
+            buf = msg.pack(mav)
+            mav.seq = (mav.seq + 1) & 0xFF
+            if len(broadcast) + len(buf) > MAX_SEND_DATAGRAM:
+                self._flush_broadcast(dests)
+            broadcast += buf
+        self.stats.sent += len(dests) * len(msgs)
+
     def flush_telemetry(self) -> None:
         """Send the frames queued for every destination now."""
         self._flush_broadcast(self.destinations())

@@ -316,9 +316,8 @@ class MavlinkServer:
         """Send every stream of the link's schedule that is due at now_us (in schedule order) and reschedule it."""
         snap = self.snapshot()
         vehicle = self.vehicle
-        link = ls.link
-        mav = link.mav
-        send = link.send
+        mav = ls.link.mav
+        due = []  # the filled messages, sent in this order
         heapreplace = heapq.heapreplace
         while heap and heap[0][0] <= now_us:
             _, order, stream = heap[0]
@@ -340,8 +339,10 @@ class MavlinkServer:
                 elif stream.fill(msg, vehicle, snap) is False:
                     msg = None
                 if msg is not None:  # None: nothing to send now (HOME_POSITION before home is set)
-                    send(msg)
+                    due.append(msg)
             heapreplace(heap, (next_us, order, stream))
+        if due:
+            ls.link.send_all(due)
 
     def _send_stream(self, ls: LinkState, stream, addr=None) -> bool:
         msg = stream.build(ls.link.mav, self.vehicle, self.snapshot())
