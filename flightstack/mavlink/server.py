@@ -313,11 +313,13 @@ class MavlinkServer:
         return self._snap
 
     def _send_due(self, ls: LinkState, heap: list, now_us: int) -> None:
-        """Send every stream of the link's schedule that is due at now_us (in schedule order) and reschedule it."""
+        """Send every stream of the link's schedule that is due at now_us (in schedule order) and reschedule it; a
+        message another link filled from this I/O tick's snapshot is sent as it is (Snapshot.filled)."""
         snap = self.snapshot()
         vehicle = self.vehicle
         mav = ls.link.mav
         due = []  # the filled messages, sent in this order
+        filled = snap.filled
         heapreplace = heapq.heapreplace
         while heap and heap[0][0] <= now_us:
             _, order, stream = heap[0]
@@ -333,11 +335,16 @@ class MavlinkServer:
                 if next_us <= now_us:
                     next_us = now_us + interval
                 stream.next_us = next_us
-                msg = stream._msg
-                if msg is None:
-                    msg = stream.build(mav, vehicle, snap)
-                elif stream.fill(msg, vehicle, snap) is False:
-                    msg = None
+                name = stream.message
+                if name in filled:  # another link sent it this I/O tick: the same fields
+                    msg = filled[name]
+                else:
+                    msg = stream._msg
+                    if msg is None:
+                        msg = stream.build(mav, vehicle, snap)
+                    elif stream.fill(msg, vehicle, snap) is False:
+                        msg = None
+                    filled[name] = msg
                 if msg is not None:  # None: nothing to send now (HOME_POSITION before home is set)
                     due.append(msg)
             heapreplace(heap, (next_us, order, stream))

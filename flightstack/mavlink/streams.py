@@ -136,6 +136,9 @@ class Snapshot:
     def __init__(self, vehicle: Vehicle, projection: frames.LocalProjection) -> None:
         self.vehicle = vehicle
         self.projection = projection
+        #: The stream messages filled from this snapshot, by message name (None: that stream sent nothing): a fill
+        #: reads only the vehicle and the snapshot, so a second link sends the first one's message object.
+        self.filled: dict[str, object] = {}
         self.time_us = time_us = vehicle.quad.clock.time_us
         self.time_boot_ms = time_us // 1000
         command = vehicle.command.tolist()
