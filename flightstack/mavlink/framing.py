@@ -11,9 +11,8 @@ its `_header`, `_payload` and `_crc` are left as built (nothing reads them on an
 
 from __future__ import annotations
 
-import functools
 import struct
-from types import MethodType, ModuleType
+from types import ModuleType
 
 #: MAVLink 2 header after the start byte: len, incompat_flags, compat_flags, seq, sysid, compid, msgid (24 bit).
 _HEADER = struct.Struct("<BBBBBBHB")
@@ -23,34 +22,30 @@ _MAGIC_V2 = b"\xfd"
 _CRC_INIT = 0xFFFF
 
 
-@functools.cache
-def _framer(dialect: ModuleType):
-    """The `_pack` replacement for messages of the dialect (a function of the message, as a method)."""
-    crc16 = dialect.mcrf4xx
-    base_pack = dialect.MAVLink_message._pack
-    header_pack = _HEADER.pack
-    crc_pack = _CRC.pack
-
-    def _pack(msg, mav, crc_extra: int, payload: bytes, force_mavlink1: bool = False) -> bytes:
-        if force_mavlink1 or mav.signing.sign_outgoing:
-            return base_pack(msg, mav, crc_extra, payload, force_mavlink1=force_mavlink1)
-        body = payload.rstrip(b"\x00") or payload[:1]  # MAVLink 2 truncates trailing zeros, keeping one byte
-        msgid = msg._header.msgId
-        covered = header_pack(len(body), 0, 0, mav.seq, mav.srcSystem, mav.srcComponent, msgid & 0xFFFF,
-                              msgid >> 16) + body
-        frame = _MAGIC_V2 + covered + crc_pack(crc16(covered + bytes((crc_extra,)), _CRC_INIT))
-        msg._msgbuf = frame
-        return frame
-
-    return _pack
-
-
 def fast_framing(msg, dialect: ModuleType):
     """msg (a message of the dialect) framed by this module's packer from now on; msg itself, for chaining. A dialect
     without fastcrc, or not generated for MAVLink 2, leaves msg to pymavlink."""
-    if getattr(dialect, "mcrf4xx", None) is None or str(getattr(dialect, "WIRE_PROTOCOL_VERSION", "")) != "2.0":
+    crc16 = getattr(dialect, "mcrf4xx", None)
+    if crc16 is None or str(getattr(dialect, "WIRE_PROTOCOL_VERSION", "")) != "2.0":
         return msg
-    msg._pack = MethodType(_framer(dialect), msg)
+    base_pack = dialect.MAVLink_message._pack
+    header_pack = _HEADER.pack
+    crc_pack = _CRC.pack
+    msgid = msg._header.msgId
+    id_low, id_high = msgid & 0xFFFF, msgid >> 16
+    extra = bytes((msg.crc_extra,))  # what the generated pack passes as crc_extra
+
+    def _pack(mav, crc_extra: int, payload: bytes, force_mavlink1: bool = False) -> bytes:
+        if force_mavlink1 or mav.signing.sign_outgoing or crc_extra != extra[0]:
+            return base_pack(msg, mav, crc_extra, payload, force_mavlink1=force_mavlink1)
+        body = payload.rstrip(b"\x00") or payload[:1]  # MAVLink 2 truncates trailing zeros, keeping one byte
+        covered = header_pack(len(body), 0, 0, mav.seq, mav.srcSystem, mav.srcComponent, id_low, id_high) + body
+        frame = _MAGIC_V2 + covered + crc_pack(crc16(covered + extra, _CRC_INIT))
+        msg._msgbuf = frame
+        return frame
+
+    msg._pack = _pack  # an instance attribute: the generated pack's self._pack finds it before the class's
     return msg
+
 
 __all__ = ["fast_framing"]
