@@ -2,7 +2,8 @@
 
 In-process vehicles (seed and field) stepped on sim time; every stream of both link profiles (and the truth stream)
 is framed by the fast packer and by pymavlink's `MAVLink_message._pack`, for several sequence numbers and ids, and
-signed frames go through pymavlink's own packer.
+signed frames go through pymavlink's own packer. A stream's fill reads only the vehicle and the snapshot (the server
+sends one link's filled message on the other link in the same I/O tick, Snapshot.filled).
 """
 
 from __future__ import annotations
@@ -93,3 +94,31 @@ def test_signed_frames_are_pymavlink_s():
         frames_out.append(msg.pack(mav))
     assert frames_out[0] == frames_out[1]
     assert frames_out[0][2] & D.MAVLINK_IFLAG_SIGNED
+
+
+def test_a_fill_depends_only_on_the_vehicle_and_the_snapshot():
+    """GIVEN two instances of every stream (two links' schedules) on a field vehicle taking off
+    WHEN one is filled at every I/O tick and the other only at every third
+    THEN wherever both are filled from the same snapshot their frames are identical (no fill keeps state of its own,
+    so a message one link filled may be sent by the other)."""
+    v = Vehicle(ParamStore("robust"), profile="field", seed=5)
+    while v.arm() is not None:
+        assert v.now_s < 30.0
+        v.step(10)
+    assert v.set_mode("AUTO.TAKEOFF") is None
+    mav = D.MAVLink(None, srcSystem=1, srcComponent=1)
+    every, sometimes = streams_for("onboard"), streams_for("normal")
+    compared = 0
+    for tick in range(60):
+        v.step(10)
+        snap = take_snapshot(v, PROJECTION)
+        for name, stream in every.items():
+            first = stream.build(mav, v, snap)
+            if tick % 3:
+                continue
+            second = sometimes[name].build(mav, v, snap)
+            assert (first is None) == (second is None), name
+            if first is not None:
+                assert first.pack(mav) == second.pack(mav), name
+                compared += 1
+    assert compared >= 20 * 20
