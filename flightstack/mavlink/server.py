@@ -329,12 +329,13 @@ class MavlinkServer:
         return self._snap
 
     def _send_due(self, ls: LinkState, heap: list, now_us: int) -> None:
-        """Send every stream of the link's schedule that is due at now_us (in schedule order) and reschedule it."""
+        """Send every stream of the link's schedule that is due at now_us (in schedule order) and reschedule it; a
+        message another link filled from this I/O tick's snapshot is sent as it is (Snapshot.filled)."""
         snap = self.snapshot()
         vehicle = self.vehicle
-        link = ls.link
-        mav = link.mav
-        send = link.send
+        mav = ls.link.mav
+        due = []  # the filled messages, sent in this order
+        filled = snap.filled
         heapreplace = heapq.heapreplace
         while heap and heap[0][0] <= now_us:
             _, order, stream = heap[0]
@@ -350,14 +351,21 @@ class MavlinkServer:
                 if next_us <= now_us:
                     next_us = now_us + interval
                 stream.next_us = next_us
-                msg = stream._msg
-                if msg is None:
-                    msg = stream.build(mav, vehicle, snap)
-                elif stream.fill(msg, vehicle, snap) is False:
-                    msg = None
+                name = stream.message
+                if name in filled:  # another link sent it this I/O tick: the same fields
+                    msg = filled[name]
+                else:
+                    msg = stream._msg
+                    if msg is None:
+                        msg = stream.build(mav, vehicle, snap)
+                    elif stream.fill(msg, vehicle, snap) is False:
+                        msg = None
+                    filled[name] = msg
                 if msg is not None:  # None: nothing to send now (HOME_POSITION before home is set)
-                    send(msg)
+                    due.append(msg)
             heapreplace(heap, (next_us, order, stream))
+        if due:
+            ls.link.send_all(due)
 
     def _send_stream(self, ls: LinkState, stream, addr=None) -> bool:
         msg = stream.build(ls.link.mav, self.vehicle, self.snapshot())
