@@ -95,3 +95,10 @@ def test_the_packed_frames_parse_back_with_pymavlink():
         back = parser.parse_char(frame)
         assert back is not None and back.get_type() == msg.get_type(), cls.__name__
         assert back.get_srcSystem() == 3
+
+
+def test_an_all_zero_payload_keeps_one_byte_as_pymavlink_does():
+    mav = D.MAVLink(None, srcSystem=1, srcComponent=1)
+    msg = mav.attitude_encode(0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
+    frame = FramePacker(mav).pack(msg)
+    assert frame == msg.pack(mav) and frame[1] == 1

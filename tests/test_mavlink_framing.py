@@ -1,9 +1,10 @@
-"""The vehicle's own MAVLink 2 framing of its telemetry (flightstack.mavlink.framing) is byte for byte pymavlink's.
+"""The vehicle's telemetry as it is framed (flightstack.mavlink.fastpack, the links' packer) is byte for byte
+pymavlink's, on real vehicles' streams (tests/test_fastpack.py checks every message of the dialect on random fields).
 
 In-process vehicles (seed and field) stepped on sim time; every stream of both link profiles (and the truth stream)
-is framed by the fast packer and by pymavlink's `MAVLink_message._pack`, for several sequence numbers and ids, and
-signed frames go through pymavlink's own packer. A stream's fill reads only the vehicle and the snapshot (the server
-sends one link's filled message on the other link in the same I/O tick, Snapshot.filled).
+is framed by the links' packer and by pymavlink's `msg.pack`, for several sequence numbers and ids. A stream's fill
+reads only the vehicle and the snapshot (the server sends one link's filled message on the other link in the same
+I/O tick, Snapshot.filled).
 """
 
 from __future__ import annotations
@@ -12,7 +13,7 @@ import pytest
 
 from flightstack import frames
 from flightstack.mavlink import dialect
-from flightstack.mavlink.framing import fast_framing
+from flightstack.mavlink.fastpack import FramePacker
 from flightstack.mavlink.streams import streams_for, take_snapshot
 from flightstack.params import ParamStore
 from flightstack.vehicle import Vehicle
@@ -24,10 +25,8 @@ D = dialect.load()
 
 
 def reference_frame(msg, mav) -> bytes:
-    """What pymavlink frames msg as (its generated pack with the base class's _pack)."""
-    plain = object.__new__(type(msg))  # the same message without the instance's fast _pack
-    plain.__dict__.update({k: v for k, v in msg.__dict__.items() if k != "_pack"})
-    return plain.pack(mav)
+    """What pymavlink frames msg as."""
+    return msg.pack(mav)
 
 
 @pytest.mark.parametrize("profile, gains", [("seed", "tuned"), ("field", "robust")])
@@ -49,6 +48,7 @@ def test_every_stream_frames_as_pymavlink(profile, gains):
         streams = streams_for(link_profile)
         for stream in streams.values():
             mav = D.MAVLink(None, srcSystem=1, srcComponent=1)
+            packer = FramePacker(mav)
             msg = stream.build(mav, v, snap)
             if msg is None:
                 continue
@@ -56,44 +56,12 @@ def test_every_stream_frames_as_pymavlink(profile, gains):
                 mav.srcSystem, mav.srcComponent = sysid, compid
                 for seq in (0, 1, 200, 255):
                     mav.seq = seq
-                    fast = msg.pack(mav)
+                    fast = packer.pack(msg)
                     assert fast == reference_frame(msg, mav), msg.get_type()
-                    assert bytes(msg.get_msgbuf()) == fast
                     parsed = D.MAVLink(None).parse_buffer(fast)
                     assert [m.get_type() for m in parsed] == [msg.get_type()]
                     compared += 1
     assert compared >= 8 * 2 * 20  # both link tables' streams were framed
-
-
-def test_all_zero_payload_keeps_one_byte():
-    """GIVEN a message whose payload is all zeros (MAVLink 2 truncates trailing zeros, keeping one byte)
-    WHEN framed fast
-    THEN the frame equals pymavlink's (payload length 1)."""
-    mav = D.MAVLink(None, srcSystem=1, srcComponent=1)
-    msg = fast_framing(mav.attitude_encode(0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0), D)
-    frame = msg.pack(mav)
-    assert frame == reference_frame(msg, mav)
-    assert frame[1] == 1
-
-
-def test_signed_frames_are_pymavlink_s():
-    """GIVEN signing on for outgoing frames
-    WHEN a fast-framed message is packed
-    THEN it is pymavlink's signed frame (the same signature for the same key, link id and time stamp)."""
-    key = bytes(range(32))
-    frames_out = []
-    for fast in (True, False):
-        mav = D.MAVLink(None, srcSystem=1, srcComponent=1)
-        mav.signing.secret_key = key
-        mav.signing.link_id = 3
-        mav.signing.timestamp = 123456
-        mav.signing.sign_outgoing = True
-        msg = mav.attitude_encode(1234, 0.1, -0.2, 0.3, 0.0, 0.01, 0.0)
-        if fast:
-            fast_framing(msg, D)
-        frames_out.append(msg.pack(mav))
-    assert frames_out[0] == frames_out[1]
-    assert frames_out[0][2] & D.MAVLINK_IFLAG_SIGNED
 
 
 def test_a_fill_depends_only_on_the_vehicle_and_the_snapshot():

@@ -266,8 +266,9 @@ class UdpLink:
             return
         mav = self.mav
         broadcast = self._broadcast
+        pack = self._pack
         for msg in msgs:
-            buf = msg.pack(mav)
+            buf = pack(msg)
             mav.seq = (mav.seq + 1) & 0xFF
             if len(broadcast) + len(buf) > MAX_SEND_DATAGRAM:
                 self._flush_broadcast(dests)

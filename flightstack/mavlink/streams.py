@@ -24,7 +24,6 @@ from flightstack.estimation.ekf import (
     ST_TR_MOCAP_POS,
     ST_VEL_GOOD,
 )
-from flightstack.mavlink.framing import fast_framing
 from flightstack.reference.layout import A_BODY_RATE, A_EULER, A_RATE_ONLY, R_ACC, R_POS, R_VEL, R_YAW, R_YAW_RATE
 from flightstack.vehicle import Vehicle
 from sitl.dynamics import O_OMEGA, X_OMEGA, X_POS, X_QUAT, X_VEL
@@ -311,7 +310,7 @@ class Stream:
         the next build)."""
         msg = self._msg
         if msg is None:
-            msg = self._msg = fast_framing(blank_message(mav, self.message), mav_enum(mav))
+            msg = self._msg = blank_message(mav, self.message)
         if self.fill(msg, vehicle, snap) is False:
             return None
         return msg
