@@ -397,3 +397,48 @@ def test_kill_9_of_a_worker_mid_study_still_gives_every_row_once(scheduler, tmp_
     rows = read_rows(out)
     assert len(rows) == len(keyed(rows)) == 60
     assert "60 runs flown in this session" in stdout
+
+
+def test_a_run_that_completes_metres_off_has_diverged_from_the_first_time_it_was_beyond_the_bound():
+    """GIVEN runs whose error to the truth reaches 2 m (within the bound), crosses DIVERGED_ERROR_M at t = 3 s but
+    completes, or is stopped by the loop at 4 s WHEN their divergence is judged THEN the first is not diverged, the
+    second diverged by its error at 3 s (the first sample beyond the bound), the third by the loop's status at 4 s."""
+    from types import SimpleNamespace
+
+    from flightstack.study.cases import DIVERGED_ERROR_M, divergence_of
+
+    t = [0.0, 1.0, 2.0, 3.0, 4.0]
+
+    def result(errors_x):
+        ref = [[e, 0.0, 1.0] for e in errors_x]
+        return SimpleNamespace(time_s=t[:len(errors_x)], reference_m=ref, position_m=[[0.0, 0.0, 1.0]] * len(ref),
+                               sim_seconds=t[len(errors_x) - 1])
+
+    assert divergence_of(result([0.0, 1.0, 2.0, 1.0, 0.5]), "complete")[0] == ""
+    assert divergence_of(result([0.0, 1.0, 2.0, DIVERGED_ERROR_M + 0.1, 0.5]), "complete") == ("error", 3.0)
+    assert divergence_of(result([0.0, -1.0, 2.0, 1.0, 0.5]), "crashed") == ("crashed", 4.0)
+    assert divergence_of(result([0.0, 1.0, float("nan"), 1.0, 0.5]), "nonfinite") == ("error", 2.0)
+
+
+def test_rotor_lag_and_drag_are_drawn_from_the_table_and_flown():
+    """GIVEN cases of lab, field and seed WHEN drawn THEN the rotor lag lies in the table's scale of the profile's
+    time constant and the drag scale in its bounds (seed: instant rotors, nominal drag), and the plant and the rotors
+    a case flies carry them (the controllers' nominal model keeps the nominal drag)."""
+    from flightstack.profiles import profile
+
+    for name in ("lab", "field"):
+        tau = profile(name).airframe.time_constant_s
+        lags, drags = set(), set()
+        for k in range(20):
+            d = draw_case(name, 3, k)
+            low, high = BOUNDS["rotor_lag_scale"]
+            assert low * tau <= d.rotor_lag_s <= high * tau
+            assert BOUNDS["drag_scale"][0] <= d.drag_scale <= BOUNDS["drag_scale"][1]
+            lags.add(d.rotor_lag_s)
+            drags.add(d.drag_scale)
+            case = d.sim_case()
+            assert case.profile.airframe.time_constant_s == d.rotor_lag_s
+            assert case.plant.drag_n_s_per_m == pytest.approx(case.nominal.drag_n_s_per_m * d.drag_scale)
+        assert len(lags) == len(drags) == 20
+    seed = draw_case("seed", 3, 0)
+    assert (seed.rotor_lag_s, seed.drag_scale) == (0.0, 1.0)

@@ -23,6 +23,17 @@ The distribution, one row per drawn quantity (U = uniform):
 | helix radius | U(1, 3) | m | varied helix; default 2 |
 | helix period | U(15, 30) | s | varied helix; default 20 |
 | helix climb | U(0, 0.2) | m/s | varied helix; default 0.1 |
+| rotor lag scale | U(0.7, 1.3) | - | x the profile's rotor time constant (lab 30, field 50 ms); seed: 0 s |
+| drag scale | U(0.5, 1.5) | - | x the plant's 0.05 N s/m (the controllers' model keeps it); seed: 1 |
+
+A run has diverged when the loop stopped it (non-finite, out of its envelope, crashed) or when it meets a row of
+DIVERGENCE_CRITERIA (a saturated run can "complete" tens of metres off the reference); `diverged_at_s` is the first
+time it did, `divergence` the reason.
+
+| criterion | bound | reason |
+|---|---|---|
+| position error to the truth, any axis | > 5 m | no goal allows more than 1 m; that far off the run has lost |
+|  |  | the reference, and only the loop's 100 m envelope would stop it |
 
 The flight lasts the study's duration (default the helix's 50 s); the speed ramp is the helix's 5 s, or half the
 duration for a shorter flight.
@@ -41,7 +52,7 @@ from flightstack.reference.helix import Helix
 from sitl.wind import WindField
 
 #: Version of the draw and of the row's columns: a study written by another version is another study.
-CASE_FORMAT = 1
+CASE_FORMAT = 2
 #: The case generator's third seed word (other streams of the same (S, k) stay free for later draws).
 CASE_STREAM = 0x5701
 #: Wind kinds, equally likely.
@@ -62,7 +73,15 @@ BOUNDS: dict[str, tuple[float, float]] = {
     "helix_radius_m": (1.0, 3.0),
     "helix_period_s": (15.0, 30.0),
     "helix_climb_m_s": (0.0, 0.2),
+    # a motor's thrust time constant varies with its ESC, propeller and battery: +-30 % about the profile's figure
+    "rotor_lag_scale": (0.7, 1.3),
+    # the drag coefficient is the least known figure of the plant (no thesis value; ours is a chosen 0.05 N s/m)
+    "drag_scale": (0.5, 1.5),
 }
+#: A run that completes this far off the reference (any axis, m) has diverged (see the module's table).
+DIVERGED_ERROR_M = 5.0
+#: The divergence reasons of a row's `divergence` column ("" when it did not diverge): the loop's, or the error's.
+DIVERGED_BY_ERROR = "error"
 #: Sensor seeds are drawn in 0 .. SENSOR_SEED_LIMIT - 1 (profiles.draw_case accepts up to 2^63 - 1).
 SENSOR_SEED_LIMIT = 2**62
 #: A study's flight duration may be as short as this, s (tests), and at most the default helix's.
@@ -87,6 +106,8 @@ class CaseDescription:
     turbulence: str
     mass_scale: float
     inertia_scale: float
+    rotor_lag_s: float
+    drag_scale: float
     trajectory: str
     helix_radius_m: float
     helix_period_s: float
@@ -140,9 +161,13 @@ class CaseDescription:
         prof = profile(self.profile)
         if self.turbulence != prof.turbulence:
             prof = dataclasses.replace(prof, turbulence=self.turbulence)
+        if prof.airframe is not None and self.rotor_lag_s != prof.airframe.time_constant_s:
+            prof = dataclasses.replace(prof, airframe=prof.airframe.with_time_constant(self.rotor_lag_s))
         nominal = QuadrotorParams()
         plant = (nominal if self.mass_scale == self.inertia_scale == 1.0
                  else scaled_plant(nominal, self.mass_scale, self.inertia_scale))
+        if self.drag_scale != 1.0:
+            plant = dataclasses.replace(plant, drag_n_s_per_m=plant.drag_n_s_per_m * self.drag_scale)
         return Case(profile=prof, seed=self.sensor_seed, mass_scale=self.mass_scale,
                     inertia_scale=self.inertia_scale, plant=plant, nominal=nominal)
 
@@ -186,7 +211,10 @@ def draw_case(profile_name: str, study_seed: int, k: int, duration_s: float | No
     radius = _uniform(rng, "helix_radius_m")
     period = _uniform(rng, "helix_period_s")
     climb = _uniform(rng, "helix_climb_m_s")
+    lag_scale = _uniform(rng, "rotor_lag_scale")
+    drag_scale = _uniform(rng, "drag_scale")
     calm = wind_kind == "none"
+    lagged = prof.airframe is not None
     return CaseDescription(
         case=int(k), profile=prof.name, study_seed=int(study_seed), sensor_seed=sensor_seed, wind_kind=wind_kind,
         wind_speed_m_s=0.0 if calm else speed, wind_azimuth_deg=0.0 if calm else azimuth,
@@ -194,6 +222,8 @@ def draw_case(profile_name: str, study_seed: int, k: int, duration_s: float | No
         wind_step_s=step_fraction * duration if wind_kind == "step" else 0.0,
         turbulence=turbulence if prof.turbulence != "none" else "none",
         mass_scale=1.0 + prof.mass_error * mass_u, inertia_scale=1.0 + prof.inertia_error * inertia_u,
+        rotor_lag_s=lag_scale * prof.airframe.time_constant_s if lagged else 0.0,
+        drag_scale=drag_scale if prof.realistic else 1.0,
         trajectory=TRAJECTORY_VARIED if varied else TRAJECTORY_DEFAULT,
         helix_radius_m=radius if varied else default.radius_m, helix_period_s=period if varied else default.period_s,
         helix_climb_m_s=climb if varied else default.climb_m_s, helix_z0_m=default.z0_m, duration_s=duration,
@@ -208,6 +238,19 @@ def _finite(value) -> float:
 def _max_or_nan(values) -> float:
     finite = [v for v in values if v is not None]
     return max(finite) if len(finite) == len(values) else math.nan
+
+
+def divergence_of(result, status: str) -> tuple[str, float]:
+    """(reason, time s) of a run's divergence: the first time its error to the truth exceeded DIVERGED_ERROR_M on
+    any axis ("error"), else the loop's exit status when it stopped the run (its last time); ("", NaN) if neither."""
+    err = np.abs(np.asarray(result.reference_m) - np.asarray(result.position_m))
+    with np.errstate(invalid="ignore"):
+        beyond = ~(err <= DIVERGED_ERROR_M).all(axis=1) if err.size else np.zeros(0, dtype=bool)
+    if beyond.any():
+        return DIVERGED_BY_ERROR, float(result.time_s[int(np.argmax(beyond))])
+    if status != "complete":
+        return status, float(result.sim_seconds)
+    return "", math.nan
 
 
 #: Gains as a task carries them: a set name (seed, tuned, robust) or (label, {gain name: value}) from a gains file.
@@ -232,11 +275,11 @@ def fly(description: CaseDescription | dict, controller: str, gains: Gains) -> d
     else:
         est_rms, est_att = math.nan, math.nan
     wall, cpu = time.perf_counter() - start, time.thread_time() - cpu_start
-    diverged = metrics.status != "complete"
+    divergence, diverged_at = divergence_of(result, metrics.status)
     row = desc.as_dict()
     row.update(
-        controller=controller, gains=label, status=metrics.status, diverged=diverged,
-        diverged_at_s=metrics.sim_seconds if diverged else math.nan,
+        controller=controller, gains=label, status=metrics.status, diverged=bool(divergence),
+        divergence=divergence, diverged_at_s=diverged_at,
         max_error_m=_max_or_nan(metrics.max_abs_error_m),
         max_error_x_m=_finite(metrics.max_abs_error_m[0]), max_error_y_m=_finite(metrics.max_abs_error_m[1]),
         max_error_z_m=_finite(metrics.max_abs_error_m[2]), rms_error_m=float(metrics.rms_error_m),
@@ -253,4 +296,5 @@ def fly(description: CaseDescription | dict, controller: str, gains: Gains) -> d
 #: The row's columns that depend on where and when it ran, not on the case (left out when comparing runs).
 RUN_COLUMNS = ("wall_seconds", "cpu_seconds", "session", "batch", "worker")
 
-__all__ = ["BOUNDS", "CASE_FORMAT", "RUN_COLUMNS", "CaseDescription", "Gains", "check_duration", "draw_case", "fly"]
+__all__ = ["BOUNDS", "CASE_FORMAT", "DIVERGED_ERROR_M", "divergence_of",
+           "RUN_COLUMNS", "CaseDescription", "Gains", "check_duration", "draw_case", "fly"]

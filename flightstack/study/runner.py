@@ -207,7 +207,8 @@ def fly_batch(batch: dict) -> list[dict]:
 _ARROW_TYPES = {"int": "int64", "str": "string", "float": "float64", "bool": "bool_"}
 #: The run's columns after the case's (name, type), in the order of a row (flightstack.study.cases.fly).
 RESULT_COLUMNS: tuple[tuple[str, str], ...] = (
-    ("controller", "str"), ("gains", "str"), ("status", "str"), ("diverged", "bool"), ("diverged_at_s", "float"),
+    ("controller", "str"), ("gains", "str"), ("status", "str"), ("diverged", "bool"), ("divergence", "str"),
+    ("diverged_at_s", "float"),
     ("max_error_m", "float"), ("max_error_x_m", "float"), ("max_error_y_m", "float"), ("max_error_z_m", "float"),
     ("rms_error_m", "float"), ("max_yaw_error_rad", "float"), ("settle_from_s", "float"),
     ("settled_max_error_m", "float"), ("thrust_variation_n_per_s", "float"),
