@@ -234,17 +234,11 @@ def cmd_compare(args: argparse.Namespace) -> int:
     if args.gains is None:
         args.gains = "seed,tuned" if args.profile == "seed" else "seed,tuned,robust"
     gain_sets = tuple(g.strip() for g in args.gains.split(",") if g.strip())
-    if not gain_sets:
-        raise CliError("--gains needs at least one of seed, tuned, robust or a FILE.json")
-    from flightstack.control.gains_file import GainsFileError, is_gains_file, load_gains_file
-    for spec in gain_sets:
-        if is_gains_file(spec):
-            try:
-                owner, _values = load_gains_file(spec)
-            except GainsFileError as exc:
-                raise CliError(str(exc)) from None
-            if owner not in controllers:
-                raise CliError(f"{spec} holds gains of {owner}, which --controllers does not fly")
+    from flightstack.control.gains_file import GainsFileError, check_gain_list
+    try:
+        check_gain_list(gain_sets, controllers)
+    except GainsFileError as exc:
+        raise CliError(str(exc)) from None
     from flightstack.profiles import PROFILES
     if args.profile not in PROFILES:
         raise CliError(f"unknown profile {args.profile!r} (choose from {', '.join(PROFILES)})")

@@ -58,3 +58,24 @@ def test_compare_refuses_bad_gains_in_one_line(tmp_path, capsys, gains, needle):
     assert main(["compare", "--gains", gains if gains != "missing.json" else str(tmp_path / gains)]) == 2
     err = capsys.readouterr().err
     assert needle in err and "Traceback" not in err
+
+
+def test_compare_and_study_check_a_gains_list_with_the_same_lines(tmp_path, capsys):
+    """GIVEN a gains file of bsc, an unknown set and a repeated name WHEN compare and study get them with
+    --controllers pd THEN both exit 2 with the same line (one check, check_gain_list, serves both), and the check
+    returns the file's controller and values when its controller is flown."""
+    from flightstack.control.gains_file import check_gain_list
+
+    path = write(tmp_path, {"controller": "bsc", "gains": {"kp_x": 4.0}})
+    for gains, needle in ((f"tuned,{path}", "holds gains of bsc, which --controllers does not fly"),
+                          ("tuned,fastest", "unknown gain set 'fastest'"), ("seed,seed", "must not repeat")):
+        lines = []
+        for command in (["compare"], ["study", "--out", str(tmp_path / "study")]):
+            assert main([*command, "--controllers", "pd", "--gains", gains]) == 2
+            err = capsys.readouterr().err.strip().splitlines()
+            assert len(err) == 1 and needle in err[0], err
+            lines.append(err[0])
+        assert lines[0] == lines[1]
+        assert not (tmp_path / "study").exists()
+    files = check_gain_list(("seed", path), ("pd", "bsc"))
+    assert list(files) == [path] and files[path][0] == "bsc" and files[path][1]["kp_x"] == 4.0

@@ -76,3 +76,22 @@ def resolve_gains(controller: str, spec: str) -> dict[str, float] | None:
     if spec not in GAIN_SETS:
         raise ValueError(f"unknown gain set {spec!r} (choose from {', '.join(GAIN_SETS)} or a FILE.json)")
     return controller_module(controller).GAINS.values(spec)
+
+
+def check_gain_list(specs: tuple[str, ...], controllers: tuple[str, ...]) -> dict[str, tuple[str, dict[str, float]]]:
+    """Check a --gains list (gain-set names or FILE.json, each once, every file's controller among `controllers`);
+    {file spec: (controller, its gains)} for the files. GainsFileError with one line otherwise."""
+    if not specs:
+        raise GainsFileError(f"--gains needs at least one of {', '.join(GAIN_SETS)} or a FILE.json")
+    if len(set(specs)) != len(specs):
+        raise GainsFileError("--gains must not repeat a name")
+    files: dict[str, tuple[str, dict[str, float]]] = {}
+    for spec in specs:
+        if is_gains_file(spec):
+            owner, values = load_gains_file(spec)
+            if owner not in controllers:
+                raise GainsFileError(f"{spec} holds gains of {owner}, which --controllers does not fly")
+            files[spec] = (owner, values)
+        elif spec not in GAIN_SETS:
+            raise GainsFileError(f"unknown gain set {spec!r} (choose from {', '.join(GAIN_SETS)} or a FILE.json)")
+    return files

@@ -94,8 +94,7 @@ def make_spec(profile: str, cases: int, seed: int, controllers: tuple[str, ...],
               duration_s: float) -> StudySpec:
     """A checked StudySpec (gains files read now, their values kept); StudyError with one line otherwise."""
     from flightstack.control import controller_modules
-    from flightstack.control.base import GAIN_SETS
-    from flightstack.control.gains_file import GainsFileError, is_gains_file, load_gains_file
+    from flightstack.control.gains_file import GainsFileError, check_gain_list
     from flightstack.profiles import PROFILES
     from flightstack.study.cases import check_duration
 
@@ -111,24 +110,14 @@ def make_spec(profile: str, cases: int, seed: int, controllers: tuple[str, ...],
     for name in controllers:
         if name not in known:
             raise StudyError(f"unknown controller {name!r} (choose from {', '.join(known)})")
-    if len(set(controllers)) != len(controllers) or len(set(gains)) != len(gains):
-        raise StudyError("--controllers and --gains must not repeat a name")
-    if not gains:
-        raise StudyError(f"--gains needs at least one of {', '.join(GAIN_SETS)} or a FILE.json")
-    values: dict[str, dict[str, dict[str, float]]] = {}
-    for spec in gains:
-        if is_gains_file(spec):
-            try:
-                owner, file_values = load_gains_file(spec)
-            except GainsFileError as exc:
-                raise StudyError(str(exc)) from None
-            if owner not in controllers:
-                raise StudyError(f"{spec} holds gains of {owner}, which --controllers does not fly")
-            values[spec] = {owner: file_values}
-        elif spec not in GAIN_SETS:
-            raise StudyError(f"unknown gain set {spec!r} (choose from {', '.join(GAIN_SETS)} or a FILE.json)")
-        else:
-            values[spec] = {}
+    if len(set(controllers)) != len(controllers):
+        raise StudyError("--controllers must not repeat a name")
+    try:
+        files = check_gain_list(tuple(gains), tuple(controllers))
+    except GainsFileError as exc:
+        raise StudyError(str(exc)) from None
+    values: dict[str, dict[str, dict[str, float]]] = {
+        spec: ({files[spec][0]: files[spec][1]} if spec in files else {}) for spec in gains}
     try:
         duration = check_duration(duration_s)
     except ValueError as exc:
