@@ -131,6 +131,9 @@ def build_parser() -> argparse.ArgumentParser:
     from flightstack.study.command import add_parser as add_study_parser
 
     add_study_parser(sub)
+    from flightstack.study.tune_command import add_parser as add_tune_parser
+
+    add_tune_parser(sub)
     return parser
 
 
