@@ -247,6 +247,8 @@ def _cli(capsys, *args: str) -> tuple[int, list[str]]:
     (["--scheduler", "tls://127.0.0.1:1"], "a tls:// scheduler needs --tls-ca, --tls-cert and --tls-key"),
     (["--tls-ca", "ca.pem"], "go together"),
     (["--duration", "0.1"], "duration"),
+    (["--trajectories", "helix,circle"], "--trajectories takes a comma-separated subset of helix,lemniscate"),
+    (["--trajectories", "helix,helix"], "each once"),
 ])
 def test_bad_input_is_one_line_and_exit_2(capsys, tmp_path, args, needle):
     """GIVEN an unknown controller, gain set, profile or scheduler, a case count <= 0 or a too short flight WHEN the
@@ -442,3 +444,25 @@ def test_rotor_lag_and_drag_are_drawn_from_the_table_and_flown():
         assert len(lags) == len(drags) == 20
     seed = draw_case("seed", 3, 0)
     assert (seed.rotor_lag_s, seed.drag_scale) == (0.0, 1.0)
+
+
+def test_trajectories_helix_lemniscate_draws_both_shapes_with_their_parameters_and_flies_them():
+    """GIVEN a study of both shapes WHEN its cases are drawn THEN both shapes appear, each case equals the
+    helix-only study's case but for its trajectory (the shape is the last draw), a figure eight's reference is a
+    Lemniscate of the drawn size and period starting at its crossing point, and it flies with the lab vehicle."""
+    from flightstack.reference.lemniscate import Lemniscate
+
+    both = [draw_case("lab", 7, k, duration_s=3.0, shapes=("helix", "lemniscate")) for k in range(20)]
+    assert {d.trajectory.split("-")[0] for d in both} == {"helix", "lemniscate"}
+    for k, d in enumerate(both):
+        assert dataclasses.replace(d, trajectory=d.trajectory.replace("lemniscate", "helix")) == draw_case(
+            "lab", 7, k, duration_s=3.0)
+    eight = next(d for d in both if d.trajectory == "lemniscate-varied")
+    ref = eight.reference()
+    assert isinstance(ref, Lemniscate) and (ref.half_width_m, ref.period_s) == (eight.helix_radius_m,
+                                                                               eight.helix_period_s)
+    assert list(ref.start_m()) == [0.0, 0.0, eight.helix_z0_m]
+    row = fly(eight.as_dict(), "pd", "robust")
+    assert row["trajectory"] == "lemniscate-varied" and not row["diverged"] and row["max_error_m"] < 0.05
+    assert make_spec("lab", 2, 7, ("pd",), ("robust",), 3.0, ("helix", "lemniscate")).manifest()[
+        "trajectories"] == ["helix", "lemniscate"]

@@ -24,6 +24,11 @@ from flightstack.reference.layout import (
     R_YAW_ACC,
     R_YAW_RATE,
 )
+from flightstack.reference.lemniscate import SHAPE_HELIX, lemniscate_eval, shape_of
+from flightstack.reference.ramp import ramp_profile
+
+__all__ = ["H_CLIMB", "H_OMEGA", "H_RADIUS", "H_RAMP", "H_SHAPE", "H_SIZE", "H_YAW", "H_Z0", "Helix", "helix_eval",
+           "ramp_profile"]
 
 # Packed layout for the compiled evaluator.
 H_RADIUS = 0
@@ -32,7 +37,8 @@ H_CLIMB = 2
 H_Z0 = 3
 H_RAMP = 4
 H_YAW = 5
-H_SIZE = 6
+H_SHAPE = 6  # the trajectory's shape (flightstack.reference.lemniscate.SHAPE_*): helix_eval dispatches on it
+H_SIZE = 7
 
 
 @dataclass(frozen=True)
@@ -70,7 +76,7 @@ class Helix:
     def packed(self) -> np.ndarray:
         """The array the compiled evaluator reads (layout H_*)."""
         return np.array([self.radius_m, self.omega_rad_s, self.climb_m_s, self.z0_m, self.ramp_s,
-                         self.yaw_rad])
+                         self.yaw_rad, SHAPE_HELIX])
 
     def start_m(self) -> np.ndarray:
         """Start point (t = 0), world z-up, m."""
@@ -97,25 +103,6 @@ class Helix:
 
 
 @njit(cache=True)
-def ramp_profile(t: float, ramp: float) -> tuple[float, float, float, float, float]:
-    """Integral S, value s and derivatives s', s'', s''' (per second) of the septic ramp at t."""
-    if t <= 0.0:
-        return 0.0, 0.0, 0.0, 0.0, 0.0
-    if t >= ramp:
-        return ramp * 0.5 + (t - ramp), 1.0, 0.0, 0.0, 0.0
-    u = t / ramp
-    u2 = u * u
-    u3 = u2 * u
-    u4 = u3 * u
-    big_s = ramp * (7.0 * u4 * u - 14.0 * u4 * u2 + 10.0 * u4 * u3 - 2.5 * u4 * u4)
-    s = 35.0 * u4 - 84.0 * u4 * u + 70.0 * u4 * u2 - 20.0 * u4 * u3
-    s1 = (140.0 * u3 - 420.0 * u4 + 420.0 * u4 * u - 140.0 * u4 * u2) / ramp
-    s2 = (420.0 * u2 - 1680.0 * u3 + 2100.0 * u4 - 840.0 * u4 * u) / (ramp * ramp)
-    s3 = (840.0 * u - 5040.0 * u2 + 8400.0 * u3 - 4200.0 * u4) / (ramp * ramp * ramp)
-    return big_s, s, s1, s2, s3
-
-
-@njit(cache=True)
 def _put(out: np.ndarray, k: int, radius: float, ca: float, sa: float, re: float, im: float) -> None:
     """Write x, y of the k-th derivative R (re + i im) e^{i a} into out."""
     out[3 * k] = radius * (re * ca - im * sa)
@@ -124,7 +111,11 @@ def _put(out: np.ndarray, k: int, radius: float, ca: float, sa: float, re: float
 
 @njit(cache=True)
 def helix_eval(hp: np.ndarray, t: float, out: np.ndarray) -> None:
-    """Fill out (layout R_*) with the helix reference at time t s from packed parameters hp (layout H_*)."""
+    """Fill out (layout R_*) with the reference at time t s from packed parameters hp (layout H_*): the helix, or the
+    shape hp[H_SHAPE] names (the compiled loops call this one evaluator for every shape)."""
+    if shape_of(hp) != SHAPE_HELIX:
+        lemniscate_eval(hp, t, out)
+        return
     radius = hp[H_RADIUS]
     w = hp[H_OMEGA]
     climb = hp[H_CLIMB]

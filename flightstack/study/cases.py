@@ -19,12 +19,13 @@ The distribution, one row per drawn quantity (U = uniform):
 | plant mass scale | U(1 - e_m, 1 + e_m) | - | e_m = the profile's mass_error (lab, field 0.2; seed 0) |
 | plant inertia scale | U(1 - e_J, 1 + e_J) | - | e_J = the profile's inertia_error (lab, field 0.3; seed 0) |
 | sensor seed | U{0 .. 2^62 - 1} | - | sensor noise, turbulence and initial estimate streams |
-| trajectory | the default helix (p = 0.25) or a varied helix | - | `flightstack.reference.helix` |
-| helix radius | U(1, 3) | m | varied helix; default 2 |
-| helix period | U(15, 30) | s | varied helix; default 20 |
-| helix climb | U(0, 0.2) | m/s | varied helix; default 0.1 |
+| trajectory | default (p = 0.25) or varied parameters | - | `flightstack.reference.helix`, `.lemniscate` |
+| helix radius | U(1, 3) | m | varied; default 2 (a figure eight's half-width A) |
+| helix period | U(15, 30) | s | varied; default 20 (one turn, one figure eight) |
+| helix climb | U(0, 0.2) | m/s | varied; default 0.1 |
 | rotor lag scale | U(0.7, 1.3) | - | x the profile's rotor time constant (lab 30, field 50 ms); seed: 0 s |
 | drag scale | U(0.5, 1.5) | - | x the plant's 0.05 N s/m (the controllers' model keeps it); seed: 1 |
+| shape | the study's `--trajectories`, equally likely | - | helix (default), lemniscate (figure eight) |
 
 A run has diverged when the loop stopped it (non-finite, out of its envelope, crashed) or when it meets a row of
 DIVERGENCE_CRITERIA (a saturated run can "complete" tens of metres off the reference); `diverged_at_s` is the first
@@ -49,6 +50,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from flightstack.reference.helix import Helix
+from flightstack.reference.lemniscate import Lemniscate
 from sitl.wind import WindField
 
 #: Version of the draw and of the row's columns: a study written by another version is another study.
@@ -61,9 +63,11 @@ WIND_KINDS = ("none", "step", "constant")
 TURBULENCE_INTENSITIES = ("none", "light", "moderate")
 #: Probability that a case flies the default helix unchanged.
 DEFAULT_HELIX_PROBABILITY = 0.25
-#: Trajectory names in the rows.
-TRAJECTORY_DEFAULT = "helix"
-TRAJECTORY_VARIED = "helix-varied"
+#: Trajectory shapes a study may fly (`--trajectories`); a row's `trajectory` is the shape, "-varied" when its
+#: parameters were drawn.
+SHAPES = ("helix", "lemniscate")
+DEFAULT_SHAPES = ("helix",)
+VARIED_SUFFIX = "-varied"
 #: Uniform bounds (low, high) of the drawn quantities, with their unit in the name (see the module's table).
 BOUNDS: dict[str, tuple[float, float]] = {
     "wind_speed_m_s": (0.0, 8.0),
@@ -148,8 +152,12 @@ class CaseDescription:
         """When the wind changed (the settling reference of the figures), s; None without a step."""
         return self.wind_step_s if self.wind_kind == "step" else None
 
-    def helix(self) -> Helix:
-        """The case's reference trajectory."""
+    def reference(self) -> Helix | Lemniscate:
+        """The case's reference trajectory (a helix, or a figure eight whose half-width is helix_radius_m)."""
+        if self.trajectory.removesuffix(VARIED_SUFFIX) == "lemniscate":
+            return Lemniscate(half_width_m=self.helix_radius_m, period_s=self.helix_period_s,
+                              climb_m_s=self.helix_climb_m_s, z0_m=self.helix_z0_m, duration_s=self.duration_s,
+                              ramp_s=self.ramp_s)
         return Helix(radius_m=self.helix_radius_m, period_s=self.helix_period_s, climb_m_s=self.helix_climb_m_s,
                      z0_m=self.helix_z0_m, duration_s=self.duration_s, ramp_s=self.ramp_s)
 
@@ -185,9 +193,17 @@ def _uniform(rng: np.random.Generator, name: str) -> float:
     return float(rng.uniform(low, high))
 
 
-def draw_case(profile_name: str, study_seed: int, k: int, duration_s: float | None = None) -> CaseDescription:
+def check_shapes(shapes: tuple[str, ...]) -> tuple[str, ...]:
+    """A study's trajectory shapes if they are known and none repeats; ValueError otherwise."""
+    if not shapes or len(set(shapes)) != len(shapes) or any(s not in SHAPES for s in shapes):
+        raise ValueError(f"--trajectories takes a comma-separated subset of {','.join(SHAPES)}, each once")
+    return tuple(shapes)
+
+
+def draw_case(profile_name: str, study_seed: int, k: int, duration_s: float | None = None,
+              shapes: tuple[str, ...] = DEFAULT_SHAPES) -> CaseDescription:
     """Case k of study seed S on a profile (the module's table), from `default_rng([S, k, CASE_STREAM])` alone;
-    duration_s is the flight's length, s (default the helix's)."""
+    duration_s is the flight's length, s (default the helix's), shapes the trajectories it picks among."""
     from flightstack.profiles import profile
 
     prof = profile(profile_name)
@@ -213,6 +229,8 @@ def draw_case(profile_name: str, study_seed: int, k: int, duration_s: float | No
     climb = _uniform(rng, "helix_climb_m_s")
     lag_scale = _uniform(rng, "rotor_lag_scale")
     drag_scale = _uniform(rng, "drag_scale")
+    shapes = check_shapes(tuple(shapes))
+    shape = shapes[min(int(rng.uniform() * len(shapes)), len(shapes) - 1)]
     calm = wind_kind == "none"
     lagged = prof.airframe is not None
     return CaseDescription(
@@ -224,7 +242,7 @@ def draw_case(profile_name: str, study_seed: int, k: int, duration_s: float | No
         mass_scale=1.0 + prof.mass_error * mass_u, inertia_scale=1.0 + prof.inertia_error * inertia_u,
         rotor_lag_s=lag_scale * prof.airframe.time_constant_s if lagged else 0.0,
         drag_scale=drag_scale if prof.realistic else 1.0,
-        trajectory=TRAJECTORY_VARIED if varied else TRAJECTORY_DEFAULT,
+        trajectory=shape + VARIED_SUFFIX if varied else shape,
         helix_radius_m=radius if varied else default.radius_m, helix_period_s=period if varied else default.period_s,
         helix_climb_m_s=climb if varied else default.climb_m_s, helix_z0_m=default.z0_m, duration_s=duration,
         ramp_s=min(default.ramp_s, duration / 2.0))
@@ -267,7 +285,7 @@ def fly(description: CaseDescription | dict, controller: str, gains: Gains) -> d
     desc = description if isinstance(description, CaseDescription) else CaseDescription.from_dict(description)
     label, values = (gains, gains) if isinstance(gains, str) else gains
     start, cpu_start = time.perf_counter(), time.thread_time()
-    result = simulate_case(controller, values, desc.sim_case(), helix=desc.helix(), wind=desc.wind(),
+    result = simulate_case(controller, values, desc.sim_case(), helix=desc.reference(), wind=desc.wind(),
                            gains_label=label)
     metrics = run_metrics(result, desc.wind_step_time_s())
     if getattr(result, "estimate_m", None) is not None:
@@ -297,4 +315,4 @@ def fly(description: CaseDescription | dict, controller: str, gains: Gains) -> d
 RUN_COLUMNS = ("wall_seconds", "cpu_seconds", "session", "batch", "worker")
 
 __all__ = ["BOUNDS", "CASE_FORMAT", "DIVERGED_ERROR_M", "divergence_of",
-           "RUN_COLUMNS", "CaseDescription", "Gains", "check_duration", "draw_case", "fly"]
+           "RUN_COLUMNS", "SHAPES", "CaseDescription", "Gains", "check_duration", "check_shapes", "draw_case", "fly"]

@@ -28,6 +28,8 @@ def add_parser(sub) -> None:
     p.add_argument("--duration", type=float, default=None,
                    help=f"flight time of every case, s ({MIN_DURATION_S:g} .. {MAX_DURATION_S:g}; default the "
                         "helix's 50 s)")
+    p.add_argument("--trajectories", default="helix",
+                   help="comma-separated shapes the cases pick among: helix (default), lemniscate (figure eight)")
     p.add_argument("--scheduler", default="local",
                    help="local (a cluster of worker processes on 127.0.0.1, default), or tcp://HOST:PORT or "
                         "tls://HOST:PORT (with --tls-ca/--tls-cert/--tls-key) of a running `dask scheduler`")
@@ -66,7 +68,7 @@ def cmd_study(args: argparse.Namespace) -> int:
 
     try:
         spec = make_spec(args.profile, args.cases, args.seed, _names(args.controllers), _names(args.gains),
-                         Helix().duration_s if args.duration is None else args.duration)
+                         Helix().duration_s if args.duration is None else args.duration, _names(args.trajectories))
         workers = args.workers if args.workers is not None else (os.cpu_count() or 1)
         given = [args.tls_ca, args.tls_cert, args.tls_key]
         if any(given) and not all(given):

@@ -24,7 +24,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from urllib.parse import urlsplit
 
-from flightstack.study.cases import CASE_FORMAT, CaseDescription, Gains, draw_case, fly
+from flightstack.study.cases import CASE_FORMAT, DEFAULT_SHAPES, CaseDescription, Gains, draw_case, fly
 from flightstack.warmup import COLD_ESTIMATE_S
 
 #: The manifest's file name in the study folder.
@@ -67,12 +67,15 @@ class StudySpec:
     duration_s: float
     #: {gain label: {controller: {gain: value}}} for gains files; a built-in set's label maps to {}.
     gain_values: dict[str, dict[str, dict[str, float]]] = dataclasses.field(default_factory=dict)
+    #: The trajectory shapes the cases pick among (flightstack.study.cases.SHAPES).
+    trajectories: tuple[str, ...] = DEFAULT_SHAPES
 
     def manifest(self) -> dict:
         """The JSON manifest of the study (its id included)."""
         body = {"format": CASE_FORMAT, "sources": source_hash(), "profile": self.profile, "cases": self.cases,
                 "seed": self.seed, "controllers": list(self.controllers), "gains": list(self.gains),
-                "duration_s": self.duration_s, "gain_values": self.gain_values}
+                "duration_s": self.duration_s, "gain_values": self.gain_values,
+                "trajectories": list(self.trajectories)}
         digest = hashlib.sha256(json.dumps(body, sort_keys=True).encode()).hexdigest()[:16]
         return {"study_id": digest, **body}
 
@@ -91,12 +94,12 @@ class StudySpec:
 
 
 def make_spec(profile: str, cases: int, seed: int, controllers: tuple[str, ...], gains: tuple[str, ...],
-              duration_s: float) -> StudySpec:
+              duration_s: float, trajectories: tuple[str, ...] = DEFAULT_SHAPES) -> StudySpec:
     """A checked StudySpec (gains files read now, their values kept); StudyError with one line otherwise."""
     from flightstack.control import controller_modules
     from flightstack.control.gains_file import GainsFileError, check_gain_list
     from flightstack.profiles import PROFILES
-    from flightstack.study.cases import check_duration
+    from flightstack.study.cases import check_duration, check_shapes
 
     if profile not in PROFILES:
         raise StudyError(f"unknown profile {profile!r} (choose from {', '.join(PROFILES)})")
@@ -122,7 +125,11 @@ def make_spec(profile: str, cases: int, seed: int, controllers: tuple[str, ...],
         duration = check_duration(duration_s)
     except ValueError as exc:
         raise StudyError(f"--duration: {exc}") from None
-    return StudySpec(profile, cases, int(seed), tuple(controllers), tuple(gains), duration, values)
+    try:
+        shapes = check_shapes(tuple(trajectories))
+    except ValueError as exc:
+        raise StudyError(str(exc)) from None
+    return StudySpec(profile, cases, int(seed), tuple(controllers), tuple(gains), duration, values, shapes)
 
 
 RunKey = tuple[int, str, str]
@@ -480,7 +487,8 @@ def run_study(spec: StudySpec, out: Path, scheduler: str = "local", workers: int
                 runs = []
                 for k, controller, label in missing[i:i + size]:
                     if k not in cases:
-                        cases[k] = draw_case(spec.profile, spec.seed, k, spec.duration_s).as_dict()
+                        cases[k] = draw_case(spec.profile, spec.seed, k, spec.duration_s,
+                                             spec.trajectories).as_dict()
                     runs.append((cases[k], controller, spec.gains_for(controller, label)))
                 batches.append({"session": session, "batch": f"s{session:03d}-b{len(batches):05d}", "runs": runs,
                                 "sources": source_hash()})
