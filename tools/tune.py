@@ -1,6 +1,10 @@
 """Re-tune a controller's `tuned` gain set the way the thesis did (an evolutionary search), reproducibly.
 
     python tools/tune.py pd [--maxiter 30] [--popsize 10] [--seed 1] [--json]
+    python tools/tune.py pd --profile lab [--maxiter G] [--popsize N]   # = flightstack tune pd --profile lab
+
+The robust search (`--profile`) is `flightstack tune` (flightstack/study/tune.py: Dask, training cases of a study's
+distribution, a gains file out); this script keeps the ideal-model search that made the `tuned` sets.
 
 scipy's differential_evolution (fixed seed) searches a few structural gains of one controller against the
 default helix with and without the seed wind step. The cost is the worst of the error goals, each as a
@@ -31,8 +35,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from flightstack.control import controller_module  # noqa: E402
 from flightstack.metrics import run_metrics  # noqa: E402
-from flightstack.profiles import draw_case, profile  # noqa: E402
-from flightstack.simulate import simulate, simulate_case  # noqa: E402
+from flightstack.simulate import simulate  # noqa: E402
 from sitl.wind import WindField  # noqa: E402
 
 # Searched dimensions per controller: (name, low, high, setter). The PD loops are searched as critically
@@ -80,55 +83,12 @@ SPACE = {
 
 TV_REFERENCE_N_M_PER_S = 0.01  # torque variation that costs 0.1 in the objective
 
-#: The robust search's space: the same dimensions with the attitude loops allowed far slower (a 30-50 ms rotor lag
-#: and a noisy estimate do not allow the ideal model's 80-100 rad/s).
-ROBUST_SPACE = {
-    "pd": [("position_bw", 1.5, 8.0, SPACE["pd"][0][3]), ("dob", 0.0, 30.0, SPACE["pd"][1][3]),
-           ("attitude_bw", 6.0, 40.0, SPACE["pd"][2][3])],
-    "smc": [("position_bw", 1.5, 8.0, SPACE["smc"][0][3]), ("dob", 0.0, 30.0, SPACE["smc"][1][3]),
-            ("lambda", 3.0, 40.0, SPACE["smc"][2][3]), ("k", 5.0, 300.0, SPACE["smc"][3][3]),
-            ("boundary", 0.2, 10.0, SPACE["smc"][4][3])],
-    "bsc": [("position_bw", 1.5, 8.0, SPACE["bsc"][0][3]), ("dob", 0.0, 30.0, SPACE["bsc"][1][3]),
-            ("c_att", 2.0, 40.0, SPACE["bsc"][2][3]), ("c_alt", 0.5, 20.0, SPACE["bsc"][3][3])],
-}
-
-#: The issue's goals per profile, each run's figure over its bound (the robust cost is the worst ratio):
-#: lab max error 0.03 m calm / 0.10 m with the wind step; field RMS 0.3 m and max 1.0 m.
-ROBUST_GOALS = {"lab": {False: (("max", 0.03),), True: (("max", 0.10),)},
-                "field": {False: (("rms", 0.3), ("max", 1.0)), True: (("rms", 0.3), ("max", 1.0))}}
-
-
 def gains_for(name: str, vector: np.ndarray, space: dict | None = None) -> dict[str, float]:
     """The full gain dict: the current tuned set with the searched dimensions replaced."""
     values = controller_module(name).GAINS.values("tuned")
     for (_, _, _, put), v in zip((space or SPACE)[name], vector, strict=True):
         put(values, float(v))
     return values
-
-
-def evaluate_robust(name: str, gains: dict[str, float], profiles: list[str], seeds: list[int]) -> dict:
-    """The worst goal ratio over every profile x training seed x {calm, wind step}; a diverged run costs 1e3 +."""
-    worst, runs, diverged = 0.0, [], 0
-    for prof_name in profiles:
-        prof = profile(prof_name)
-        for seed in seeds:
-            case = draw_case(prof, seed)
-            for windy in (False, True):
-                result = simulate_case(name, gains, case, wind=WindField.seed_step() if windy else WindField.none())
-                m = run_metrics(result, 25.0 if windy else None)
-                figures = {"max": max(v if v is not None else np.inf for v in m.max_abs_error_m), "rms": m.rms_error_m}
-                ratio = max(figures[k] / bound for k, bound in ROBUST_GOALS[prof_name][windy])
-                if m.status != "complete":
-                    diverged += 1
-                    ratio = 1e3 + ratio if np.isfinite(ratio) else 1e6
-                worst = max(worst, ratio)
-                runs.append({"profile": prof_name, "seed": seed, "wind": windy, "status": m.status,
-                             "max_m": figures["max"], "rms_m": figures["rms"]})
-    return {"cost": worst, "diverged": diverged, "runs": runs}
-
-
-def _robust_objective(vector: np.ndarray, name: str, profiles: list[str], seeds: list[int]) -> float:
-    return evaluate_robust(name, gains_for(name, vector, ROBUST_SPACE), profiles, seeds)["cost"]
 
 
 def evaluate(name: str, gains: dict[str, float]) -> dict:
@@ -157,10 +117,8 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--seed", type=int, default=1)
     parser.add_argument("--json", action="store_true")
     parser.add_argument("--profile", default=None,
-                        help="comma-separated realistic profiles (lab,field): tune the robust set against them")
-    parser.add_argument("--train-seeds", default="1001,1002,1003",
-                        help="case seeds of the robust search (never report on these: compare uses 1.. by default)")
-    parser.add_argument("--workers", type=int, default=1, help="processes for the robust search (scipy workers)")
+                        help="a realistic profile (lab or field): the robust search, `flightstack tune` on Dask")
+    parser.add_argument("--workers", type=int, default=None, help="Dask worker processes of the robust search")
     args = parser.parse_args(argv)
     if args.profile:
         return _main_robust(args)
@@ -183,35 +141,17 @@ def main(argv: list[str] | None = None) -> int:
 
 
 def _main_robust(args: argparse.Namespace) -> int:
-    """The robust search: differential evolution over ROBUST_SPACE against the profiles' goals on training seeds."""
+    """The robust search is `flightstack tune` (on Dask, over training cases of a study): run it for the profile."""
+    from flightstack.cli import main as flightstack_main
+
     profiles = [p.strip() for p in args.profile.split(",") if p.strip()]
-    seeds = [int(s) for s in args.train_seeds.split(",") if s.strip()]
-    for p in profiles:
-        if p not in ROBUST_GOALS:
-            print(f"tune: --profile takes {', '.join(ROBUST_GOALS)}, not {p!r}", file=sys.stderr)
-            return 2
-    space = ROBUST_SPACE[args.controller]
-    bounds = [(lo, hi) for _, lo, hi, _ in space]
-    result = differential_evolution(_robust_objective, bounds, args=(args.controller, profiles, seeds),
-                                    seed=args.seed, maxiter=args.maxiter, popsize=args.popsize, polish=False,
-                                    tol=1e-3, workers=args.workers, updating="deferred" if args.workers != 1
-                                    else "immediate")
-    best = gains_for(args.controller, result.x, ROBUST_SPACE)
-    report = evaluate_robust(args.controller, best, profiles, seeds)
-    searched = {dim: float(v) for (dim, _, _, _), v in zip(space, result.x, strict=True)}
-    tuned = controller_module(args.controller).GAINS.values("tuned")
-    overrides = {k: v for k, v in best.items() if v != tuned[k]}
-    if args.json:
-        print(json.dumps({"controller": args.controller, "profiles": profiles, "train_seeds": seeds,
-                          "searched": searched, "gains": overrides, "cost": report["cost"],
-                          "diverged": report["diverged"], "nfev": result.nfev}))
-    else:
-        print(f"{args.controller} robust over {profiles} seeds {seeds}: cost {report['cost']:.4f} "
-              f"({report['diverged']} diverged) after {result.nfev} evaluations")
-        for dim, v in searched.items():
-            print(f"  {dim:12s} {v:.6g}")
-        print("  gains file: " + json.dumps({"controller": args.controller, "gains": overrides}))
-    return 0
+    if len(profiles) != 1:
+        print("tune: --profile takes one profile now (the robust search is `flightstack tune CONTROLLER --profile "
+              "P`; run it once per profile)", file=sys.stderr)
+        return 2
+    return flightstack_main(["tune", args.controller, "--profile", profiles[0], "--generations", str(args.maxiter),
+                             "--population", str(args.popsize), "--seed", str(args.seed),
+                             *(["--workers", str(args.workers)] if args.workers else [])])
 
 
 if __name__ == "__main__":

@@ -46,12 +46,14 @@ GOALS: dict[str, dict[bool, tuple[tuple[str, float], ...]]] = {
 }
 #: Cost weights and references (reasons): a yaw error of YAW_REF_RAD (PD robust's on field) costs W_YAW; a torque
 #: total variation of TV_REF_N_M_PER_S (SMC robust chatters at ~2 N m/s on field, PD at 0.2) costs W_EFFORT; a
-#: flight spent wholly in saturation costs W_SATURATION (as much as missing a goal by its whole bound).
+#: run saturated for 1 % of its flight costs W_SATURATION / 100 = 0.5, half a goal: saturation is where held-out
+#: failures start (a light vehicle in the seed's updraft drives a rotor to zero thrust and loses yaw; a PD search
+#: with weight 1 kept 0.3 s of saturation on its training cases and missed the wind goal on 2 of 20 held-out seeds).
 YAW_REF_RAD = 0.2
 W_YAW = 0.1
 TV_REF_N_M_PER_S = 1.0
 W_EFFORT = 0.1
-W_SATURATION = 1.0
+W_SATURATION = 50.0
 #: A diverged run costs FAIL_COST * (2 - t_div / T): more than any run that flies (unless absurdly off).
 FAIL_COST = 100.0
 #: The seed's wind (z-up world, m/s) and its step time as a share of the flight (25 s of the helix's 50 s).
