@@ -249,6 +249,8 @@ def _cli(capsys, *args: str) -> tuple[int, list[str]]:
     (["--duration", "0.1"], "duration"),
     (["--trajectories", "helix,circle"], "--trajectories takes a comma-separated subset of helix,lemniscate"),
     (["--trajectories", "helix,helix"], "each once"),
+    (["--rerun-worst", "worst.txt"], "must end in .rrd"),
+    (["--rerun-worst", "no/such/folder/worst.rrd"], "not a file in an existing folder"),
 ])
 def test_bad_input_is_one_line_and_exit_2(capsys, tmp_path, args, needle):
     """GIVEN an unknown controller, gain set, profile or scheduler, a case count <= 0 or a too short flight WHEN the
@@ -466,3 +468,29 @@ def test_trajectories_helix_lemniscate_draws_both_shapes_with_their_parameters_a
     assert row["trajectory"] == "lemniscate-varied" and not row["diverged"] and row["max_error_m"] < 0.05
     assert make_spec("lab", 2, 7, ("pd",), ("robust",), 3.0, ("helix", "lemniscate")).manifest()[
         "trajectories"] == ["helix", "lemniscate"]
+
+
+def test_rerun_worst_flies_the_worst_run_of_each_controller_and_gain_set_again_into_one_rrd(local_rows, tmp_path):
+    """GIVEN the small study's rows (tuned diverges on the lab vehicle, robust flies) WHEN the worst runs are picked
+    and flown again THEN there is one per controller x gain set, a diverged one where the set diverged (the
+    earliest) and the largest max error otherwise, and the .rrd holds one recording each and verifies."""
+    import rerun as rr
+
+    from flightstack.study.rerun import rerun_worst, worst_runs
+
+    rows = read_rows(local_rows[0])
+    spec = make_spec("lab", 3, 5, tuple(CONTROLLERS.split(",")), ("robust", "tuned"), float(SHORT_S))
+    picked = worst_runs(rows)
+    assert sorted((r["controller"], r["gains"]) for r in picked) == sorted(
+        (c, g) for c in CONTROLLERS.split(",") for g in ("robust", "tuned"))
+    for r in picked:
+        group = [o for o in rows if (o["controller"], o["gains"]) == (r["controller"], r["gains"])]
+        if any(o["diverged"] for o in group):
+            assert r["diverged"] and r["diverged_at_s"] == min(o["diverged_at_s"] for o in group if o["diverged"])
+        else:
+            assert r["max_error_m"] == max(o["max_error_m"] for o in group)
+    target, _ = rerun_worst(rows, spec.gains_for, tmp_path / "worst.rrd")
+    assert len(rr.chunk.RrdReader(str(target)).recordings()) == len(picked)
+    verify = subprocess.run([str(Path(sys.executable).parent / "rerun"), "rrd", "verify", str(target)],
+                            capture_output=True, timeout=60)
+    assert verify.returncode == 0

@@ -42,6 +42,9 @@ def add_parser(sub) -> None:
     p.add_argument("--batch-runs", type=int, default=None,
                    help="runs per Dask task (default: about 1000 simulated seconds, at least 4 tasks per worker)")
     p.add_argument("--out", default=DEFAULT_OUT, help=f"study folder (default ./{DEFAULT_OUT})")
+    p.add_argument("--rerun-worst", default=None, metavar="FILE.rrd",
+                   help="fly the worst run of each controller x gain set again with compare --rerun's logging, one "
+                        "recording each in FILE.rrd")
     p.add_argument("--resume", action="store_true",
                    help="finish the study in --out: fly only the runs without a row")
     p.set_defaults(func=cmd_study)
@@ -74,6 +77,14 @@ def cmd_study(args: argparse.Namespace) -> int:
         if any(given) and not all(given):
             raise StudyError("--tls-ca, --tls-cert and --tls-key go together")
         tls = TlsFiles(*given) if all(given) else None
+        target = None
+        if args.rerun_worst is not None:
+            from flightstack.study.rerun import check_target
+
+            try:
+                target = check_target(args.rerun_worst)
+            except ValueError as exc:
+                raise StudyError(str(exc)) from None
         outcome = run_study(spec, Path(args.out), args.scheduler, workers, args.resume, args.batch_runs,
                             say=say, warn=warn, tls=tls)
     except StudyError as exc:
@@ -90,4 +101,13 @@ def cmd_study(args: argparse.Namespace) -> int:
           f"{outcome.engine_start_s:.1f} s, kernel load {outcome.kernel_load_s:.1f} s, tasks "
           f"{outcome.tasks_wall_s:.1f} s on {outcome.workers} worker(s); runs' own time {outcome.runs_wall_s:.1f} s)")
     print(f"rows: {out}/rows-*.parquet; summary: {out / report.SUMMARY_FILE}; figure: {out / report.FIGURE_FILE}")
+    if target is not None and outcome.rows:
+        from flightstack.study.rerun import rerun_worst
+
+        try:
+            _path, picked = rerun_worst(outcome.rows, spec.gains_for, target)
+        except OSError as exc:
+            raise CliError(f"cannot write {target}: {exc}") from None
+        worst = ", ".join(f"{r['controller']} {r['gains']} case {r['case']}" for r in picked)
+        print(f"worst runs flown again ({worst}): {target} (one recording each): .venv/bin/rerun {target}")
     return 0
