@@ -8,9 +8,10 @@ from pathlib import Path
 
 from flightstack.study.tune import DEFAULT_TRAIN_SEED, METHODS, MIN_POPULATION
 
-#: Defaults of the search's budget: a few generations of a small population on a few cases (minutes here).
-DEFAULT_TRAIN_CASES = 4
-DEFAULT_GENERATIONS = 4
+#: Defaults of the search's budget: a few generations of a small population on a few cases, ~2 minutes on 2 workers
+#: here (README; with 4 cases a PD search missed the lab wind goal on a held-out seed).
+DEFAULT_TRAIN_CASES = 8
+DEFAULT_GENERATIONS = 5
 DEFAULT_POPULATION = 8
 
 
