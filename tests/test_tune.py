@@ -81,6 +81,8 @@ def test_the_cost_counts_divergence_as_failure_and_penalises_effort_yaw_and_satu
     (["pd", "--generations", "0"], "--generations must be between 1"),
     (["pd", "--duration", "0.1"], "--duration"),
     (["pd", "--scheduler", "udp://1.2.3.4"], "--scheduler must be local"),
+    (["pd", "--scheduler", "tls://127.0.0.1:1"], "a tls:// scheduler needs --tls-ca, --tls-cert and --tls-key"),
+    (["pd", "--tls-ca", "ca.pem"], "go together"),
     (["pd", "--out", "gains.txt"], "must end in .json"),
     (["pd", "--out", "no/such/folder/g.json"], "no folder"),
 ])

@@ -324,8 +324,9 @@ def _initial_population(spec: TuneSpec, x0: np.ndarray) -> np.ndarray:
 
 
 def run_tune(spec: TuneSpec, scheduler: str = "local", workers: int = 1, say: Callable[[str], None] = print,
-             warn: Callable[[str], None] = print) -> TuneOutcome:
-    """Search the gains (spec) on a Dask cluster; the outcome (the best member never costs more than the start)."""
+             warn: Callable[[str], None] = print, tls=None) -> TuneOutcome:
+    """Search the gains (spec) on a Dask cluster (a tls:// scheduler with `tls`, flightstack.study.runner.TlsFiles);
+    the outcome (for de the best member never costs more than the start)."""
     from distributed import KilledWorker
 
     from flightstack.control import controller_module
@@ -333,14 +334,14 @@ def run_tune(spec: TuneSpec, scheduler: str = "local", workers: int = 1, say: Ca
 
     start_time = time.perf_counter()
     spec = check_spec(spec)
-    scheduler = check_scheduler(scheduler)
+    scheduler = check_scheduler(scheduler, tls)
     if workers < 1:
         raise TuneError("--workers must be at least 1")
     start = controller_module(spec.controller).GAINS.values(spec.start)
     cases = training_cases(spec)
     objective = TrainingCost(spec.controller, start, tuple(cases), source_hash())
     x0 = start_vector(spec.controller, start)
-    client, cluster = open_client(scheduler, workers, say, warn)
+    client, cluster = open_client(scheduler, workers, say, warn, tls)
     try:
         return _search(spec, client, objective, x0, start, start_time, say)
     except SourceMismatch as exc:
