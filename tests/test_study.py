@@ -124,8 +124,10 @@ def small_study(out: Path, *extra: str) -> list[str]:
 def local_rows(tmp_path_factory) -> tuple[Path, dict]:
     """The small study flown on a local cluster of one worker: its folder and keyed rows."""
     out = tmp_path_factory.mktemp("local") / "study"
-    done = study(*small_study(out, "--scheduler", "local", "--workers", "1"))
+    done = study(*small_study(out, "--scheduler", "local", "--workers", "1", "--rerun-worst",
+                              str(out.parent / "worst.rrd")))
     assert done.returncode == 0, done.stderr
+    assert "worst runs flown again (" in done.stdout and "one recording each" in done.stdout
     return out, keyed(read_rows(out))
 
 
@@ -489,8 +491,11 @@ def test_rerun_worst_flies_the_worst_run_of_each_controller_and_gain_set_again_i
             assert r["diverged"] and r["diverged_at_s"] == min(o["diverged_at_s"] for o in group if o["diverged"])
         else:
             assert r["max_error_m"] == max(o["max_error_m"] for o in group)
-    target, _ = rerun_worst(rows, spec.gains_for, tmp_path / "worst.rrd")
-    assert len(rr.chunk.RrdReader(str(target)).recordings()) == len(picked)
-    verify = subprocess.run([str(Path(sys.executable).parent / "rerun"), "rrd", "verify", str(target)],
-                            capture_output=True, timeout=60)
-    assert verify.returncode == 0
+    by_cli = local_rows[0].parent / "worst.rrd"  # the study's --rerun-worst, and the function called here
+    target, again = rerun_worst(rows, spec.gains_for, tmp_path / "worst.rrd")
+    assert again == picked
+    for path in (by_cli, target):
+        assert len(rr.chunk.RrdReader(str(path)).recordings()) == len(picked)
+        verify = subprocess.run([str(Path(sys.executable).parent / "rerun"), "rrd", "verify", str(path)],
+                                capture_output=True, timeout=60)
+        assert verify.returncode == 0
