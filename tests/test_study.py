@@ -124,8 +124,10 @@ def small_study(out: Path, *extra: str) -> list[str]:
 def local_rows(tmp_path_factory) -> tuple[Path, dict]:
     """The small study flown on a local cluster of one worker: its folder and keyed rows."""
     out = tmp_path_factory.mktemp("local") / "study"
-    done = study(*small_study(out, "--scheduler", "local", "--workers", "1"))
+    done = study(*small_study(out, "--scheduler", "local", "--workers", "1", "--rerun-worst",
+                              str(out.parent / "worst.rrd")))
     assert done.returncode == 0, done.stderr
+    assert "worst runs flown again (" in done.stdout and "one recording each" in done.stdout
     return out, keyed(read_rows(out))
 
 
@@ -247,6 +249,10 @@ def _cli(capsys, *args: str) -> tuple[int, list[str]]:
     (["--scheduler", "tls://127.0.0.1:1"], "a tls:// scheduler needs --tls-ca, --tls-cert and --tls-key"),
     (["--tls-ca", "ca.pem"], "go together"),
     (["--duration", "0.1"], "duration"),
+    (["--trajectories", "helix,circle"], "--trajectories takes a comma-separated subset of helix,lemniscate"),
+    (["--trajectories", "helix,helix"], "each once"),
+    (["--rerun-worst", "worst.txt"], "must end in .rrd"),
+    (["--rerun-worst", "no/such/folder/worst.rrd"], "not a file in an existing folder"),
 ])
 def test_bad_input_is_one_line_and_exit_2(capsys, tmp_path, args, needle):
     """GIVEN an unknown controller, gain set, profile or scheduler, a case count <= 0 or a too short flight WHEN the
@@ -397,3 +403,99 @@ def test_kill_9_of_a_worker_mid_study_still_gives_every_row_once(scheduler, tmp_
     rows = read_rows(out)
     assert len(rows) == len(keyed(rows)) == 60
     assert "60 runs flown in this session" in stdout
+
+
+def test_a_run_that_completes_metres_off_has_diverged_from_the_first_time_it_was_beyond_the_bound():
+    """GIVEN runs whose error to the truth reaches 2 m (within the bound), crosses DIVERGED_ERROR_M at t = 3 s but
+    completes, or is stopped by the loop at 4 s WHEN their divergence is judged THEN the first is not diverged, the
+    second diverged by its error at 3 s (the first sample beyond the bound), the third by the loop's status at 4 s."""
+    from types import SimpleNamespace
+
+    from flightstack.study.cases import DIVERGED_ERROR_M, divergence_of
+
+    t = [0.0, 1.0, 2.0, 3.0, 4.0]
+
+    def result(errors_x):
+        ref = [[e, 0.0, 1.0] for e in errors_x]
+        return SimpleNamespace(time_s=t[:len(errors_x)], reference_m=ref, position_m=[[0.0, 0.0, 1.0]] * len(ref),
+                               sim_seconds=t[len(errors_x) - 1])
+
+    assert divergence_of(result([0.0, 1.0, 2.0, 1.0, 0.5]), "complete")[0] == ""
+    assert divergence_of(result([0.0, 1.0, 2.0, DIVERGED_ERROR_M + 0.1, 0.5]), "complete") == ("error", 3.0)
+    assert divergence_of(result([0.0, -1.0, 2.0, 1.0, 0.5]), "crashed") == ("crashed", 4.0)
+    assert divergence_of(result([0.0, 1.0, float("nan"), 1.0, 0.5]), "nonfinite") == ("error", 2.0)
+
+
+def test_rotor_lag_and_drag_are_drawn_from_the_table_and_flown():
+    """GIVEN cases of lab, field and seed WHEN drawn THEN the rotor lag lies in the table's scale of the profile's
+    time constant and the drag scale in its bounds (seed: instant rotors, nominal drag), and the plant and the rotors
+    a case flies carry them (the controllers' nominal model keeps the nominal drag)."""
+    from flightstack.profiles import profile
+
+    for name in ("lab", "field"):
+        tau = profile(name).airframe.time_constant_s
+        lags, drags = set(), set()
+        for k in range(20):
+            d = draw_case(name, 3, k)
+            low, high = BOUNDS["rotor_lag_scale"]
+            assert low * tau <= d.rotor_lag_s <= high * tau
+            assert BOUNDS["drag_scale"][0] <= d.drag_scale <= BOUNDS["drag_scale"][1]
+            lags.add(d.rotor_lag_s)
+            drags.add(d.drag_scale)
+            case = d.sim_case()
+            assert case.profile.airframe.time_constant_s == d.rotor_lag_s
+            assert case.plant.drag_n_s_per_m == pytest.approx(case.nominal.drag_n_s_per_m * d.drag_scale)
+        assert len(lags) == len(drags) == 20
+    seed = draw_case("seed", 3, 0)
+    assert (seed.rotor_lag_s, seed.drag_scale) == (0.0, 1.0)
+
+
+def test_trajectories_helix_lemniscate_draws_both_shapes_with_their_parameters_and_flies_them():
+    """GIVEN a study of both shapes WHEN its cases are drawn THEN both shapes appear, each case equals the
+    helix-only study's case but for its trajectory (the shape is the last draw), a figure eight's reference is a
+    Lemniscate of the drawn size and period starting at its crossing point, and it flies with the lab vehicle."""
+    from flightstack.reference.lemniscate import Lemniscate
+
+    both = [draw_case("lab", 7, k, duration_s=3.0, shapes=("helix", "lemniscate")) for k in range(20)]
+    assert {d.trajectory.split("-")[0] for d in both} == {"helix", "lemniscate"}
+    for k, d in enumerate(both):
+        assert dataclasses.replace(d, trajectory=d.trajectory.replace("lemniscate", "helix")) == draw_case(
+            "lab", 7, k, duration_s=3.0)
+    eight = next(d for d in both if d.trajectory == "lemniscate-varied")
+    ref = eight.reference()
+    assert isinstance(ref, Lemniscate) and (ref.half_width_m, ref.period_s) == (eight.helix_radius_m,
+                                                                               eight.helix_period_s)
+    assert list(ref.start_m()) == [0.0, 0.0, eight.helix_z0_m]
+    row = fly(eight.as_dict(), "pd", "robust")
+    assert row["trajectory"] == "lemniscate-varied" and not row["diverged"] and row["max_error_m"] < 0.05
+    assert make_spec("lab", 2, 7, ("pd",), ("robust",), 3.0, ("helix", "lemniscate")).manifest()[
+        "trajectories"] == ["helix", "lemniscate"]
+
+
+def test_rerun_worst_flies_the_worst_run_of_each_controller_and_gain_set_again_into_one_rrd(local_rows, tmp_path):
+    """GIVEN the small study's rows (tuned diverges on the lab vehicle, robust flies) WHEN the worst runs are picked
+    and flown again THEN there is one per controller x gain set, a diverged one where the set diverged (the
+    earliest) and the largest max error otherwise, and the .rrd holds one recording each and verifies."""
+    import rerun as rr
+
+    from flightstack.study.rerun import rerun_worst, worst_runs
+
+    rows = read_rows(local_rows[0])
+    spec = make_spec("lab", 3, 5, tuple(CONTROLLERS.split(",")), ("robust", "tuned"), float(SHORT_S))
+    picked = worst_runs(rows)
+    assert sorted((r["controller"], r["gains"]) for r in picked) == sorted(
+        (c, g) for c in CONTROLLERS.split(",") for g in ("robust", "tuned"))
+    for r in picked:
+        group = [o for o in rows if (o["controller"], o["gains"]) == (r["controller"], r["gains"])]
+        if any(o["diverged"] for o in group):
+            assert r["diverged"] and r["diverged_at_s"] == min(o["diverged_at_s"] for o in group if o["diverged"])
+        else:
+            assert r["max_error_m"] == max(o["max_error_m"] for o in group)
+    by_cli = local_rows[0].parent / "worst.rrd"  # the study's --rerun-worst, and the function called here
+    target, again = rerun_worst(rows, spec.gains_for, tmp_path / "worst.rrd")
+    assert again == picked
+    for path in (by_cli, target):
+        assert len(rr.chunk.RrdReader(str(path)).recordings()) == len(picked)
+        verify = subprocess.run([str(Path(sys.executable).parent / "rerun"), "rrd", "verify", str(path)],
+                                capture_output=True, timeout=60)
+        assert verify.returncode == 0

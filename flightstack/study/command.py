@@ -28,6 +28,8 @@ def add_parser(sub) -> None:
     p.add_argument("--duration", type=float, default=None,
                    help=f"flight time of every case, s ({MIN_DURATION_S:g} .. {MAX_DURATION_S:g}; default the "
                         "helix's 50 s)")
+    p.add_argument("--trajectories", default="helix",
+                   help="comma-separated shapes the cases pick among: helix (default), lemniscate (figure eight)")
     p.add_argument("--scheduler", default="local",
                    help="local (a cluster of worker processes on 127.0.0.1, default), or tcp://HOST:PORT or "
                         "tls://HOST:PORT (with --tls-ca/--tls-cert/--tls-key) of a running `dask scheduler`")
@@ -40,6 +42,9 @@ def add_parser(sub) -> None:
     p.add_argument("--batch-runs", type=int, default=None,
                    help="runs per Dask task (default: about 1000 simulated seconds, at least 4 tasks per worker)")
     p.add_argument("--out", default=DEFAULT_OUT, help=f"study folder (default ./{DEFAULT_OUT})")
+    p.add_argument("--rerun-worst", default=None, metavar="FILE.rrd",
+                   help="fly the worst run of each controller x gain set again with compare --rerun's logging, one "
+                        "recording each in FILE.rrd")
     p.add_argument("--resume", action="store_true",
                    help="finish the study in --out: fly only the runs without a row")
     p.set_defaults(func=cmd_study)
@@ -66,12 +71,20 @@ def cmd_study(args: argparse.Namespace) -> int:
 
     try:
         spec = make_spec(args.profile, args.cases, args.seed, _names(args.controllers), _names(args.gains),
-                         Helix().duration_s if args.duration is None else args.duration)
+                         Helix().duration_s if args.duration is None else args.duration, _names(args.trajectories))
         workers = args.workers if args.workers is not None else (os.cpu_count() or 1)
         given = [args.tls_ca, args.tls_cert, args.tls_key]
         if any(given) and not all(given):
             raise StudyError("--tls-ca, --tls-cert and --tls-key go together")
         tls = TlsFiles(*given) if all(given) else None
+        target = None
+        if args.rerun_worst is not None:
+            from flightstack.study.rerun import check_target
+
+            try:
+                target = check_target(args.rerun_worst)
+            except ValueError as exc:
+                raise StudyError(str(exc)) from None
         outcome = run_study(spec, Path(args.out), args.scheduler, workers, args.resume, args.batch_runs,
                             say=say, warn=warn, tls=tls)
     except StudyError as exc:
@@ -88,4 +101,13 @@ def cmd_study(args: argparse.Namespace) -> int:
           f"{outcome.engine_start_s:.1f} s, kernel load {outcome.kernel_load_s:.1f} s, tasks "
           f"{outcome.tasks_wall_s:.1f} s on {outcome.workers} worker(s); runs' own time {outcome.runs_wall_s:.1f} s)")
     print(f"rows: {out}/rows-*.parquet; summary: {out / report.SUMMARY_FILE}; figure: {out / report.FIGURE_FILE}")
+    if target is not None and outcome.rows:
+        from flightstack.study.rerun import rerun_worst
+
+        try:
+            _path, picked = rerun_worst(outcome.rows, spec.gains_for, target)
+        except OSError as exc:
+            raise CliError(f"cannot write {target}: {exc}") from None
+        worst = ", ".join(f"{r['controller']} {r['gains']} case {r['case']}" for r in picked)
+        print(f"worst runs flown again ({worst}): {target} (one recording each): .venv/bin/rerun {target}")
     return 0

@@ -24,7 +24,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from urllib.parse import urlsplit
 
-from flightstack.study.cases import CASE_FORMAT, CaseDescription, Gains, draw_case, fly
+from flightstack.study.cases import CASE_FORMAT, DEFAULT_SHAPES, CaseDescription, Gains, draw_case, fly
 from flightstack.warmup import COLD_ESTIMATE_S
 
 #: The manifest's file name in the study folder.
@@ -67,12 +67,15 @@ class StudySpec:
     duration_s: float
     #: {gain label: {controller: {gain: value}}} for gains files; a built-in set's label maps to {}.
     gain_values: dict[str, dict[str, dict[str, float]]] = dataclasses.field(default_factory=dict)
+    #: The trajectory shapes the cases pick among (flightstack.study.cases.SHAPES).
+    trajectories: tuple[str, ...] = DEFAULT_SHAPES
 
     def manifest(self) -> dict:
         """The JSON manifest of the study (its id included)."""
         body = {"format": CASE_FORMAT, "sources": source_hash(), "profile": self.profile, "cases": self.cases,
                 "seed": self.seed, "controllers": list(self.controllers), "gains": list(self.gains),
-                "duration_s": self.duration_s, "gain_values": self.gain_values}
+                "duration_s": self.duration_s, "gain_values": self.gain_values,
+                "trajectories": list(self.trajectories)}
         digest = hashlib.sha256(json.dumps(body, sort_keys=True).encode()).hexdigest()[:16]
         return {"study_id": digest, **body}
 
@@ -91,13 +94,12 @@ class StudySpec:
 
 
 def make_spec(profile: str, cases: int, seed: int, controllers: tuple[str, ...], gains: tuple[str, ...],
-              duration_s: float) -> StudySpec:
+              duration_s: float, trajectories: tuple[str, ...] = DEFAULT_SHAPES) -> StudySpec:
     """A checked StudySpec (gains files read now, their values kept); StudyError with one line otherwise."""
     from flightstack.control import controller_modules
-    from flightstack.control.base import GAIN_SETS
-    from flightstack.control.gains_file import GainsFileError, is_gains_file, load_gains_file
+    from flightstack.control.gains_file import GainsFileError, check_gain_list
     from flightstack.profiles import PROFILES
-    from flightstack.study.cases import check_duration
+    from flightstack.study.cases import check_duration, check_shapes
 
     if profile not in PROFILES:
         raise StudyError(f"unknown profile {profile!r} (choose from {', '.join(PROFILES)})")
@@ -111,29 +113,23 @@ def make_spec(profile: str, cases: int, seed: int, controllers: tuple[str, ...],
     for name in controllers:
         if name not in known:
             raise StudyError(f"unknown controller {name!r} (choose from {', '.join(known)})")
-    if len(set(controllers)) != len(controllers) or len(set(gains)) != len(gains):
-        raise StudyError("--controllers and --gains must not repeat a name")
-    if not gains:
-        raise StudyError(f"--gains needs at least one of {', '.join(GAIN_SETS)} or a FILE.json")
-    values: dict[str, dict[str, dict[str, float]]] = {}
-    for spec in gains:
-        if is_gains_file(spec):
-            try:
-                owner, file_values = load_gains_file(spec)
-            except GainsFileError as exc:
-                raise StudyError(str(exc)) from None
-            if owner not in controllers:
-                raise StudyError(f"{spec} holds gains of {owner}, which --controllers does not fly")
-            values[spec] = {owner: file_values}
-        elif spec not in GAIN_SETS:
-            raise StudyError(f"unknown gain set {spec!r} (choose from {', '.join(GAIN_SETS)} or a FILE.json)")
-        else:
-            values[spec] = {}
+    if len(set(controllers)) != len(controllers):
+        raise StudyError("--controllers must not repeat a name")
+    try:
+        files = check_gain_list(tuple(gains), tuple(controllers))
+    except GainsFileError as exc:
+        raise StudyError(str(exc)) from None
+    values: dict[str, dict[str, dict[str, float]]] = {
+        spec: ({files[spec][0]: files[spec][1]} if spec in files else {}) for spec in gains}
     try:
         duration = check_duration(duration_s)
     except ValueError as exc:
         raise StudyError(f"--duration: {exc}") from None
-    return StudySpec(profile, cases, int(seed), tuple(controllers), tuple(gains), duration, values)
+    try:
+        shapes = check_shapes(tuple(trajectories))
+    except ValueError as exc:
+        raise StudyError(str(exc)) from None
+    return StudySpec(profile, cases, int(seed), tuple(controllers), tuple(gains), duration, values, shapes)
 
 
 RunKey = tuple[int, str, str]
@@ -207,7 +203,8 @@ def fly_batch(batch: dict) -> list[dict]:
 _ARROW_TYPES = {"int": "int64", "str": "string", "float": "float64", "bool": "bool_"}
 #: The run's columns after the case's (name, type), in the order of a row (flightstack.study.cases.fly).
 RESULT_COLUMNS: tuple[tuple[str, str], ...] = (
-    ("controller", "str"), ("gains", "str"), ("status", "str"), ("diverged", "bool"), ("diverged_at_s", "float"),
+    ("controller", "str"), ("gains", "str"), ("status", "str"), ("diverged", "bool"), ("divergence", "str"),
+    ("diverged_at_s", "float"),
     ("max_error_m", "float"), ("max_error_x_m", "float"), ("max_error_y_m", "float"), ("max_error_z_m", "float"),
     ("rms_error_m", "float"), ("max_yaw_error_rad", "float"), ("settle_from_s", "float"),
     ("settled_max_error_m", "float"), ("thrust_variation_n_per_s", "float"),
@@ -490,7 +487,8 @@ def run_study(spec: StudySpec, out: Path, scheduler: str = "local", workers: int
                 runs = []
                 for k, controller, label in missing[i:i + size]:
                     if k not in cases:
-                        cases[k] = draw_case(spec.profile, spec.seed, k, spec.duration_s).as_dict()
+                        cases[k] = draw_case(spec.profile, spec.seed, k, spec.duration_s,
+                                             spec.trajectories).as_dict()
                     runs.append((cases[k], controller, spec.gains_for(controller, label)))
                 batches.append({"session": session, "batch": f"s{session:03d}-b{len(batches):05d}", "runs": runs,
                                 "sources": source_hash()})
