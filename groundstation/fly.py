@@ -36,6 +36,8 @@ MIN_HELIX_FRACTION = 0.5
 #: (LOCAL_POSITION_NED on a GCS link, PX4 SITL's 50 Hz).
 TRUTH_RATE_HZ = 50.0
 US_PER_S = 1_000_000
+#: Wall seconds to wait for each try of a stream-rate command (a swarm's ground station is busiest right then).
+STREAM_RATE_TIMEOUT_S = 1.5
 
 
 @dataclass
@@ -51,6 +53,9 @@ class FlightConfig:
     points: int | None = None
     signing_key: bytes | None = field(default=None, repr=False)  # MAVLink 2 signing key (never logged)
     log_stem: str | None = None  # the log's file name without suffix (default <UTC stamp>-<controller>-<via>)
+    #: stream rates (Hz of vehicle time, by message name) asked for with SET_MESSAGE_INTERVAL before the flight;
+    #: None: the link's defaults (a swarm asks for fewer: groundstation.swarm.SWARM_STREAM_RATES_HZ)
+    stream_rates_hz: dict[str, float] | None = None
     quiet: bool = False  # no status line on the terminal (a swarm's flights share it)
 
 
@@ -197,8 +202,11 @@ class Flight:
         link = self.link
         self.controller = "unknown"
         link.wait_heartbeat(cfg.timeout_s)
+        refused = self._set_stream_rates()
         self.controller = self._controller()
         self._open_log()
+        if refused:
+            self.recorder.log_text(f"stream rates kept at the link's defaults: {', '.join(refused)}", "WARN")
         self._request_truth()
         self._wait_ready()
         home = self._home()
@@ -215,6 +223,23 @@ class Flight:
             return CONTROLLERS[value] if 0 <= value < len(CONTROLLERS) else f"ctrl{value}"
         except FlightError:
             return "unknown"
+
+    def _set_stream_rates(self) -> list[str]:
+        """Ask for config.stream_rates_hz on this link (SET_MESSAGE_INTERVAL, as soon as the vehicle is heard: a
+        swarm's full-rate telemetry is what delays the answers); the streams not set (refused or unanswered),
+        which keep the link's rates and only cost the ground station more."""
+        d = self.link.dialect
+        refused = []
+        for name, hz in (self.config.stream_rates_hz or {}).items():
+            msgid = getattr(d, f"MAVLINK_MSG_ID_{name}")
+            try:
+                result = self.link.command(d.MAV_CMD_SET_MESSAGE_INTERVAL, [msgid, US_PER_S / hz if hz > 0 else -1],
+                                           timeout_s=STREAM_RATE_TIMEOUT_S)
+            except FlightError:
+                result = None
+            if result != d.MAV_RESULT_ACCEPTED:
+                refused.append(name)
+        return refused
 
     def _request_truth(self) -> None:
         """Ask for the ground truth (HIL_STATE_QUATERNION at TRUTH_RATE_HZ of vehicle time); a vehicle without one

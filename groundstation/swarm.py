@@ -23,6 +23,13 @@ from groundstation.recorder import SwarmRecording
 
 #: Wall seconds a flight waits at the start gate for the others before it goes alone.
 GATE_TIMEOUT_S = 120.0
+#: What a swarm's ground station asks each vehicle's GCS link for (Hz of vehicle time): the positions the cross-track
+#: is measured on at the link's full 50 Hz, the rest of the picture at a tenth of it or less (at the defaults a
+#: vehicle sends ~370 frames per sim second; 20 of them at 5x would be 37,000 frames a second to parse in one
+#: process). Streams not named keep the link's rates.
+SWARM_STREAM_RATES_HZ = {"LOCAL_POSITION_NED": 50.0, "ATTITUDE": 5.0, "ATTITUDE_QUATERNION": 5.0,
+                         "GLOBAL_POSITION_INT": 2.0, "ATTITUDE_TARGET": 2.0, "POSITION_TARGET_LOCAL_NED": 5.0,
+                         "ACTUATOR_CONTROL_TARGET": 5.0}
 
 
 class StartGate:
@@ -86,7 +93,7 @@ def fly_swarm(config: FlightConfig, recorder_factory, count: int | None, sysids:
                 return recorder_factory(path, helix, controller, via, None, swarm=recording, system_id=sysid)
 
             link = VehicleLink(config.connect, shared=shared, target_system=sysid)
-            cfg = replace(config, log_stem=log_stem, quiet=True)
+            cfg = replace(config, log_stem=log_stem, quiet=True, stream_rates_hz=SWARM_STREAM_RATES_HZ)
             flight = Flight(cfg, recorder, link=link, before_arm=at_gate)
             try:
                 results[sysid] = flight.run()
