@@ -11,7 +11,9 @@ Installed with the package (entry point `pytest11: flightstack`), so any test ca
 a `FlightstackVehicle`. Every vehicle a test started is stopped at its teardown whatever the test did, and a
 failing test's report carries each vehicle's output (its stdout and stderr). Options are `flightstack run`'s:
 controller, gains, profile, seed, speedup, sysid, home (lat, lon, alt), wind (vx, vy, vz m/s z-up), wind_at_s,
-duration_s, signing_key (32 bytes or 64 hex digits), state_dir, and extra_args for anything else. Defaults:
+duration_s, signing_key (32 bytes or 64 hex digits), state_dir, count (a fleet: `--count N`, every GCS link to
+`gcs_port`, vehicle j's API link to `api_ports[j]`, `mavsdk_urls`, `sysids`), and extra_args for anything else.
+Defaults:
 `@pytest.mark.flightstack(speedup=5, ...)` on a test or a module sets them for its vehicles, and the command-line
 option `--flightstack-speedup X` sets the speedup of every vehicle that does not choose its own.
 
@@ -57,15 +59,42 @@ def free_udp_port() -> int:
         return s.getsockname()[1]
 
 
+def free_instances(count: int, start: int = 600, step: int = 37) -> int:
+    """A first instance number from which every port of `flightstack run --count count --instance FIRST` (its bind
+    ports and API destinations, flightstack.ports) is free right now on 127.0.0.1."""
+    from flightstack import ports
+
+    for first in range(start, ports.MAX_INSTANCE - count + 1, step):
+        wanted = [p for i in range(first, first + count)
+                  for p in [ports.api_dest_port(i)] + [b for _u, _k, b in ports.instance_links(i)]]
+        socks = []
+        try:
+            for port in wanted:
+                sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+                socks.append(sock)
+                sock.bind(("127.0.0.1", port))
+            return first
+        except OSError:
+            continue
+        finally:
+            for sock in socks:
+                sock.close()
+    raise RuntimeError(f"no free range of {count} instances on 127.0.0.1")
+
+
 class FlightstackVehicle:
-    """One running `flightstack run` process with a GCS and an API link on loopback."""
+    """One running `flightstack run` process with a GCS and an API link on loopback (with `count`, a fleet: every
+    vehicle's GCS link sends to gcs_port, vehicle j's API link to api_ports[j], its sysid sysids[j])."""
 
     def __init__(self, args: list[str], gcs_port: int, api_port: int, sysid: int,
                  timeout_s: float = START_TIMEOUT_S, env: dict[str, str] | None = None,
-                 key_file: Path | None = None) -> None:
+                 key_file: Path | None = None, api_ports: list[int] | None = None) -> None:
         self.gcs_port = gcs_port
         self.api_port = api_port
         self.sysid = sysid
+        #: every vehicle's API destination port (one vehicle: [api_port]) and system id
+        self.api_ports = list(api_ports) if api_ports is not None else [api_port]
+        self.sysids = [sysid + j for j in range(len(self.api_ports))]
         self.args = args
         self._key_file = key_file
         env = dict(os.environ if env is None else env, PYTHONUNBUFFERED="1")
@@ -95,6 +124,11 @@ class FlightstackVehicle:
     def mavsdk_url(self) -> str:
         """MAVSDK's `System.connect(system_address=...)` URL of the API link (the onboard stream profile)."""
         return f"udpin://127.0.0.1:{self.api_port}"
+
+    @property
+    def mavsdk_urls(self) -> list[str]:
+        """MAVSDK's URL of every vehicle's API link (a fleet started with count; one vehicle: [mavsdk_url])."""
+        return [f"udpin://127.0.0.1:{port}" for port in self.api_ports]
 
     def _read_available(self, timeout_s: float) -> bool:
         """Read what stdout has within timeout_s (wall s); False at the end of the stream."""
@@ -199,10 +233,21 @@ def start_vehicle(*, controller: str | None = None, gains: str | None = None, pr
                   wind_at_s: float | None = None, duration_s: float | None = None,
                   signing_key: bytes | str | None = None, state_dir: str | os.PathLike | None = None,
                   extra_args: tuple[str, ...] | list[str] = (), timeout_s: float = START_TIMEOUT_S,
-                  env: dict[str, str] | None = None) -> FlightstackVehicle:
-    """Start `flightstack run` with these options on two free loopback ports; returns once it is ready."""
-    gcs_port, api_port = free_udp_port(), free_udp_port()
-    args = ["--mavlink", f"udpout:127.0.0.1:{gcs_port}", "--mavlink", f"udpout:127.0.0.1:{api_port},onboard"]
+                  env: dict[str, str] | None = None, count: int | None = None) -> FlightstackVehicle:
+    """Start `flightstack run` with these options on two free loopback ports (count: a fleet of that many, `--count`,
+    its GCS links to one free port and its API links on a free instance range); returns once it is ready."""
+    gcs_port = free_udp_port()
+    api_ports = None
+    if count is None:
+        api_port = free_udp_port()
+        args = ["--mavlink", f"udpout:127.0.0.1:{gcs_port}", "--mavlink", f"udpout:127.0.0.1:{api_port},onboard"]
+    else:
+        from flightstack import ports
+
+        first = free_instances(int(count))
+        api_ports = [ports.api_dest_port(i) for i in range(first, first + int(count))]
+        api_port = api_ports[0]
+        args = ["--count", str(int(count)), "--instance", str(first), "--gcs-port", str(gcs_port)]
     values = {"controller": controller, "gains": gains, "profile": profile, "seed": seed, "speedup": speedup,
               "sysid": sysid, "wind_at_s": wind_at_s, "duration_s": duration_s, "state_dir": state_dir}
     for name, value in values.items():
@@ -219,7 +264,7 @@ def start_vehicle(*, controller: str | None = None, gains: str | None = None, pr
     args += [str(a) for a in extra_args]
     try:
         return FlightstackVehicle(args, gcs_port, api_port, sysid if sysid is not None else 1, timeout_s, env,
-                                  key_file)
+                                  key_file, api_ports)
     except BaseException:
         if key_file is not None:
             key_file.unlink(missing_ok=True)

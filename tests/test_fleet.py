@@ -15,6 +15,7 @@ from flightstack import frames, ports
 from flightstack.app import DEFAULT_HOME, RunConfig
 from flightstack.fleet import instance_config, partition
 from flightstack.mavlink import dialect
+from flightstack.testing import free_instances
 from tests.support.vehicle import ROOT, VehicleProcess
 
 MAV_MODE_FLAG_SAFETY_ARMED = 128
@@ -70,26 +71,6 @@ def test_the_processes_share_the_vehicles_in_contiguous_slices():
 
 # ----- real fleets -----
 
-def free_instances(count: int) -> int:
-    """A first instance from which every port of a fleet of `count` (binds and API destinations) is free."""
-    for first in range(600, ports.MAX_INSTANCE - count, 37):
-        wanted = [p for i in range(first, first + count)
-                  for p in [ports.api_dest_port(i)] + [b for _u, _k, b in ports.instance_links(i)]]
-        socks = []
-        try:
-            for p in wanted:
-                s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-                socks.append(s)
-                s.bind(("127.0.0.1", p))
-            return first
-        except OSError:
-            continue
-        finally:
-            for s in socks:
-                s.close()
-    raise RuntimeError("no free instance range")
-
-
 def children_of(pid: int) -> list[int]:
     out = []
     for entry in os.listdir("/proc"):
@@ -134,9 +115,11 @@ class ApiReader:
         self.parsers[k] = self.d.MAVLink(None)
         self.parsers[k].robust_parsing = True
 
-    def collect(self, k: int, names: set[str], wall_s: float, until=None) -> list:
-        """Messages of these names that vehicle k's API link sends within wall_s (or until one satisfies until)."""
-        self.drain(k)
+    def collect(self, k: int, names: set[str], wall_s: float, until=None, fresh: bool = False) -> list:
+        """Messages of these names that vehicle k's API link sends within wall_s (or until one satisfies until);
+        fresh: only what it sends from now on (the backlog forgotten first)."""
+        if fresh:
+            self.drain(k)
         out = []
         end = time.monotonic() + wall_s
         while time.monotonic() < end and not (until and out and until(out[-1])):
@@ -177,7 +160,7 @@ def test_a_fleet_of_three_in_two_processes_is_three_independent_px4_instances():
             # AND each API port hears its own vehicle only, at its own home on the grid
             homes = []
             for k in range(count):
-                msgs = reader.collect(k, {"HEARTBEAT", "GLOBAL_POSITION_INT"}, 1.5)
+                msgs = reader.collect(k, {"HEARTBEAT", "GLOBAL_POSITION_INT"}, 1.5, fresh=True)
                 assert {m.get_srcSystem() for m in msgs} == {1 + k}
                 pos = [m for m in msgs if m.get_type() == "GLOBAL_POSITION_INT"]
                 assert pos
@@ -194,7 +177,7 @@ def test_a_fleet_of_three_in_two_processes_is_three_independent_px4_instances():
             # THEN it flies and the others stand disarmed on the ground
             armed = []
             for k in range(count):
-                beat = reader.collect(k, {"HEARTBEAT"}, 5.0, until=lambda m: True)[-1]
+                beat = reader.collect(k, {"HEARTBEAT"}, 5.0, until=lambda m: True, fresh=True)[-1]
                 armed.append(bool(beat.base_mode & MAV_MODE_FLAG_SAFETY_ARMED))
             assert armed == [False, True, False]
             # WHEN the command is asked for its counters (SIGUSR1)
@@ -426,7 +409,7 @@ def test_junk_and_a_nan_setpoint_at_one_vehicle_leave_the_others_streaming_at_th
     try:
         with VehicleProcess("--count", str(count), "--instance", str(first), "--speedup", "2") as fleet:
             for k in range(count):
-                reader.collect(k, {"HEARTBEAT"}, 5.0, until=lambda m: True)
+                reader.collect(k, {"HEARTBEAT"}, 5.0, until=lambda m: True, fresh=True)
             # WHEN the middle vehicle gets a NaN position setpoint and a flood of junk on both its ports
             nan = float("nan")
             reader.send(1, reader.mav.set_position_target_local_ned_encode(0, 2, 1, 1, 0b110111111000, nan, nan,
@@ -442,11 +425,11 @@ def test_junk_and_a_nan_setpoint_at_one_vehicle_leave_the_others_streaming_at_th
                 junk.close()
             # THEN the other two stream ATTITUDE on their API links at the onboard rate (100 Hz of vehicle time)
             for k in (0, 2):
-                att = reader.collect(k, {"ATTITUDE"}, 1.5)
+                att = reader.collect(k, {"ATTITUDE"}, 1.5, fresh=True)
                 span_s = (att[-1].time_boot_ms - att[0].time_boot_ms) / 1000.0
                 assert span_s > 1.0 and (len(att) - 1) / span_s == pytest.approx(100.0, rel=0.1)
             # AND only the middle vehicle saw the junk and refused the setpoint; it still streams too
-            assert reader.collect(1, {"ATTITUDE"}, 1.0)
+            assert reader.collect(1, {"ATTITUDE"}, 1.0, fresh=True)
             fleet.proc.send_signal(signal.SIGUSR1)
             counters = [json.loads(fleet._line_starting("flightstack counters ", 10.0)[20:]) for _ in range(count)]
             by = {c["sysid"]: c for c in counters}
@@ -456,5 +439,54 @@ def test_junk_and_a_nan_setpoint_at_one_vehicle_leave_the_others_streaming_at_th
                 assert by[sysid]["server"]["bad_fields"] == 0
             assert sum(v["datagrams"] for v in by[2]["links"].values()) >= 1000
             assert by[2]["server"]["bad_fields"] >= 1
+    finally:
+        reader.close()
+
+
+def test_a_bad_mission_and_a_wrong_signing_key_at_one_vehicle_change_nothing_of_the_others(flightstack_vehicle):
+    # GIVEN a signed fleet of three from the pytest plugin (count), read on its API ports
+    import json
+    import signal
+
+    key = bytes(range(32))
+    fleet = flightstack_vehicle(count=3, speedup=2, signing_key=key)
+    assert fleet.sysids == [1, 2, 3] and len(fleet.mavsdk_urls) == 3
+    first = fleet.api_ports[0] - ports.API_DEST_SPILL_BASE
+    reader = ApiReader(first, 3)
+    try:
+        mav = reader.mav
+        mav.signing.secret_key, mav.signing.sign_outgoing, mav.signing.link_id = key, True, 0
+        mav.signing.timestamp = int((time.time() - 1420070400) * 100000)
+        for k in range(3):
+            reader.collect(k, {"HEARTBEAT"}, 5.0, until=lambda m: True, fresh=True)
+
+        def state(k: int) -> tuple:
+            """What vehicle k holds: armed / mode (HEARTBEAT) and its mission count (a signed download)."""
+            beat = reader.collect(k, {"HEARTBEAT"}, 5.0, until=lambda m: True, fresh=True)[-1]
+            reader.send(k, mav.mission_request_list_encode(1 + k, 1, 0))
+            count = reader.collect(k, {"MISSION_COUNT"}, 5.0, until=lambda m: True)[-1].count
+            return beat.base_mode, beat.custom_mode, count
+
+        before = [state(k) for k in (0, 2)]
+        # WHEN the middle vehicle is sent a mission it cannot hold, and then a command signed with another key
+        reader.send(1, mav.mission_count_encode(2, 1, 60000, 0))
+        acks = reader.collect(1, {"MISSION_ACK"}, 5.0, until=lambda m: True)
+        mav.signing.secret_key = bytes(32 * [7])
+        reader.send(1, mav.command_long_encode(2, 1, 400, 0, 1, 0, 0, 0, 0, 0, 0))
+        late = reader.collect(1, {"COMMAND_ACK"}, 1.0)
+        mav.signing.secret_key = key
+        # THEN it refuses both (NO_SPACE; the forged command unanswered and counted)
+        assert acks and acks[-1].type == 4  # MAV_MISSION_NO_SPACE
+        assert late == []
+        fleet.proc.send_signal(signal.SIGUSR1)
+        counters = {c["sysid"]: c for c in
+                    (json.loads(fleet._line_starting("flightstack counters ", 10.0)[20:]) for _ in range(3))}
+        assert sum(v["rejected_bad_signature"] for v in counters[2]["links"].values()) >= 1
+        assert counters[2]["mission"]["failed_uploads"] == 1
+        # AND the other two are as they were, with nothing refused
+        assert [state(k) for k in (0, 2)] == before
+        for sysid in (1, 3):
+            assert sum(v["rejected_bad_signature"] for v in counters[sysid]["links"].values()) == 0
+            assert counters[sysid]["mission"]["failed_uploads"] == 0
     finally:
         reader.close()
