@@ -92,6 +92,7 @@ class ApiReader:
         self.socks = []
         for i in range(first, first + count):
             s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+            s.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 1 << 22)  # a backlog while the others are read
             s.bind(("127.0.0.1", ports.api_dest_port(i)))
             s.settimeout(0.2)
             self.socks.append(s)
@@ -463,15 +464,18 @@ def test_a_bad_mission_and_a_wrong_signing_key_at_one_vehicle_change_nothing_of_
         def state(k: int) -> tuple:
             """What vehicle k holds: armed / mode (HEARTBEAT) and its mission count (a signed download)."""
             beat = reader.collect(k, {"HEARTBEAT"}, 5.0, until=lambda m: True, fresh=True)[-1]
+            reader.drain(k)
             reader.send(k, mav.mission_request_list_encode(1 + k, 1, 0))
             count = reader.collect(k, {"MISSION_COUNT"}, 5.0, until=lambda m: True)[-1].count
             return beat.base_mode, beat.custom_mode, count
 
         before = [state(k) for k in (0, 2)]
         # WHEN the middle vehicle is sent a mission it cannot hold, and then a command signed with another key
+        reader.drain(1)  # the answer is read behind nothing older (CI: it drowned in a backlog once)
         reader.send(1, mav.mission_count_encode(2, 1, 60000, 0))
         acks = reader.collect(1, {"MISSION_ACK"}, 5.0, until=lambda m: True)
         mav.signing.secret_key = bytes(32 * [7])
+        reader.drain(1)
         reader.send(1, mav.command_long_encode(2, 1, 400, 0, 1, 0, 0, 0, 0, 0, 0))
         late = reader.collect(1, {"COMMAND_ACK"}, 1.0)
         mav.signing.secret_key = key
