@@ -17,14 +17,13 @@ from flightstack.reference.layout import (
     R_ACC,
     R_JERK,
     R_POS,
-    R_SIZE,
     R_SNAP,
     R_VEL,
     R_YAW,
     R_YAW_ACC,
     R_YAW_RATE,
 )
-from flightstack.reference.lemniscate import SHAPE_HELIX, lemniscate_eval, shape_of
+from flightstack.reference.lemniscate import SHAPE_HELIX, PackedPath, lemniscate_eval, shape_of
 from flightstack.reference.ramp import ramp_profile
 
 __all__ = ["H_CLIMB", "H_OMEGA", "H_RADIUS", "H_RAMP", "H_SHAPE", "H_SIZE", "H_YAW", "H_Z0", "Helix", "helix_eval",
@@ -42,7 +41,7 @@ H_SIZE = 7
 
 
 @dataclass(frozen=True)
-class Helix:
+class Helix(PackedPath):
     """Helix parameters: radius m, period s (one turn at full speed), climb m/s, start altitude m, ramp s."""
 
     radius_m: float = 2.0
@@ -53,25 +52,10 @@ class Helix:
     ramp_s: float = 5.0
     yaw_rad: float = 0.0
 
-    def __post_init__(self) -> None:
-        for name in ("radius_m", "period_s", "climb_m_s", "z0_m", "duration_s", "ramp_s", "yaw_rad"):
-            if not math.isfinite(getattr(self, name)):
-                raise ValueError(f"helix {name} must be a finite number")
-        if self.radius_m <= 0:
-            raise ValueError("helix radius must be positive")
-        if self.period_s <= 0:
-            raise ValueError("helix period must be positive")
-        if self.duration_s <= 0:
-            raise ValueError("helix duration must be positive")
-        if self.ramp_s <= 0 or self.ramp_s > self.duration_s:
-            raise ValueError("helix ramp must be positive and no longer than the duration")
-        if self.z0_m < 0:
-            raise ValueError("helix start altitude must not be below the ground")
+    _kind = "helix"
 
-    @property
-    def omega_rad_s(self) -> float:
-        """Nominal angular speed around the axis, rad/s."""
-        return 2.0 * math.pi / self.period_s
+    def __post_init__(self) -> None:
+        self._check("radius_m", "radius")
 
     def packed(self) -> np.ndarray:
         """The array the compiled evaluator reads (layout H_*)."""
@@ -81,25 +65,6 @@ class Helix:
     def start_m(self) -> np.ndarray:
         """Start point (t = 0), world z-up, m."""
         return np.array([self.radius_m, 0.0, self.z0_m])
-
-    def evaluate(self, t_s: float) -> np.ndarray:
-        """Reference at t_s (layout flightstack.reference.layout.R_*)."""
-        out = np.zeros(R_SIZE)
-        helix_eval(self.packed(), float(t_s), out)
-        return out
-
-    def sample(self, times_s: np.ndarray) -> np.ndarray:
-        """References at many times (N x R_SIZE)."""
-        hp = self.packed()
-        t = np.asarray(times_s, dtype=float)
-        out = np.zeros((t.size, R_SIZE))
-        for i in range(t.size):
-            helix_eval(hp, t[i], out[i])
-        return out
-
-    def curve(self, n: int = 2000) -> np.ndarray:
-        """Dense points of the path (n x 3, world z-up, m) over the duration, for cross-track distance."""
-        return self.sample(np.linspace(0.0, self.duration_s, n))[:, R_POS:R_POS + 3]
 
 
 @njit(cache=True)
@@ -141,3 +106,6 @@ def helix_eval(hp: np.ndarray, t: float, out: np.ndarray) -> None:
     out[R_YAW] = hp[H_YAW]
     out[R_YAW_RATE] = 0.0
     out[R_YAW_ACC] = 0.0
+
+
+Helix._eval = helix_eval  # the dispatching evaluator: the compiled loops call it for every shape

@@ -53,8 +53,58 @@ def shape_of(hp: np.ndarray) -> float:
     return hp[L_SHAPE] if hp.shape[0] > L_SHAPE else SHAPE_HELIX
 
 
+class PackedPath:
+    """What every packed reference path (Helix, Lemniscate) shares: the checks of its common fields (period_s,
+    climb_m_s, z0_m, duration_s, ramp_s, yaw_rad and its size field), omega_rad_s, and evaluate / sample / curve
+    through its compiled evaluator `_eval(packed, t, out)`."""
+
+    _eval = None  # the compiled evaluator (layout R_* out), set by each subclass
+    _kind = ""  # the name its errors use
+
+    def _check(self, size_name: str, size_words: str) -> None:
+        """ValueError (one line) unless every field is finite and size, period, duration, ramp and z0 make sense."""
+        for name in (size_name, "period_s", "climb_m_s", "z0_m", "duration_s", "ramp_s", "yaw_rad"):
+            if not math.isfinite(getattr(self, name)):
+                raise ValueError(f"{self._kind} {name} must be a finite number")
+        if getattr(self, size_name) <= 0:
+            raise ValueError(f"{self._kind} {size_words} must be positive")
+        if self.period_s <= 0:
+            raise ValueError(f"{self._kind} period must be positive")
+        if self.duration_s <= 0:
+            raise ValueError(f"{self._kind} duration must be positive")
+        if self.ramp_s <= 0 or self.ramp_s > self.duration_s:
+            raise ValueError(f"{self._kind} ramp must be positive and no longer than the duration")
+        if self.z0_m < 0:
+            raise ValueError(f"{self._kind} start altitude must not be below the ground")
+
+    @property
+    def omega_rad_s(self) -> float:
+        """Nominal angular speed of the path's phase, rad/s."""
+        return 2.0 * math.pi / self.period_s
+
+    def evaluate(self, t_s: float) -> np.ndarray:
+        """Reference at t_s (layout flightstack.reference.layout.R_*)."""
+        out = np.zeros(R_SIZE)
+        type(self)._eval(self.packed(), float(t_s), out)
+        return out
+
+    def sample(self, times_s: np.ndarray) -> np.ndarray:
+        """References at many times (N x R_SIZE)."""
+        packed = self.packed()
+        evaluate = type(self)._eval
+        t = np.asarray(times_s, dtype=float)
+        out = np.zeros((t.size, R_SIZE))
+        for i in range(t.size):
+            evaluate(packed, t[i], out[i])
+        return out
+
+    def curve(self, n: int = 2000) -> np.ndarray:
+        """Dense points of the path (n x 3, world z-up, m) over the duration, for cross-track distance."""
+        return self.sample(np.linspace(0.0, self.duration_s, n))[:, R_POS:R_POS + 3]
+
+
 @dataclass(frozen=True)
-class Lemniscate:
+class Lemniscate(PackedPath):
     """Figure-eight parameters: half-width A m (x in [-A, A], y in [-A/2, A/2]), period s of one figure eight at
     full speed, climb m/s, start altitude m, duration s, ramp s, yaw rad (world z-up)."""
 
@@ -66,25 +116,10 @@ class Lemniscate:
     ramp_s: float = 5.0
     yaw_rad: float = 0.0
 
-    def __post_init__(self) -> None:
-        for name in ("half_width_m", "period_s", "climb_m_s", "z0_m", "duration_s", "ramp_s", "yaw_rad"):
-            if not math.isfinite(getattr(self, name)):
-                raise ValueError(f"lemniscate {name} must be a finite number")
-        if self.half_width_m <= 0:
-            raise ValueError("lemniscate half-width must be positive")
-        if self.period_s <= 0:
-            raise ValueError("lemniscate period must be positive")
-        if self.duration_s <= 0:
-            raise ValueError("lemniscate duration must be positive")
-        if self.ramp_s <= 0 or self.ramp_s > self.duration_s:
-            raise ValueError("lemniscate ramp must be positive and no longer than the duration")
-        if self.z0_m < 0:
-            raise ValueError("lemniscate start altitude must not be below the ground")
+    _kind = "lemniscate"
 
-    @property
-    def omega_rad_s(self) -> float:
-        """Nominal angular speed of the phase, rad/s."""
-        return 2.0 * math.pi / self.period_s
+    def __post_init__(self) -> None:
+        self._check("half_width_m", "half-width")
 
     def packed(self) -> np.ndarray:
         """The array the compiled evaluator reads (layout L_*, the helix's)."""
@@ -94,25 +129,6 @@ class Lemniscate:
     def start_m(self) -> np.ndarray:
         """Start point (t = 0), world z-up, m: the figure's crossing point."""
         return np.array([0.0, 0.0, self.z0_m])
-
-    def evaluate(self, t_s: float) -> np.ndarray:
-        """Reference at t_s (layout flightstack.reference.layout.R_*)."""
-        out = np.zeros(R_SIZE)
-        lemniscate_eval(self.packed(), float(t_s), out)
-        return out
-
-    def sample(self, times_s: np.ndarray) -> np.ndarray:
-        """References at many times (N x R_SIZE)."""
-        lp = self.packed()
-        t = np.asarray(times_s, dtype=float)
-        out = np.zeros((t.size, R_SIZE))
-        for i in range(t.size):
-            lemniscate_eval(lp, t[i], out[i])
-        return out
-
-    def curve(self, n: int = 2000) -> np.ndarray:
-        """Dense points of the path (n x 3, world z-up, m) over the duration."""
-        return self.sample(np.linspace(0.0, self.duration_s, n))[:, R_POS:R_POS + 3]
 
 
 @njit(cache=True)
@@ -151,3 +167,6 @@ def lemniscate_eval(lp: np.ndarray, t: float, out: np.ndarray) -> None:
 
 
 __all__ = ["L_PACKED", "SHAPE_HELIX", "SHAPE_LEMNISCATE", "Lemniscate", "lemniscate_eval", "shape_of"]
+
+
+Lemniscate._eval = lemniscate_eval
