@@ -14,7 +14,6 @@ every link once all have said ready, forwards SIGTERM / SIGINT / SIGUSR1 to them
 
 from __future__ import annotations
 
-import gc
 import math
 import os
 import select
@@ -246,8 +245,6 @@ def run_part(configs: list[RunConfig]) -> int:
     except BaseException:
         fleet.close(save=False)
         raise
-    gc.collect()
-    gc.freeze()
     print(fleet.describe(), flush=True)
     try:
         reason = fleet.run()

@@ -243,22 +243,11 @@ class UdpLink:
 
     def send(self, msg) -> None:
         """Send to every destination (frames are gathered into one datagram per flush, as PX4 does)."""
-        dests = self._dests
-        if dests is None:
-            dests = self.destinations()
-        if not dests:
-            return
-        mav = self.mav
-        buf = self._pack(msg)
-        mav.seq = (mav.seq + 1) & 0xFF  # as in pack(), inlined: this is the path of every telemetry frame
-        broadcast = self._broadcast
-        if len(broadcast) + len(buf) > MAX_SEND_DATAGRAM:
-            self._flush_broadcast(dests)
-        broadcast += buf
-        self.stats.sent += len(dests)
+        self.send_all((msg,))
 
     def send_all(self, msgs) -> None:
-        """send() each message of msgs in order (the telemetry due at one I/O tick: one call, the same frames)."""
+        """Send each message of msgs to every destination, in order (the telemetry due at one I/O tick in one call;
+        frames are gathered into one datagram per flush, as PX4 does)."""
         dests = self._dests
         if dests is None:
             dests = self.destinations()
