@@ -47,6 +47,7 @@ __all__ = [
     "global_command_to_enu",
     "global_frame_altitude",
     "global_position_of_enu",
+    "heading_cdeg",
     "enu_to_ned",
     "body_rates_frd_to_flu",
     "enu_to_ned_xyz",
@@ -64,7 +65,10 @@ __all__ = [
     "quat_enu_flu_to_ned_frd_wxyz",
     "quat_from_euler_ned",
     "quat_ned_frd_to_enu_flu",
+    "reproject",
+    "round_half_away_float",
     "wrap_pi",
+    "wrap_pi_float",
     "yaw_enu_to_ned",
     "yaw_ned_to_enu",
 ]
@@ -205,11 +209,16 @@ def quat_ned_frd_to_enu_flu(q: np.ndarray) -> np.ndarray:
     return _canonical(_quat_mul(_quat_mul(_Q_NED_ENU, _as_quats(q)), _Q_FLU_FRD))
 
 
+def wrap_pi_float(angle_rad: float) -> float:
+    """One angle in rad wrapped to [-pi, pi) (plain float arithmetic; flightstack.mavlink.compiled compiles it)."""
+    wrapped = (angle_rad + math.pi) % (2.0 * math.pi) - math.pi
+    return wrapped - 2.0 * math.pi if wrapped >= math.pi else wrapped
+
+
 def wrap_pi(angle_rad: float | np.ndarray) -> float | np.ndarray:
     """Angle(s) in rad wrapped to [-pi, pi)."""
     if isinstance(angle_rad, float):
-        wrapped = (angle_rad + math.pi) % (2.0 * math.pi) - math.pi
-        return wrapped - 2.0 * math.pi if wrapped >= math.pi else wrapped
+        return wrap_pi_float(angle_rad)
     wrapped = np.mod(np.asarray(angle_rad, dtype=float) + math.pi, 2.0 * math.pi) - math.pi
     # np.mod can round up to exactly 2 pi for tiny negative inputs; keep the half-open interval.
     wrapped = np.where(wrapped >= math.pi, wrapped - 2.0 * math.pi, wrapped)
@@ -287,10 +296,15 @@ def quat_from_euler_ned(
     return _canonical(q)
 
 
+def heading_cdeg(yaw_rad: float) -> int:
+    """A NED heading in rad as MAVLink's centidegrees in [0, 36000) (GLOBAL_POSITION_INT.hdg, GPS_RAW_INT.cog)."""
+    return int(round(math.degrees(yaw_rad) % 360.0 * 100)) % 36000
+
+
 def yaw_enu_to_ned(yaw_enu_rad: float | np.ndarray) -> float | np.ndarray:
     """NED heading in rad (clockwise from north) of an ENU heading (counter-clockwise from east), in [-pi, pi)."""
     if isinstance(yaw_enu_rad, float):
-        return wrap_pi(0.5 * math.pi - yaw_enu_rad)
+        return wrap_pi_float(0.5 * math.pi - yaw_enu_rad)
     return wrap_pi(0.5 * math.pi - np.asarray(yaw_enu_rad, dtype=float))
 
 
@@ -341,11 +355,35 @@ def sticks_to_world_xy(forward: float, right: float, yaw_enu_rad: float) -> tupl
 # ---------------------------------------------------------------------------------------------------------------
 
 
+def round_half_away_float(x: float) -> float:
+    """The nearest integer of a float as a float, halves away from zero (unlike Python's round-half-even)."""
+    return math.copysign(math.floor(abs(x) + 0.5), x)
+
+
 def _round_half_away(x: float) -> int:
     """Nearest integer of a finite float, halves away from zero (unlike Python's round-half-even)."""
     if not math.isfinite(x):
         raise ValueError(f"cannot convert {x!r} to an integer field")
-    return int(math.copysign(math.floor(abs(x) + 0.5), x))
+    return int(round_half_away_float(x))
+
+
+def reproject(lat0_rad: float, lon0_rad: float, sin_lat0: float, cos_lat0: float, alt0_m: float, north_m: float,
+              east_m: float, down_m: float) -> tuple[float, float, float]:
+    """PX4 MapProjection::reproject of a local NED position (m) around a reference (LocalProjection.packed): global
+    (lat_deg, lon_deg wrapped to [-180, 180), alt_m AMSL), plain floats (flightstack.mavlink.compiled compiles it)."""
+    x = north_m / CONSTANTS_RADIUS_OF_EARTH
+    y = east_m / CONSTANTS_RADIUS_OF_EARTH
+    c = math.hypot(x, y)
+    if c > 0.0:
+        sin_c, cos_c = math.sin(c), math.cos(c)
+        lat = math.asin(max(-1.0, min(1.0, cos_c * sin_lat0 + x * sin_c * cos_lat0 / c)))
+        lon = lon0_rad + math.atan2(y * sin_c, c * cos_lat0 * cos_c - x * sin_lat0 * sin_c)
+    else:
+        lat, lon = lat0_rad, lon0_rad
+    lon_deg = math.degrees(lon)
+    if lon_deg >= 180.0 or lon_deg < -180.0:
+        lon_deg = (lon_deg + 180.0) % 360.0 - 180.0
+    return math.degrees(lat), lon_deg, alt0_m - down_m
 
 
 class LocalProjection:
@@ -416,21 +454,14 @@ class LocalProjection:
         alt = self.alt0_m - np.asarray(down_m, dtype=float)
         return _scalars(np.degrees(lat), lon_deg, alt)
 
+    @property
+    def packed(self) -> tuple[float, float, float, float, float]:
+        """(lat0 rad, lon0 rad, sin lat0, cos lat0, alt0 m AMSL): the reference as `reproject` takes it."""
+        return self._lat0, self._lon0, self._sin_lat0, self._cos_lat0, self.alt0_m
+
     def _to_global_one(self, north_m: float, east_m: float, down_m: float) -> tuple[float, float, float]:
         """to_global for Python floats (the telemetry's hot path)."""
-        x = north_m / CONSTANTS_RADIUS_OF_EARTH
-        y = east_m / CONSTANTS_RADIUS_OF_EARTH
-        c = math.hypot(x, y)
-        if c > 0.0:
-            sin_c, cos_c = math.sin(c), math.cos(c)
-            lat = math.asin(max(-1.0, min(1.0, cos_c * self._sin_lat0 + x * sin_c * self._cos_lat0 / c)))
-            lon = self._lon0 + math.atan2(y * sin_c, c * self._cos_lat0 * cos_c - x * self._sin_lat0 * sin_c)
-        else:
-            lat, lon = self._lat0, self._lon0
-        lon_deg = math.degrees(lon)
-        if lon_deg >= 180.0 or lon_deg < -180.0:
-            lon_deg = (lon_deg + 180.0) % 360.0 - 180.0
-        return math.degrees(lat), lon_deg, self.alt0_m - down_m
+        return reproject(self._lat0, self._lon0, self._sin_lat0, self._cos_lat0, self.alt0_m, north_m, east_m, down_m)
 
     def to_global_int(self, north_m: float, east_m: float, down_m: float) -> tuple[int, int, int]:
         """Global (lat_e7, lon_e7, alt_mm AMSL) integers of a local NED position in metres, rounded to nearest."""

@@ -86,11 +86,15 @@ def _mission(projection: frames.LocalProjection) -> list[mi.MissionItem]:
 
 
 def _streams(v: Vehicle, projection: frames.LocalProjection) -> None:
-    """Fill every telemetry stream once (their first fill builds the message objects)."""
+    """Fill every telemetry stream once (their first fill builds the message objects), the compiled ones on their
+    per-tick path too."""
+    from flightstack.mavlink import compiled
     from flightstack.mavlink import dialect as dialect_module
     from flightstack.mavlink.streams import streams_for, take_snapshot
 
-    mav = dialect_module.load().MAVLink(None, srcSystem=1, srcComponent=1)
+    dialect = dialect_module.load()
+    mav = dialect.MAVLink(None, srcSystem=1, srcComponent=1)
+    compiled.warm_up(v, projection, dialect)
     snap = take_snapshot(v, projection)
     for profile in ("normal", "onboard"):
         for stream in streams_for(profile).values():

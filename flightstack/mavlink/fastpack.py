@@ -64,6 +64,12 @@ class FramePacker:
         self._plans[cls] = plan
         return plan
 
+    @property
+    def frames_itself(self) -> bool:
+        """Whether frames of this MAVLink object are plain unsigned MAVLink 2 (what this packer and the compiled
+        telemetry, flightstack.mavlink.compiled, write themselves); else pymavlink frames them (signing, v1)."""
+        return self._v2 and not self.mav.signing.sign_outgoing
+
     def pack(self, msg) -> bytes:
         """The frame of msg with the MAVLink object's ids and current sequence (the caller advances it)."""
         mav = self.mav

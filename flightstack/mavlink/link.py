@@ -101,7 +101,8 @@ class UdpLink:
         self.dialect = dialect
         self.mav = dialect.MAVLink(None, srcSystem=system_id, srcComponent=component_id)
         #: frames as pymavlink's msg.pack(mav), bit for bit, at less CPU per frame (flightstack.mavlink.fastpack)
-        self._pack = FramePacker(self.mav).pack
+        self.packer = FramePacker(self.mav)
+        self._pack = self.packer.pack
         self._parser = dialect.MAVLink(None, srcSystem=system_id, srcComponent=component_id)
         self._parser.robust_parsing = True
         self.stats = LinkStats()
@@ -263,6 +264,26 @@ class UdpLink:
                 self._flush_broadcast(dests)
             broadcast += buf
         self.stats.sent += len(dests) * len(msgs)
+
+    def send_frames(self, data: bytes, ends: list[int]) -> None:
+        """Queue frames already packed with this link's ids and sequence (data: the frames back to back, ends: each
+        one's end offset) for every destination, exactly as send_all queues the frames it packs."""
+        dests = self._dests
+        if dests is None:
+            dests = self.destinations()
+        if not dests:
+            return
+        broadcast = self._broadcast
+        if len(broadcast) + len(data) <= MAX_SEND_DATAGRAM:
+            broadcast += data
+        else:
+            start = 0
+            for end in ends:
+                if len(broadcast) + end - start > MAX_SEND_DATAGRAM:
+                    self._flush_broadcast(dests)
+                broadcast += data[start:end]
+                start = end
+        self.stats.sent += len(dests) * len(ends)
 
     def flush_telemetry(self) -> None:
         """Send the frames queued for every destination now."""

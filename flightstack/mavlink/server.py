@@ -19,13 +19,17 @@ from dataclasses import dataclass
 import numpy as np
 
 from flightstack import frames
+from flightstack.mavlink import dialect as dialect_module
 from flightstack.mavlink import ftp, signing
+from flightstack.mavlink.compiled import CompiledTelemetry
 from flightstack.mavlink.link import UdpLink
 from flightstack.mavlink.streams import (
     STREAM_CLASSES,
     TRUTH_STREAM_CLASSES,
+    CompiledStream,
     Snapshot,
     default_interval_us,
+    set_values,
     streams_for,
     take_snapshot,
 )
@@ -151,8 +155,10 @@ class LinkState:
         self.reschedule()
 
     def reschedule(self) -> None:
-        """Rebuild the send schedule: a heap of (next send time us, order, stream) of the streams that are on."""
-        self.schedule = [(st.next_us, i, st) for i, st in enumerate(self.streams.values()) if st.interval_us > 0]
+        """Rebuild the send schedule: a heap of (next send time us, order, stream) of the streams filled in Python
+        that are on (the compiled ones keep theirs in the server's CompiledTelemetry)."""
+        self.schedule = [(st.next_us, i, st) for i, st in enumerate(self.streams.values())
+                         if st.interval_us > 0 and not isinstance(st, CompiledStream)]
         heapq.heapify(self.schedule)
 
 
@@ -182,6 +188,8 @@ class MavlinkServer:
         self._acks: dict[tuple[int, int, int], tuple[float, int, int, tuple]] = {}
         self.time_scale = max(1.0, float(time_scale))
         self._snap: Snapshot | None = None
+        #: the high-rate streams of every link, filled and framed in one compiled call per I/O tick
+        self.telemetry = CompiledTelemetry(self.links, projection, self.dialect or dialect_module.load())
         self.missions = MissionProtocol(projection, time_scale, self._mission_changed)
         self._mission_current_sent: tuple | None = None
         self._home_sent = False  # HOME_POSITION sent once at the moment home was set (then at its stream rate)
@@ -271,6 +279,13 @@ class MavlinkServer:
             heap = ls.schedule
             if heap and heap[0][0] <= now_us:
                 self._send_due(ls, heap, now_us)
+        # the compiled streams after the Python ones (a client sees this tick's HEARTBEAT before its positions, as
+        # before), numbered from each link's sequence as it is now
+        telemetry = self.telemetry
+        compiled_due = telemetry.run(vehicle, now_us)
+        for link_index, ls in enumerate(self.links):
+            if compiled_due:
+                telemetry.emit(link_index, ls, set_values)
             if home_now:  # after this tick's GPS_RAW_INT with the fix
                 self._send_stream(ls, ls.streams["HOME_POSITION"])
             if ls.param_queue:
@@ -410,6 +425,7 @@ class MavlinkServer:
             for stream in ls.streams.values():
                 stream.next_us = 0
             ls.reschedule()
+        self.telemetry.next_due_us = 0
         if self.missions.mission:
             self._mission_changed(0)
         vehicle.mission.plan_ids = dict(self.missions.ids)
@@ -881,6 +897,7 @@ class MavlinkServer:
             return d.MAV_RESULT_DENIED  # faster than 1 kHz or a meaningless negative
         ls.streams[name].set_interval(interval, self.vehicle.quad.clock.time_us)
         ls.reschedule()
+        self.telemetry.next_due_us = 0
         return d.MAV_RESULT_ACCEPTED
 
     def _send_autopilot_version(self, ls, addr) -> None:

@@ -6,11 +6,13 @@ message from a `Snapshot` of the vehicle that is already in MAVLink's frames (NE
 
 from __future__ import annotations
 
+import functools
 import inspect
 import math
 
+import numpy as np
+
 from flightstack import frames
-from flightstack.control.common import tilt_from_acceleration
 from flightstack.estimation.ekf import (
     ST_ATT_GOOD,
     ST_EPH,
@@ -24,11 +26,21 @@ from flightstack.estimation.ekf import (
     ST_TR_MOCAP_POS,
     ST_VEL_GOOD,
 )
-from flightstack.reference.layout import A_BODY_RATE, A_EULER, A_RATE_ONLY, R_ACC, R_POS, R_VEL, R_YAW, R_YAW_RATE
+from flightstack.mavlink import compiled
+from flightstack.mavlink.compiled import (  # noqa: F401 - the HIGHRES_IMU figures, re-exported
+    HIGHRES_IMU_ACCEL,
+    HIGHRES_IMU_GYRO,
+    HIGHRES_IMU_MAG,
+    HIGHRES_IMU_PRESSURE,
+    HIGHRES_IMU_TEMPERATURE,
+    MAG_NED_GAUSS,
+    SEA_LEVEL_HPA,
+    SENSOR_TEMPERATURE_C,
+    pressure_hpa,
+)
 from flightstack.vehicle import Vehicle
-from sitl.dynamics import O_OMEGA, X_OMEGA, X_POS, X_QUAT, X_VEL
+from sitl.dynamics import X_OMEGA, X_POS, X_QUAT, X_VEL
 from sitl.params import GRAVITY_M_S2
-from sitl.rotation import euler_zxy_to_quat
 from sitl.sensors import (
     BO_ALT_M,
     GO_FIX_TYPE,
@@ -43,13 +55,8 @@ from sitl.sensors import (
     GO_VEL,
     GPS_FIX_TYPE_3D_FIX,
     GPS_FIX_TYPE_NO_FIX,
-    IO_ACCEL,
-    IO_GYRO,
-    MO_FIELD,
     OUT_BARO,
     OUT_GPS,
-    OUT_IMU,
-    OUT_MAG,
 )
 
 # MAV_SYS_STATUS_SENSOR bits
@@ -76,18 +83,6 @@ SENSORS = (SENSOR_GYRO | SENSOR_ACCEL | SENSOR_MAG | SENSOR_ABS_PRESSURE | SENSO
 SENSORS_ESTIMATE = SENSOR_AHRS | SENSOR_XY_POSITION_CONTROL | SENSOR_Z_ALTITUDE_CONTROL | SENSOR_PREARM_CHECK
 #: SYS_STATUS health before the simulated GPS fix: the GPS present but unhealthy, the pre-arm checks failing.
 SENSORS_NOT_READY = SENSORS & ~(SENSOR_GPS | SENSOR_PREARM_CHECK)
-#: Earth magnetic field used for HIGHRES_IMU on the seed profile (no magnetometer model), gauss, NED (roughly Zurich).
-MAG_NED_GAUSS = (0.21, 0.01, 0.42)
-#: ISA sea-level pressure, hPa.
-SEA_LEVEL_HPA = 1013.25
-#: Temperature the simulated IMU and barometer report, deg C.
-SENSOR_TEMPERATURE_C = 25.0
-# HIGHRES_IMU fields_updated bits (HIGHRES_IMU_UPDATED_FLAGS)
-HIGHRES_IMU_ACCEL = 0x7
-HIGHRES_IMU_GYRO = 0x38
-HIGHRES_IMU_MAG = 0x1C0
-HIGHRES_IMU_PRESSURE = 0x200 | 0x400 | 0x800  # abs_pressure, diff_pressure, pressure_alt
-HIGHRES_IMU_TEMPERATURE = 0x1000
 # ESTIMATOR_STATUS_FLAGS
 ESTIMATOR_ATTITUDE = 1
 ESTIMATOR_VELOCITY_HORIZ = 2
@@ -102,11 +97,6 @@ ESTIMATOR_GLOBAL = ESTIMATOR_POS_HORIZ_ABS | ESTIMATOR_PRED_POS_HORIZ_ABS
 #: What the seed profile's exact state reports: every solution valid.
 ESTIMATOR_ALL = (ESTIMATOR_ATTITUDE | ESTIMATOR_VELOCITY_HORIZ | ESTIMATOR_VELOCITY_VERT | ESTIMATOR_POSITION
                  | ESTIMATOR_GLOBAL)
-
-
-def pressure_hpa(alt_amsl_m: float) -> float:
-    """ISA static pressure (hPa) at an altitude above mean sea level (m), below 11 km."""
-    return SEA_LEVEL_HPA * (1.0 - 2.25577e-5 * alt_amsl_m) ** 5.25588
 
 
 class _lazy:
@@ -128,8 +118,9 @@ class _lazy:
 class Snapshot:
     """The vehicle at one instant in MAVLink's frames, in plain floats (tuples, no numpy per field).
 
-    One snapshot serves every link in one I/O tick. What nearly every tick sends (attitude, rates, position,
-    velocity) is computed at once; the rest on first use.
+    One snapshot serves every link in one I/O tick (the streams filled in Python: the high-rate ones are
+    compiled, flightstack.mavlink.compiled). Attitude, position and velocity are computed at once; the rest on first
+    use.
     """
 
     def __init__(self, vehicle: Vehicle, projection: frames.LocalProjection) -> None:
@@ -140,11 +131,8 @@ class Snapshot:
         self.filled: dict[str, object] = {}
         self.time_us = time_us = vehicle.quad.clock.time_us
         self.time_boot_ms = time_us // 1000
-        command = vehicle.command.tolist()
-        self.thrust_n = command[0]
+        self.thrust_n = float(vehicle.command[0])
         self.thrust_max_n = vehicle.plant.thrust_max_n
-        #: The inner loop's body torques, FRD, N m.
-        self.torque_frd_n_m = frames.flu_to_frd_xyz(command[1], command[2], command[3])
         x = vehicle.state_x.tolist()  # what the autopilot believes: the estimate (the truth on the seed profile)
         #: Local position, NED, m.
         self.position_ned_m = frames.enu_to_ned_xyz(x[X_POS], x[X_POS + 1], x[X_POS + 2])
@@ -156,18 +144,6 @@ class Snapshot:
         #: Roll, pitch, yaw (ZYX, NED), rad.
         self.euler_ned_rad = euler = frames.euler_ned_from_quat_wxyz(q[0], q[1], q[2], q[3])
         self.roll_rad, self.pitch_rad, self.yaw_rad = euler
-        wx, wy, wz = vehicle.obs[O_OMEGA:O_OMEGA + 3].tolist()
-        #: Body rates, FRD, rad/s.
-        self.rates_frd_rad_s = frames.flu_to_frd_xyz(wx, wy, wz)
-
-    @_lazy
-    def ned_to_frd(self) -> tuple[tuple[float, float, float], ...]:
-        """Rows of the rotation taking NED vectors into the FRD body: the transpose of sitl.rotation.quat_to_rotmat
-        of the attitude, in plain floats."""
-        w, x, y, z = self.quat_ned_frd
-        return ((1.0 - 2.0 * (y * y + z * z), 2.0 * (x * y + w * z), 2.0 * (x * z - w * y)),
-                (2.0 * (x * y - w * z), 1.0 - 2.0 * (x * x + z * z), 2.0 * (y * z + w * x)),
-                (2.0 * (x * z + w * y), 2.0 * (y * z - w * x), 1.0 - 2.0 * (x * x + y * y)))
 
     @_lazy
     def home(self) -> tuple[int, int, int]:
@@ -204,39 +180,6 @@ class Snapshot:
         return self.global_int[2]
 
     @_lazy
-    def _ref(self) -> list[float]:
-        return self.vehicle.ref.tolist()
-
-    @_lazy
-    def ref_position_ned_m(self) -> tuple[float, float, float]:
-        """The reference position the inner loop tracks, NED, m."""
-        return frames.enu_to_ned_xyz(*self._ref[R_POS:R_POS + 3])
-
-    @_lazy
-    def ref_velocity_ned_m_s(self) -> tuple[float, float, float]:
-        return frames.enu_to_ned_xyz(*self._ref[R_VEL:R_VEL + 3])
-
-    @_lazy
-    def ref_accel_ned_m_s2(self) -> tuple[float, float, float]:
-        return frames.enu_to_ned_xyz(*self._ref[R_ACC:R_ACC + 3])
-
-    @_lazy
-    def ref_yaw_ned_rad(self) -> float:
-        return float(frames.yaw_enu_to_ned(self._ref[R_YAW]))
-
-    @property
-    def ref_yaw_rate_ned_rad_s(self) -> float:
-        return -self._ref[R_YAW_RATE]
-
-    @_lazy
-    def target_quat_ned_frd(self) -> tuple[float, float, float, float]:
-        """Attitude that points the thrust along the reference acceleration, (w, x, y, z) FRD to NED."""
-        ref = self._ref
-        yaw = ref[R_YAW]
-        phi_c, theta_c = tilt_from_acceleration(ref[R_ACC], ref[R_ACC + 1], ref[R_ACC + 2], yaw, GRAVITY_M_S2, True)
-        return frames.quat_enu_flu_to_ned_frd_wxyz(*euler_zxy_to_quat(phi_c, theta_c, yaw))
-
-    @_lazy
     def truth(self) -> tuple:
         """The simulated truth (vehicle.truth_x) in MAVLink frames: (position NED m, velocity NED m/s, quaternion
         (w, x, y, z) FRD to NED, body rates FRD rad/s), for HIL_STATE_QUATERNION."""
@@ -250,10 +193,8 @@ class Snapshot:
     def specific_force_frd_m_s2(self) -> tuple[float, float, float]:
         """What an accelerometer measures (thrust / m along the body axis; the ground's push at rest), FRD."""
         v = self.vehicle
-        thrust = self.thrust_n
-        f_up = thrust / v.plant.mass_kg
-        if v.on_ground and thrust < v.plant.hover_thrust_n:
-            f_up = GRAVITY_M_S2
+        plant = v.plant
+        f_up = compiled.specific_force_up_m_s2(self.thrust_n, plant.mass_kg, plant.hover_thrust_n, v.on_ground)
         return frames.flu_to_frd_xyz(0.0, 0.0, f_up)
 
 
@@ -305,12 +246,16 @@ class Stream:
             self.next_us = now_us + self.interval_us
         return True
 
+    def blank(self, mav):
+        """A new message of this stream's type (required fields zero, the rest the encoder's defaults)."""
+        return blank_message(mav, self.message)
+
     def build(self, mav, vehicle: Vehicle, snap: Snapshot):
         """This stream's message filled for snap (a pymavlink message; the same object every time: pack it before
         the next build)."""
         msg = self._msg
         if msg is None:
-            msg = self._msg = blank_message(mav, self.message)
+            msg = self._msg = self.blank(mav)
         if self.fill(msg, vehicle, snap) is False:
             return None
         return msg
@@ -375,51 +320,6 @@ def _missing_sensors(vehicle: Vehicle) -> int:
             | (SENSOR_GPS if suite.gps is None else 0))
 
 
-class AttitudeStream(Stream):
-    message = "ATTITUDE"
-
-    def fill(self, m, vehicle, snap):
-        m.time_boot_ms = snap.time_boot_ms
-        m.roll, m.pitch, m.yaw = snap.euler_ned_rad
-        m.rollspeed, m.pitchspeed, m.yawspeed = snap.rates_frd_rad_s
-
-
-class AttitudeQuaternionStream(Stream):
-    message = "ATTITUDE_QUATERNION"
-
-    def fill(self, m, vehicle, snap):
-        m.time_boot_ms = snap.time_boot_ms
-        m.q1, m.q2, m.q3, m.q4 = snap.quat_ned_frd
-        m.rollspeed, m.pitchspeed, m.yawspeed = snap.rates_frd_rad_s
-
-
-class LocalPositionNedStream(Stream):
-    message = "LOCAL_POSITION_NED"
-
-    def fill(self, m, vehicle, snap):
-        m.time_boot_ms = snap.time_boot_ms
-        m.x, m.y, m.z = snap.position_ned_m
-        m.vx, m.vy, m.vz = snap.velocity_ned_m_s
-
-
-def _heading_cdeg(yaw_rad: float) -> int:
-    return int(round(math.degrees(yaw_rad) % 360.0 * 100)) % 36000
-
-
-class GlobalPositionIntStream(Stream):
-    message = "GLOBAL_POSITION_INT"
-
-    def fill(self, m, vehicle, snap):
-        v = snap.velocity_ned_m_s
-        m.time_boot_ms = snap.time_boot_ms
-        m.lat, m.lon, m.alt = snap.global_int
-        m.relative_alt = int(round((snap.home_ned_m[2] - snap.position_ned_m[2]) * 1000))  # above home
-        m.vx = int(round(v[0] * 100))
-        m.vy = int(round(v[1] * 100))
-        m.vz = int(round(v[2] * 100))
-        m.hdg = _heading_cdeg(snap.yaw_rad)
-
-
 class GpsRawIntStream(Stream):
     """The GPS receiver's latest solution (realistic profiles: its noisy, late readings; withheld under
     SIM_GPS_BLOCK); on the seed profile the state through the projection with PX4 SITL's fixed accuracies."""
@@ -439,7 +339,7 @@ class GpsRawIntStream(Stream):
         m.lat, m.lon, m.alt = snap.global_int
         m.eph, m.epv = 70, 90
         m.vel = int(round(ground * 100))
-        m.cog = _heading_cdeg(math.atan2(v[1], v[0])) if ground > 0.1 else 65535
+        m.cog = frames.heading_cdeg(math.atan2(v[1], v[0])) if ground > 0.1 else 65535
         m.satellites_visible = 12
 
     @staticmethod
@@ -464,7 +364,7 @@ class GpsRawIntStream(Stream):
         m.eph = min(int(round(g[GO_HDOP] * 100)), 65535)
         m.epv = min(int(round(g[GO_VDOP] * 100)), 65535)
         m.vel = min(int(round(ground * 100)), 65534)
-        m.cog = _heading_cdeg(math.atan2(ve, vn)) if ground > 0.1 else 65535
+        m.cog = frames.heading_cdeg(math.atan2(ve, vn)) if ground > 0.1 else 65535
         m.satellites_visible = int(g[GO_SATELLITES])
         m.h_acc = int(round(g[GO_H_ACC_M] * 1000))
         m.v_acc = int(round(g[GO_V_ACC_M] * 1000))
@@ -541,49 +441,6 @@ class BatteryStatusStream(Stream):
         m.battery_remaining = int(round(b.remaining * 100))
 
 
-class HighresImuStream(Stream):
-    """The IMU, magnetometer and barometer (realistic profiles: their noisy, biased readings, body FRD; fields a
-    profile has no sensor for are 0 and not flagged updated); on the seed profile derived from the state."""
-
-    message = "HIGHRES_IMU"
-
-    def fill(self, m, vehicle, snap):
-        m.time_usec = snap.time_us
-        m.diff_pressure = 0.0
-        m.temperature = SENSOR_TEMPERATURE_C
-        readings = vehicle.sensor_readings
-        if readings is not None:
-            return self._fill_sensors(m, snap, *readings)
-        mn, me, md = MAG_NED_GAUSS
-        mag = [0.0 + row[0] * mn + row[1] * me + row[2] * md for row in snap.ned_to_frd]  # 0.0 +: never -0
-        alt = snap.alt_amsl_mm / 1000.0
-        m.xacc, m.yacc, m.zacc = snap.specific_force_frd_m_s2  # what an accelerometer reads: at rest -g along FRD z
-        m.xgyro, m.ygyro, m.zgyro = snap.rates_frd_rad_s
-        m.xmag, m.ymag, m.zmag = mag
-        m.abs_pressure = pressure_hpa(alt)
-        m.pressure_alt = alt
-        m.fields_updated = (HIGHRES_IMU_ACCEL | HIGHRES_IMU_GYRO | HIGHRES_IMU_MAG | HIGHRES_IMU_PRESSURE
-                            | HIGHRES_IMU_TEMPERATURE)
-
-    @staticmethod
-    def _fill_sensors(m, snap, suite, out) -> None:
-        """From the sensor suite's latest readings (sitl.sensors OUT_*: body FLU, world z-up)."""
-        updated = HIGHRES_IMU_TEMPERATURE
-        if suite.imu is not None:
-            m.xacc, m.yacc, m.zacc = frames.flu_to_frd_xyz(*out[OUT_IMU + IO_ACCEL:OUT_IMU + IO_ACCEL + 3].tolist())
-            m.xgyro, m.ygyro, m.zgyro = frames.flu_to_frd_xyz(*out[OUT_IMU + IO_GYRO:OUT_IMU + IO_GYRO + 3].tolist())
-            updated |= HIGHRES_IMU_ACCEL | HIGHRES_IMU_GYRO
-        if suite.mag is not None:
-            m.xmag, m.ymag, m.zmag = frames.flu_to_frd_xyz(*out[OUT_MAG + MO_FIELD:OUT_MAG + MO_FIELD + 3].tolist())
-            updated |= HIGHRES_IMU_MAG
-        if suite.baro is not None:
-            alt = snap.projection.home[2] + float(out[OUT_BARO + BO_ALT_M])
-            m.abs_pressure = pressure_hpa(alt)
-            m.pressure_alt = alt
-            updated |= HIGHRES_IMU_PRESSURE
-        m.fields_updated = updated
-
-
 class ScaledPressureStream(Stream):
     """The barometer: static pressure hPa (realistic profiles: from its noisy altitude reading; without a
     barometer, the lab's, not sent), temperature cdegC."""
@@ -654,78 +511,6 @@ class SystemTimeStream(Stream):
         m.time_boot_ms = snap.time_boot_ms
 
 
-class AttitudeTargetStream(Stream):
-    message = "ATTITUDE_TARGET"
-
-    #: type_mask of a body-rate setpoint (ATTITUDE_TARGET_TYPEMASK_ATTITUDE_IGNORE)
-    ATTITUDE_IGNORE = 128
-
-    def fill(self, m, vehicle, snap):
-        m.time_boot_ms = snap.time_boot_ms
-        aref = vehicle.active_aref
-        if aref is not None:  # the inner loop flown directly (SET_ATTITUDE_TARGET, stick modes): its setpoint
-            rate_only = aref[A_RATE_ONLY] > 0.5
-            m.type_mask = self.ATTITUDE_IGNORE if rate_only else 0
-            m.q = frames.quat_enu_flu_to_ned_frd_wxyz(*euler_zxy_to_quat(aref[A_EULER], aref[A_EULER + 1],
-                                                                          aref[A_EULER + 2]))
-            m.body_roll_rate, m.body_pitch_rate, m.body_yaw_rate = frames.flu_to_frd_xyz(
-                aref[A_BODY_RATE], aref[A_BODY_RATE + 1], aref[A_BODY_RATE + 2])
-        else:
-            m.type_mask = 0
-            m.q = snap.target_quat_ned_frd
-            m.body_roll_rate = m.body_pitch_rate = 0.0
-            m.body_yaw_rate = snap.ref_yaw_rate_ned_rad_s
-        m.thrust = max(0.0, min(1.0, snap.thrust_n / snap.thrust_max_n))
-
-
-class PositionTargetLocalNedStream(Stream):
-    message = "POSITION_TARGET_LOCAL_NED"
-
-    def fill(self, m, vehicle, snap):
-        m.time_boot_ms = snap.time_boot_ms
-        m.coordinate_frame = 1
-        m.type_mask = 0
-        m.x, m.y, m.z = snap.ref_position_ned_m
-        m.vx, m.vy, m.vz = snap.ref_velocity_ned_m_s
-        m.afx, m.afy, m.afz = snap.ref_accel_ned_m_s2
-        m.yaw = snap.ref_yaw_ned_rad
-        m.yaw_rate = snap.ref_yaw_rate_ned_rad_s
-
-
-class ActuatorControlTargetStream(Stream):
-    """The inner loop's outputs: controls[0:3] = body torques (N m, FRD), controls[3] = thrust u1 (N)."""
-
-    message = "ACTUATOR_CONTROL_TARGET"
-
-    def fill(self, m, vehicle, snap):
-        t = snap.torque_frd_n_m
-        m.time_usec = snap.time_us
-        m.group_mlx = 0
-        m.controls = [t[0], t[1], t[2], snap.thrust_n, 0.0, 0.0, 0.0, 0.0]
-
-
-#: ODOMETRY's covariances: unknown (NaN first element), as PX4 sends without an estimate of them.
-UNKNOWN_COVARIANCE = (float("nan"),) + (0.0,) * 20
-
-
-class OdometryStream(Stream):
-    """Pose in LOCAL_NED, velocity and rates in BODY_FRD (PX4's convention), covariances unknown."""
-
-    message = "ODOMETRY"
-
-    def fill(self, m, vehicle, snap):
-        vn, ve, vd = snap.velocity_ned_m_s
-        r = snap.ned_to_frd
-        m.time_usec = snap.time_us
-        m.frame_id, m.child_frame_id = 1, 12
-        m.x, m.y, m.z = snap.position_ned_m
-        m.q = snap.quat_ned_frd
-        m.vx, m.vy, m.vz = [0.0 + row[0] * vn + row[1] * ve + row[2] * vd for row in r]
-        m.rollspeed, m.pitchspeed, m.yawspeed = snap.rates_frd_rad_s
-        m.pose_covariance = m.velocity_covariance = UNKNOWN_COVARIANCE
-        m.reset_counter, m.estimator_type, m.quality = 0, 0, 100
-
-
 class HilStateQuaternionStream(Stream):
     """The simulated truth (as PX4 SIH sends it to its viewer), off unless a link asks (SET_MESSAGE_INTERVAL): the
     other streams carry the estimate. Position through the home projection, velocity cm/s NED, rates FRD."""
@@ -770,6 +555,95 @@ class OrbitExecutionStatusStream(Stream):
         m.radius = radius_m
         m.frame = frames.MAV_FRAME_GLOBAL
         m.x, m.y, m.z = frames.global_position_of_enu(snap.projection, centre_m)
+
+
+class CompiledStream(Stream):
+    """A stream whose one fill is compiled (flightstack.mavlink.compiled): the server fills and frames it on every
+    link in one call per I/O tick, its schedule in a row of the server's array (`bind`); `fill` runs the same
+    compiled fill for one message (REQUEST_MESSAGE, a link that signs)."""
+
+    def __init__(self, interval_us: int) -> None:
+        self.kind = compiled.KIND_OF[self.message]
+        #: (interval us, <= 0: off; next send us)
+        self._sched = np.array([int(interval_us), 0], dtype=np.int64)
+        self._msg = None
+
+    @property
+    def interval_us(self) -> int:
+        return int(self._sched[0])
+
+    @interval_us.setter
+    def interval_us(self, value: int) -> None:
+        self._sched[0] = int(value)
+
+    @property
+    def next_us(self) -> int:
+        return int(self._sched[1])
+
+    @next_us.setter
+    def next_us(self, value: int) -> None:
+        self._sched[1] = int(value)
+
+    def bind(self, row: np.ndarray) -> None:
+        """Keep the schedule in row (int64, 2) from now on (the server's array, which the compiled call reads)."""
+        row[:] = self._sched
+        self._sched = row
+
+    def fill(self, m, vehicle, snap):
+        set_values(m, compiled.fill_one(self.kind, vehicle, snap.projection))
+
+
+@functools.cache
+def _value_setter(cls):
+    return compiled.value_setter(cls)
+
+
+def set_values(msg, values: np.ndarray) -> None:
+    """Set every field of a pymavlink message from its wire-order values (a compiled fill's output)."""
+    _value_setter(type(msg))(msg, values)
+
+
+class AttitudeStream(CompiledStream):
+    message = "ATTITUDE"
+
+
+class AttitudeQuaternionStream(CompiledStream):
+    message = "ATTITUDE_QUATERNION"
+
+
+class LocalPositionNedStream(CompiledStream):
+    message = "LOCAL_POSITION_NED"
+
+
+class GlobalPositionIntStream(CompiledStream):
+    message = "GLOBAL_POSITION_INT"
+
+
+class AttitudeTargetStream(CompiledStream):
+    message = "ATTITUDE_TARGET"
+
+
+class PositionTargetLocalNedStream(CompiledStream):
+    message = "POSITION_TARGET_LOCAL_NED"
+
+
+class ActuatorControlTargetStream(CompiledStream):
+    """The inner loop's outputs: controls[0:3] = body torques (N m, FRD), controls[3] = thrust u1 (N)."""
+
+    message = "ACTUATOR_CONTROL_TARGET"
+
+
+class HighresImuStream(CompiledStream):
+    """The IMU, magnetometer and barometer (realistic profiles: their noisy, biased readings, body FRD; fields a
+    profile has no sensor for are 0 and not flagged updated); on the seed profile derived from the state."""
+
+    message = "HIGHRES_IMU"
+
+
+class OdometryStream(CompiledStream):
+    """Pose in LOCAL_NED, velocity and rates in BODY_FRD (PX4's convention), covariances unknown."""
+
+    message = "ODOMETRY"
 
 
 STREAM_CLASSES = {cls.message: cls for cls in (
