@@ -524,19 +524,18 @@ class TelemetryInputs:
         self.scal[SC_PROJECTION:SC_PROJECTION + 5] = projection.packed
         self._no_aref = np.zeros(A_SIZE)
         self._no_sensors = np.zeros(1)
+        self._plant = None  # the plant parameters the scalars hold
         self.arrays: tuple = ()
 
     def gather(self, vehicle) -> tuple:
         """Refresh from the vehicle now; (scal, x, obs, cmd, ref, aref, home, sens) as `fill` takes them."""
         scal = self.scal
         plant = vehicle.plant
-        scal[SC_TIME_US] = vehicle.quad.clock.time_us
-        scal[SC_THRUST_MAX_N] = plant.thrust_max_n
-        scal[SC_MASS_KG] = plant.mass_kg
-        scal[SC_HOVER_N] = plant.hover_thrust_n
-        scal[SC_ON_GROUND] = 1.0 if vehicle.on_ground else 0.0
-        aref = vehicle.active_aref
-        scal[SC_AREF] = 0.0 if aref is None else 1.0
+        if plant is not self._plant:  # a new vehicle, or SIM_DRAG replaced the plant's parameters
+            self._plant = plant
+            scal[SC_THRUST_MAX_N] = plant.thrust_max_n
+            scal[SC_MASS_KG] = plant.mass_kg
+            scal[SC_HOVER_N] = plant.hover_thrust_n
         readings = vehicle.sensor_readings
         if readings is None:
             scal[SC_SENSORS] = -1.0
@@ -545,6 +544,10 @@ class TelemetryInputs:
             suite, sens = readings
             scal[SC_SENSORS] = ((SENSOR_IMU if suite.imu is not None else 0) | (SENSOR_MAG if suite.mag is not None
                                 else 0) | (SENSOR_BARO if suite.baro is not None else 0))
+        scal[SC_TIME_US] = vehicle.quad.clock.time_us
+        scal[SC_ON_GROUND] = 1.0 if vehicle.on_ground else 0.0
+        aref = vehicle.active_aref
+        scal[SC_AREF] = 0.0 if aref is None else 1.0
         self.arrays = (scal, vehicle.state_x, vehicle.obs, vehicle.command, vehicle.ref,
                        self._no_aref if aref is None else aref, vehicle.home_position_m, sens)
         return self.arrays
