@@ -65,8 +65,7 @@ def fly_swarm(config: FlightConfig, recorder_factory, count: int | None, sysids:
     shared = SharedSocket(config.connect, config.signing_key)
     try:
         found = shared.discover(count, sysids, config.timeout_s)
-        wanted = sysids if sysids is not None else None
-        missing = sorted(set(wanted) - set(found)) if wanted is not None else []
+        missing = sorted(set(sysids) - set(found)) if sysids is not None else []
         if not found:
             raise FlightError(f"no vehicle HEARTBEAT within {config.timeout_s:g} s")
         on_line(f"groundstation: {len(found)} vehicles: sysids {', '.join(map(str, found))}"

@@ -1,7 +1,9 @@
 """Telemetry streams: one small class per MAVLink message, rates in one table per link profile.
 
 The base class owns the interval and the schedule (sim time, microseconds); a stream only fills its one
-message from a `Snapshot` of the vehicle that is already in MAVLink's frames (NED, FRD, WGS-84).
+message from a `Snapshot` of the vehicle that is already in MAVLink's frames (NED, FRD, WGS-84). The nine
+streams of 30 Hz and more are `CompiledStream`s: their fill is compiled (flightstack.mavlink.compiled), and the
+server fills and frames them for every link in one call per I/O tick.
 """
 
 from __future__ import annotations
