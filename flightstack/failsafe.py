@@ -317,6 +317,12 @@ class BatteryWarning(enum.IntEnum):
     EMERGENCY = 3
 
 
+#: The members, looked up once (reading an Enum member off its class costs ~70 ns on Python 3.11; BatteryLevel reads
+#: them every tick).
+_BAT_NONE, _BAT_LOW, _BAT_CRITICAL, _BAT_EMERGENCY = (BatteryWarning.NONE, BatteryWarning.LOW, BatteryWarning.CRITICAL,
+                                                      BatteryWarning.EMERGENCY)
+
+
 def _bat(level: BatteryWarning, action: Action, text: str, severity: int) -> Verdict:
     return Verdict(action, text, severity, level=int(level))
 
@@ -357,19 +363,20 @@ class BatteryLevel:
     def warning(remaining: float, params: dict[str, float]) -> BatteryWarning:
         """The warning level of a state of charge (0..1)."""
         if remaining < params["BAT_EMERGEN_THR"]:
-            return BatteryWarning.EMERGENCY
+            return _BAT_EMERGENCY
         if remaining < params["BAT_CRIT_THR"]:
-            return BatteryWarning.CRITICAL
+            return _BAT_CRITICAL
         if remaining < params["BAT_LOW_THR"]:
-            return BatteryWarning.LOW
-        return BatteryWarning.NONE
+            return _BAT_LOW
+        return _BAT_NONE
 
     def check(self, state: FailsafeState, params: dict[str, float], now_s: float) -> Verdict | None:
         level = self.warning(state.battery_remaining, params)
-        if state.armed and not self._was_armed:
+        armed = state.armed
+        if armed and not self._was_armed:
             self._at_arming = level
-        self._was_armed = state.armed
-        if level == BatteryWarning.NONE or not state.armed:
+        self._was_armed = armed
+        if level is _BAT_NONE or not armed:
             return None
         action = params["COM_LOW_BAT_ACT"] if level > self._at_arming else 0
         return _BAT_VERDICTS[(level, action if action in range(4) else 0)]
@@ -389,6 +396,10 @@ class NumericalGuard:
     recovered_text = ""
 
     _COS_TILT = math.cos(ATTITUDE_FAILURE_TILT_RAD)
+    # the envelope's limits squared (compared with squared norms)
+    _BODY_RATE2 = ENVELOPE_BODY_RATE_RAD_S ** 2
+    _SPEED2 = ENVELOPE_SPEED_M_S ** 2
+    _DISTANCE2 = ENVELOPE_DISTANCE_M ** 2
 
     def check(self, state: FailsafeState, params: dict[str, float], now_s: float) -> Verdict | None:
         if state.terminated:
@@ -406,13 +417,13 @@ class NumericalGuard:
         return Verdict(Action.TERMINATE, f"Numerical guard: {why}: flight terminated"[:50], SEVERITY_EMERGENCY,
                        Clear.NEVER, Takeover.NEVER)
 
-    @staticmethod
-    def _envelope(x: list[float]) -> str | None:
-        if x[10] * x[10] + x[11] * x[11] + x[12] * x[12] > ENVELOPE_BODY_RATE_RAD_S ** 2:
+    @classmethod
+    def _envelope(cls, x: list[float]) -> str | None:
+        if x[10] * x[10] + x[11] * x[11] + x[12] * x[12] > cls._BODY_RATE2:
             return f"body rate over {ENVELOPE_BODY_RATE_RAD_S:g} rad/s"
-        if x[3] * x[3] + x[4] * x[4] + x[5] * x[5] > ENVELOPE_SPEED_M_S ** 2:
+        if x[3] * x[3] + x[4] * x[4] + x[5] * x[5] > cls._SPEED2:
             return f"speed over {ENVELOPE_SPEED_M_S:g} m/s"
-        if x[0] * x[0] + x[1] * x[1] + x[2] * x[2] > ENVELOPE_DISTANCE_M ** 2:
+        if x[0] * x[0] + x[1] * x[1] + x[2] * x[2] > cls._DISTANCE2:
             return f"over {ENVELOPE_DISTANCE_M / 1000:g} km from home"
         return None
 
@@ -468,6 +479,8 @@ class FailsafeManager:
                  ground_m: float, failsafes: list[Failsafe] | None = None) -> None:
         self.vehicle = vehicle
         self.failsafes = failsafes if failsafes is not None else all_failsafes()
+        #: (name, bound check, recovered_text) of each failsafe in order, looked up once for the per-tick loop
+        self._checks = tuple((fs.name, fs.check, fs.recovered_text) for fs in self.failsafes)
         self.state = FailsafeState()
         self.active: dict[str, ActiveFailsafe] = {}
         self._landed_speed2 = landed_speed_m_s * landed_speed_m_s
@@ -490,14 +503,16 @@ class FailsafeManager:
     def _fill(self, vehicle, now_s: float) -> FailsafeState:
         s = self.state
         # what the autopilot believes (the estimate on a realistic profile); touching the ground is the truth's contact
-        x = getattr(vehicle, "state_x", vehicle.quad.x).tolist()
+        truth = vehicle.quad.x
+        x = getattr(vehicle, "state_x", truth).tolist()
         s.x = x
         s.command = vehicle.command.tolist()
         s.armed = vehicle.armed
         s.terminated = vehicle.terminated
-        s.landed = (float(vehicle.quad.x[2]) <= self._ground_m
+        s.landed = (truth.item(2) <= self._ground_m
                     and x[3] * x[3] + x[4] * x[4] + x[5] * x[5] < self._landed_speed2)
-        s.mode = vehicle.mode.name
+        mode = vehicle.mode
+        s.mode = mode.name
         s.battery_remaining = vehicle.battery.remaining
         s.gcs_heartbeat_s = vehicle.last_gcs_heartbeat_s
         sp = vehicle.offboard.setpoint
@@ -505,7 +520,7 @@ class FailsafeManager:
         s.fault = vehicle.fault
         manual = getattr(vehicle, "manual", None)
         s.manual_s = None if manual is None else manual.received_s
-        s.needs_manual = getattr(vehicle.mode, "needs_manual", False)
+        s.needs_manual = getattr(mode, "needs_manual", False)
         s.home_set = getattr(vehicle, "home_set", True)
         s.estimate_ok = getattr(vehicle, "estimator_healthy", True)
         return s
@@ -530,23 +545,26 @@ class FailsafeManager:
                 if not a.failing and a.verdict.clear is Clear.ON_MODE_CHANGE_OR_DISARM:
                     del active[name]
         triggered: list[tuple[str, ActiveFailsafe]] = []
-        for fs in self.failsafes:
-            verdict = fs.check(state, self._params, now_s)
-            current = active.get(fs.name)
+        params = self._params
+        for name, check, recovered_text in self._checks:
+            verdict = check(state, params, now_s)
             if verdict is not None:
+                current = active.get(name)
                 if current is None or verdict.action > current.verdict.action or verdict.level > current.verdict.level:
                     entry = ActiveFailsafe(verdict, now_s)
-                    active[fs.name] = entry
-                    triggered.append((fs.name, entry))
+                    active[name] = entry
+                    triggered.append((name, entry))
                 elif not current.failing:
                     current.failing = True
-            elif current is not None and current.failing:
-                current.failing = False
-                if fs.recovered_text:
-                    v.say(fs.recovered_text, SEVERITY_INFO)
-                if current.verdict.clear is Clear.WHEN_CONDITION_CLEARS or (
-                        current.taken_over and current.verdict.clear is Clear.ON_MODE_CHANGE_OR_DISARM):
-                    del active[fs.name]
+            elif active:  # nearly every tick nothing is in force: no entry to look up
+                current = active.get(name)
+                if current is not None and current.failing:
+                    current.failing = False
+                    if recovered_text:
+                        v.say(recovered_text, SEVERITY_INFO)
+                    if current.verdict.clear is Clear.WHEN_CONDITION_CLEARS or (
+                            current.taken_over and current.verdict.clear is Clear.ON_MODE_CHANGE_OR_DISARM):
+                        del active[name]
         if triggered:
             self._trigger(triggered, now_s)
         if not active:  # nearly every tick: nothing in force

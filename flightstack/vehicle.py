@@ -64,6 +64,12 @@ SEVERITY_NOTICE = 5
 SEVERITY_INFO = 6
 
 
+def all_finite(values: list[float]) -> bool:
+    """Every value is finite: their sum is (a NaN or an infinity makes it not finite), else (the sum of finite values
+    may overflow) each one is; `all(map(math.isfinite, values))` for about a third of its cost."""
+    return math.isfinite(sum(values)) or all(map(math.isfinite, values))
+
+
 class ControllerBank:
     """All inner loops with their gains from the parameters; switching crossfades old into new."""
 
@@ -138,7 +144,8 @@ class Battery:
     @property
     def remaining(self) -> float:
         """State of charge, 0..1."""
-        return max(0.0, 1.0 - self.used_mah / self.capacity_mah)
+        charge = 1.0 - self.used_mah / self.capacity_mah
+        return charge if charge > 0.0 else 0.0  # max(0.0, charge) without the call (the failsafes read it per tick)
 
     @property
     def voltage_v(self) -> float:
@@ -148,7 +155,7 @@ class Battery:
 
     def step(self, thrust_n: float, armed: bool, dt_s: float) -> None:
         """Draw current for dt_s seconds."""
-        load = max(thrust_n, 0.0) / self.hover_thrust_n
+        load = (thrust_n if not thrust_n < 0.0 else 0.0) / self.hover_thrust_n  # max(thrust_n, 0.0), NaN kept
         self.current_a = (self.IDLE_A + self.HOVER_A * load ** 1.5) if armed else 0.05
         self.used_mah += self.current_a * dt_s / 3.6
 
@@ -181,6 +188,7 @@ class Vehicle:
         self.case = draw_case(prof, seed, nominal=nominal) if prof.realistic else None
         self.plant = self.case.plant if self.case is not None else nominal
         self.quad = Quadrotor(self.plant, wind or WindField.none(), rate_hz, initial_state())
+        self._dt_s = self.quad.dt_s  # the physics tick, s (fixed at boot: rate_hz)
         self.bank = ControllerBank(params, nominal)
         #: the realistic plant's arrays (None for the seed profile: the exact state, instant actuators)
         self.realistic = None
@@ -322,7 +330,7 @@ class Vehicle:
     @property
     def on_ground(self) -> bool:
         """Touching the ground plane (the truth's contact: the land detector's stand-in on every profile)."""
-        return self.quad.x[X_POS + 2] <= ON_GROUND_M
+        return self.quad.x.item(X_POS + 2) <= ON_GROUND_M
 
     @property
     def landed(self) -> bool:
@@ -502,15 +510,16 @@ class Vehicle:
     # ----- the tick -----
     def step(self, n: int = 1) -> None:
         """Advance n physics ticks: the mode's reference once, then n ticks of inner loop and RK4."""
-        dt = self.quad.dt_s
-        if self.realistic is None:
+        dt = self._dt_s
+        rp = self.realistic
+        if rp is None:
             observe(self.quad.x, self.obs)
         self.mode.on_active(self, self.ref)
         aref = self.mode.attitude_target(self)
         self.active_aref = aref
         idle = (not self.armed) or (self.landed and not self.mode.flies_from_ground)
         thrust_sum = 0.0
-        if self.realistic is not None:
+        if rp is not None:
             thrust_sum = self._step_realistic(idle, aref, n, dt)
         elif idle:
             self.bank.reset()
@@ -554,14 +563,14 @@ class Vehicle:
             delay = self.param("COM_DISARM_PRFLT")
             if delay > 0 and self.now_s - self.armed_at_s > delay and self.landed:
                 self.disarm("no takeoff")
-        if not all(map(math.isfinite, self.quad.x.tolist())):
+        if not all_finite(self.quad.x.tolist()):
             # the telemetry must stay finite: put the vehicle back on the ground where it was (the guard terminates)
             x, y = (float(c) if math.isfinite(c) else 0.0 for c in self.quad.x[:2])
             self.quad.x[:] = initial_state(position_m=(x, y, 0.0))
             self.fault = self.fault or "physics not finite"
-        if self.realistic is not None and not math.isfinite(sum(self.state_x.tolist()) + sum(self.obs.tolist())):
+        if rp is not None and not math.isfinite(sum(self.state_x.tolist()) + sum(self.obs.tolist())):
             # the same for the estimate the telemetry carries: restart the EKF at the truth (the guard terminates)
-            self.realistic.reset(self.quad.x, self.obs)
+            rp.reset(self.quad.x, self.obs)
             self._estimate_ticks = self._status_ticks = -1
             self.fault = self.fault or "estimate not finite"
         if not self.gps_fixed:
@@ -584,7 +593,7 @@ class Vehicle:
             ctrl = self.bank.controllers[active]
             run, target = ((self._realistic_runners[active], self.ref) if aref is None
                            else (self._realistic_attitude_runners[active], aref))
-            done, thrust_sum, ok = run(q.x, target, n, q.time_s, dt, ctrl.gains, ctrl.model, q._p, ctrl.mem, q._w,
+            done, thrust_sum, ok = run(q.x, target, n, self.now_s, dt, ctrl.gains, ctrl.model, q._p, ctrl.mem, q._w,
                                        self.obs, self._out, self.command, rp.arrays, rp.options)
             q.clock.ticks += done
             if not ok:

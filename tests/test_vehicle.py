@@ -248,3 +248,17 @@ def test_offboard_position_step_from_the_ground_does_not_flip(controller, target
     assert np.degrees(max_tilt) < 80.0
     assert v.armed and v.mode.name == "OFFBOARD"
     assert np.linalg.norm(v.position_m - goal) < 0.05
+
+
+def test_all_finite_is_the_element_wise_test():
+    """GIVEN lists with and without NaN / infinities, and finite values whose sum overflows
+    WHEN all_finite (the step's fast test: one sum) checks them THEN it answers as all(map(math.isfinite, ...))."""
+    import math
+
+    from flightstack.vehicle import all_finite
+
+    big = 1.7e308
+    cases = [[], [0.0], [1.0, -2.5, 3e300], [big, big], [-big, -big, 1.0], [math.nan], [1.0, math.inf],
+             [-math.inf, 2.0], [math.inf, -math.inf], [big, big, math.nan], [0.0] * 12 + [math.nan]]
+    for values in cases:
+        assert all_finite(values) == all(map(math.isfinite, values)), values
