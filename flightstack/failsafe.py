@@ -3,8 +3,9 @@ their verdicts into actions on the simulation clock.
 
 Each failsafe is a `Failsafe` with `check(state, params, now_s) -> Verdict | None`: None while its condition is
 fine, else what PX4 would do about it (the action, the STATUSTEXT, how it clears, whether the user may take
-over). The `FailsafeManager` calls every check once per I/O tick (the end of `Vehicle.step`) with a
-`FailsafeState` of plain floats, and follows PX4's failsafe framework (commander/failsafe/framework.cpp):
+over). The `FailsafeManager` calls every check once per I/O tick (the end of `Vehicle.step`; one its parameters
+turn off is skipped, `needs_check`: it could only answer None) with a `FailsafeState` of plain floats, and follows
+PX4's failsafe framework (commander/failsafe/framework.cpp):
 
 - An action is taken on the condition's rising edge (or when it gets worse: battery low -> critical ->
   emergency), never before; while several are active the most severe one wins (PX4's action order).
@@ -31,6 +32,7 @@ from __future__ import annotations
 
 import enum
 import math
+from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Protocol
 
@@ -136,7 +138,7 @@ class FailsafeState:
 
 
 class Failsafe(Protocol):
-    """One failsafe condition."""
+    """One failsafe condition (a stateless one may also define `enabled(params) -> bool`: see needs_check)."""
 
     name: str
     #: The parameters check() reads from its params mapping.
@@ -146,6 +148,18 @@ class Failsafe(Protocol):
 
     def check(self, state: FailsafeState, params: dict[str, float], now_s: float) -> Verdict | None:
         """None while the condition is fine, else the verdict (now_s: sim s)."""
+
+
+def needs_check(failsafe: Failsafe, params: dict[str, float]) -> bool:
+    """Whether the manager must call failsafe.check under these parameters: a stateless failsafe may define
+    `enabled(params)`, False when its check returns None whatever the state and time (its action or its limits
+    off), and is then skipped until a parameter change turns it on; every other failsafe is always called."""
+    own = getattr(failsafe, "enabled", None)
+    return True if own is None else bool(own(params))
+
+
+#: A failsafe's bound check: (state, params, now_s) -> verdict or None.
+CheckFn = Callable[[FailsafeState, dict[str, float], float], Verdict | None]
 
 
 # ------------------------------------------------------------------------------------------ the failsafes
@@ -168,6 +182,10 @@ class GcsLinkLoss:
     name = "gcs_link"
     params = ("NAV_DLL_ACT", "COM_DL_LOSS_T")
     recovered_text = "GCS connection regained"
+
+    def enabled(self, params: dict[str, float]) -> bool:
+        """NAV_DLL_ACT has an action (0: disabled, check() always None)."""
+        return params["NAV_DLL_ACT"] in _DLL_VERDICTS
 
     def check(self, state: FailsafeState, params: dict[str, float], now_s: float) -> Verdict | None:
         verdict = _DLL_VERDICTS.get(params["NAV_DLL_ACT"])
@@ -295,6 +313,11 @@ class Geofence:
     name = "geofence"
     params = ("GF_ACTION", "GF_MAX_HOR_DIST", "GF_MAX_VER_DIST")
     recovered_text = "Geofence: back inside"
+
+    def enabled(self, params: dict[str, float]) -> bool:
+        """GF_ACTION has an action and a limit is on (else check() is always None)."""
+        return params["GF_ACTION"] in _GF_VERDICTS and (params["GF_MAX_HOR_DIST"] > 0.0
+                                                        or params["GF_MAX_VER_DIST"] > 0.0)
 
     def check(self, state: FailsafeState, params: dict[str, float], now_s: float) -> Verdict | None:
         verdict = _GF_VERDICTS.get(params["GF_ACTION"])
@@ -479,8 +502,9 @@ class FailsafeManager:
                  ground_m: float, failsafes: list[Failsafe] | None = None) -> None:
         self.vehicle = vehicle
         self.failsafes = failsafes if failsafes is not None else all_failsafes()
-        #: (name, bound check, recovered_text) of each failsafe in order, looked up once for the per-tick loop
-        self._checks = tuple((fs.name, fs.check, fs.recovered_text) for fs in self.failsafes)
+        #: (name, bound check or None when not enabled under the parameters, recovered_text) of each failsafe in
+        #: order, for the per-tick loop (refreshed with the parameters)
+        self._checks: tuple[tuple[str, CheckFn | None, str], ...] = ()
         self.state = FailsafeState()
         self.active: dict[str, ActiveFailsafe] = {}
         self._landed_speed2 = landed_speed_m_s * landed_speed_m_s
@@ -498,7 +522,9 @@ class FailsafeManager:
 
     def _refresh(self, store: ParamStore, changed: frozenset[str]) -> None:
         if not changed.isdisjoint(self._names):
-            self._params = {name: store.get(name) for name in self._names}
+            self._params = params = {name: store.get(name) for name in self._names}
+            self._checks = tuple((fs.name, fs.check if needs_check(fs, params) else None, fs.recovered_text)
+                                 for fs in self.failsafes)
 
     def _fill(self, vehicle, now_s: float) -> FailsafeState:
         s = self.state
@@ -547,7 +573,7 @@ class FailsafeManager:
         triggered: list[tuple[str, ActiveFailsafe]] = []
         params = self._params
         for name, check, recovered_text in self._checks:
-            verdict = check(state, params, now_s)
+            verdict = None if check is None else check(state, params, now_s)
             if verdict is not None:
                 current = active.get(name)
                 if current is None or verdict.action > current.verdict.action or verdict.level > current.verdict.level:

@@ -576,3 +576,40 @@ def test_loopback_geofence_return():
         assert disarmed.system_status == mavlink.MAV_STATE_STANDBY
         pos = c.wait("LOCAL_POSITION_NED", 3.0)
         assert math.hypot(pos.x, pos.y) < 0.3 and abs(pos.z) < 0.05, pos
+
+
+def test_a_failsafe_its_parameters_turn_off_answers_none_in_every_state():
+    """GIVEN the failsafes that say when their parameters turn them off (enabled(params) False: the manager then
+    skips their check) WHEN each is checked under every such parameter set, in states armed or not, landed or
+    not, in every mode, with and without a GCS HEARTBEAT, near and far from home, at any time THEN the check is
+    None every time, as skipping it assumes; and with the parameters on it is called (needs_check True)."""
+    import itertools
+
+    from flightstack.failsafe import needs_check
+
+    modes = ("AUTO.LOITER", "AUTO.LAND", "AUTO.MISSION", "OFFBOARD", "POSCTL")
+    positions = ([0.0] * 13, [30.0, -40.0, 120.0] + [0.0] * 10, [1e4, 1e4, 5e3] + [0.0] * 10)
+    states = [state(armed=armed, landed=landed, mode=mode, gcs_heartbeat_s=hb, x=list(x))
+              for armed, landed, mode, hb, x in itertools.product((False, True), (False, True), modes,
+                                                                  (None, 0.0, 50.0), positions)]
+    grids = {
+        GcsLinkLoss: {"NAV_DLL_ACT": range(0, 7), "COM_DL_LOSS_T": (5, 10, 300)},
+        Geofence: {"GF_ACTION": range(0, 6), "GF_MAX_HOR_DIST": (0.0, 10.0, 10000.0),
+                   "GF_MAX_VER_DIST": (0.0, 5.0, 10000.0)},
+    }
+    skipped = called = 0
+    for cls, grid in grids.items():
+        fs = cls()
+        assert set(grid) == set(cls.params)
+        for values in itertools.product(*grid.values()):
+            p = dict(zip(grid, values, strict=True))
+            if needs_check(fs, p):
+                called += 1
+                continue
+            skipped += 1
+            for s, now in itertools.product(states, (0.0, 49.0, 1000.0)):
+                assert fs.check(s, p, now) is None, (cls.__name__, p)
+    assert skipped and called
+    assert needs_check(NumericalGuard(), {}) and needs_check(BatteryLevel(), defaults(*BatteryLevel.params))
+    assert not needs_check(GcsLinkLoss(), defaults(*GcsLinkLoss.params))  # NAV_DLL_ACT 0 by default
+    assert not needs_check(Geofence(), defaults(*Geofence.params))  # both limits 0 by default
