@@ -362,6 +362,25 @@ def estimated_x(ekf_x, aux, out):
         out[X_QUAT + i] = ekf_x[E_QUAT + i]
 
 
+@njit(cache=True)
+def estimate_and_status(ekf_x, ekf_p, spec, aux, obs, est_out, status_out):
+    """estimated_x into est_out and, when the estimate and obs are finite, estimator_status into status_out: one
+    call for what every vehicle tick asks (two dispatches cost ~1 us more). Finite as Vehicle.step tests it, the
+    sum of est_out's values plus the sum of obs's (each summed in order, as Python's sum) finite; True if so (else
+    status_out is left as it was: the vehicle restarts the EKF first)."""
+    estimated_x(ekf_x, aux, est_out)
+    total_x = 0.0
+    for i in range(est_out.shape[0]):
+        total_x += est_out[i]
+    total_obs = 0.0
+    for i in range(obs.shape[0]):
+        total_obs += obs[i]
+    if not math.isfinite(total_x + total_obs):
+        return False
+    estimator_status(ekf_x, ekf_p, spec, aux, status_out)
+    return True
+
+
 class RealisticPlant:
     """Every array a realistic vehicle carries across ticks: rotors, sensors, turbulence, EKF (one case).
 
@@ -450,6 +469,12 @@ class RealisticPlant:
         """Withhold the GPS receiver's data from the EKF (and the telemetry) or release it (SIM_GPS_BLOCK)."""
         self.options = (self.options | OPT_GPS_BLOCKED) if blocked else (self.options & ~OPT_GPS_BLOCKED)
 
+    def estimate_and_status(self, obs: np.ndarray) -> tuple[np.ndarray, bool]:
+        """estimated_x and, when the estimate and obs (O_*) are finite, estimator_status (`status` refilled), in one
+        compiled call: (estimated_x's array, whether finite: the sum of its values plus the sum of obs's)."""
+        finite = estimate_and_status(self.ekf_x, self.ekf_p, self.ekf_spec, self.aux, obs, self._est_x, self.status)
+        return self._est_x, finite
+
     def estimated_x(self, obs: np.ndarray) -> np.ndarray:
         """The estimate in the X_* layout: position m, velocity m/s (world z-up), quaternion (w, x, y, z) body to
         world, body rates rad/s FLU (gyro - bias); one array refilled on each call."""
@@ -457,4 +482,5 @@ class RealisticPlant:
         return self._est_x
 
 
-__all__ = ["RealisticPlant", "estimated_x", "estimator_status", "realistic_idle", "realistic_sense", "realistic_tick"]
+__all__ = ["RealisticPlant", "estimate_and_status", "estimated_x", "estimator_status", "realistic_idle",
+           "realistic_sense", "realistic_tick"]
