@@ -14,6 +14,11 @@ from numba import njit
 
 from flightstack.reference.layout import R_ACC, R_JERK, R_POS, R_SIZE, R_SNAP, R_VEL, R_YAW
 
+# QuinticSegment's packed array: rows 0-5 the coefficients c0..c5, then the end point and the end velocity.
+_END = 6
+_END_VEL = 7
+_PACKED_ROWS = 8
+
 # Peak speed and acceleration of the quintic s(u) = 10u^3 - 15u^4 + 6u^5 per unit distance and time.
 _PEAK_SPEED = 1.875
 _PEAK_ACC = 5.7735026918962584  # 10 / sqrt(3)
@@ -35,20 +40,25 @@ class QuinticSegment:
         self.t0 = float(t0_s)
         self.duration = max(float(duration_s), 0.0)
         self.yaw = float(yaw_rad)
-        self.end = np.asarray(p1, dtype=float).copy()
-        self.end_vel = np.asarray(v1, dtype=float).copy()
+        # the coefficients c0..c5 (rows 0-5, per axis), the end point and the end velocity in one array: the compiled
+        # evaluator's one array argument (coeffs, end and end_vel are views of it)
+        self._packed = np.zeros((_PACKED_ROWS, 3))
+        self.coeffs = self._packed[:_END]
+        self.end = self._packed[_END]
+        self.end_vel = self._packed[_END_VEL]
+        self.end[:] = np.asarray(p1, dtype=float)
+        self.end_vel[:] = np.asarray(v1, dtype=float)
         T = self.duration
         p0, v0, a0 = (np.asarray(v, dtype=float) for v in (p0, v0, a0))
         v1, a1 = self.end_vel, np.asarray(a1, dtype=float)
         if T <= 0.0:
-            self.coeffs = np.zeros((6, 3))
             self.coeffs[0] = self.end
             return
         # c0 + c1 t + ... + c5 t^5 with the six boundary conditions
         c3 = (20 * (self.end - p0) - (8 * v1 + 12 * v0) * T - (3 * a0 - a1) * T ** 2) / (2 * T ** 3)
         c4 = (30 * (p0 - self.end) + (14 * v1 + 16 * v0) * T + (3 * a0 - 2 * a1) * T ** 2) / (2 * T ** 4)
         c5 = (12 * (self.end - p0) - (6 * v1 + 6 * v0) * T - (a0 - a1) * T ** 2) / (2 * T ** 5)
-        self.coeffs = np.array([p0, v0, a0 / 2, c3, c4, c5])
+        self.coeffs[:] = (p0, v0, a0 / 2, c3, c4, c5)
 
     @property
     def end_time_s(self) -> float:
@@ -61,20 +71,20 @@ class QuinticSegment:
 
     def evaluate(self, t_s: float, out: np.ndarray) -> np.ndarray:
         """Fill out (R_*) with the reference at t_s (after the end: the end point, moving at the end velocity)."""
-        _evaluate(self.coeffs, self.end, self.end_vel, self.t0, self.t0 + self.duration, self.yaw, float(t_s), out)
+        _evaluate(self._packed, self.t0, self.t0 + self.duration, self.yaw, float(t_s), out)
         return out
 
 
 @njit(cache=True)
-def _evaluate(c: np.ndarray, end: np.ndarray, end_vel: np.ndarray, t0: float, t_end: float, yaw: float, t_s: float,
-              out: np.ndarray) -> None:
-    """QuinticSegment.evaluate compiled (one call per I/O tick instead of a dozen small numpy operations)."""
+def _evaluate(c: np.ndarray, t0: float, t_end: float, yaw: float, t_s: float, out: np.ndarray) -> None:
+    """QuinticSegment.evaluate compiled (one call per I/O tick instead of a dozen small numpy operations); c is the
+    segment's packed array (coefficients, end point row _END, end velocity row _END_VEL)."""
     out[:] = 0.0
     out[R_YAW] = yaw
     if t_s >= t_end:
         for i in range(3):
-            out[R_POS + i] = end[i] + end_vel[i] * (t_s - t_end)
-            out[R_VEL + i] = end_vel[i]
+            out[R_POS + i] = c[_END, i] + c[_END_VEL, i] * (t_s - t_end)
+            out[R_VEL + i] = c[_END_VEL, i]
         return
     t = max(0.0, t_s - t0)
     for i in range(3):

@@ -320,7 +320,7 @@ class Vehicle:
     @property
     def estimator_healthy(self) -> bool:
         """The EKF's ST_HEALTHY flag (always True for the seed profile, which has no estimator)."""
-        return self.realistic is None or self.estimator_status()[ST_HEALTHY] > 0.5
+        return self.realistic is None or self.estimator_status().item(ST_HEALTHY) > 0.5
 
     @property
     def yaw_rad(self) -> float:
