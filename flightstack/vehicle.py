@@ -66,7 +66,7 @@ SEVERITY_INFO = 6
 
 def all_finite(values: list[float]) -> bool:
     """Every value is finite: their sum is (a NaN or an infinity makes it not finite), else (the sum of finite values
-    may overflow) each one is; `all(map(math.isfinite, values))` for about a third of its cost."""
+    may overflow) each one is: `all(map(math.isfinite, values))` at under half its cost."""
     return math.isfinite(sum(values)) or all(map(math.isfinite, values))
 
 
