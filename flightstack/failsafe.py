@@ -405,6 +405,23 @@ class BatteryLevel:
         return _BAT_VERDICTS[(level, action if action in range(4) else 0)]
 
 
+#: The envelope's limits squared (the guard compares squared norms).
+_BODY_RATE2 = ENVELOPE_BODY_RATE_RAD_S ** 2
+_SPEED2 = ENVELOPE_SPEED_M_S ** 2
+_DISTANCE2 = ENVELOPE_DISTANCE_M ** 2
+
+
+def _outside_envelope(x: list[float]) -> str | None:
+    """Why the state x (layout sitl.dynamics.X_*) is outside the envelope (ENVELOPE_*), None while inside."""
+    if x[10] * x[10] + x[11] * x[11] + x[12] * x[12] > _BODY_RATE2:
+        return f"body rate over {ENVELOPE_BODY_RATE_RAD_S:g} rad/s"
+    if x[3] * x[3] + x[4] * x[4] + x[5] * x[5] > _SPEED2:
+        return f"speed over {ENVELOPE_SPEED_M_S:g} m/s"
+    if x[0] * x[0] + x[1] * x[1] + x[2] * x[2] > _DISTANCE2:
+        return f"over {ENVELOPE_DISTANCE_M / 1000:g} km from home"
+    return None
+
+
 _ATTITUDE_FAILURE = Verdict(Action.WARN, f"Attitude failure: tilt over {math.degrees(ATTITUDE_FAILURE_TILT_RAD):g} deg",
                             SEVERITY_CRITICAL)
 
@@ -419,10 +436,6 @@ class NumericalGuard:
     recovered_text = ""
 
     _COS_TILT = math.cos(ATTITUDE_FAILURE_TILT_RAD)
-    # the envelope's limits squared (compared with squared norms)
-    _BODY_RATE2 = ENVELOPE_BODY_RATE_RAD_S ** 2
-    _SPEED2 = ENVELOPE_SPEED_M_S ** 2
-    _DISTANCE2 = ENVELOPE_DISTANCE_M ** 2
 
     def check(self, state: FailsafeState, params: dict[str, float], now_s: float) -> Verdict | None:
         if state.terminated:
@@ -432,7 +445,7 @@ class NumericalGuard:
         if why is None and not math.isfinite(sum(x) + sum(state.command)):
             why = "state not finite"
         if why is None and state.armed:
-            why = self._envelope(x)
+            why = _outside_envelope(x)
             if why is None:
                 return _ATTITUDE_FAILURE if 1.0 - 2.0 * (x[7] * x[7] + x[8] * x[8]) < self._COS_TILT else None
         if why is None:
@@ -440,15 +453,6 @@ class NumericalGuard:
         return Verdict(Action.TERMINATE, f"Numerical guard: {why}: flight terminated"[:50], SEVERITY_EMERGENCY,
                        Clear.NEVER, Takeover.NEVER)
 
-    @classmethod
-    def _envelope(cls, x: list[float]) -> str | None:
-        if x[10] * x[10] + x[11] * x[11] + x[12] * x[12] > cls._BODY_RATE2:
-            return f"body rate over {ENVELOPE_BODY_RATE_RAD_S:g} rad/s"
-        if x[3] * x[3] + x[4] * x[4] + x[5] * x[5] > cls._SPEED2:
-            return f"speed over {ENVELOPE_SPEED_M_S:g} m/s"
-        if x[0] * x[0] + x[1] * x[1] + x[2] * x[2] > cls._DISTANCE2:
-            return f"over {ENVELOPE_DISTANCE_M / 1000:g} km from home"
-        return None
 
 
 def all_failsafes() -> list[Failsafe]:
