@@ -363,11 +363,16 @@ def estimated_x(ekf_x, aux, out):
 
 
 @njit(cache=True)
-def estimate_and_status(ekf_x, ekf_p, spec, aux, obs, est_out, status_out):
-    """estimated_x into est_out and, when the estimate and obs are finite, estimator_status into status_out: one
-    call for what every vehicle tick asks (two dispatches cost ~1 us more). Finite as Vehicle.step tests it, the
-    sum of est_out's values plus the sum of obs's (each summed in order, as Python's sum) finite; True if so (else
-    status_out is left as it was: the vehicle restarts the EKF first)."""
+def estimate_and_status(x, ekf_x, ekf_p, spec, aux, obs, est_out, status_out):
+    """What every vehicle tick asks after the physics, in one call (three cost ~1.5 us more): whether the truth x
+    (X_*) is finite (each value), estimated_x into est_out, and, when the estimate and obs are finite, estimator_status
+    into status_out. The estimate is finite as Vehicle.step tests it: the sum of est_out's values plus the sum of obs's
+    (each summed in order, as Python's sum) finite; else status_out is left as it was (the vehicle restarts the EKF
+    first). Returns (truth finite, estimate finite)."""
+    truth_finite = True
+    for i in range(x.shape[0]):
+        if not math.isfinite(x[i]):
+            truth_finite = False
     estimated_x(ekf_x, aux, est_out)
     total_x = 0.0
     for i in range(est_out.shape[0]):
@@ -376,9 +381,9 @@ def estimate_and_status(ekf_x, ekf_p, spec, aux, obs, est_out, status_out):
     for i in range(obs.shape[0]):
         total_obs += obs[i]
     if not math.isfinite(total_x + total_obs):
-        return False
+        return truth_finite, False
     estimator_status(ekf_x, ekf_p, spec, aux, status_out)
-    return True
+    return truth_finite, True
 
 
 class RealisticPlant:
@@ -469,11 +474,13 @@ class RealisticPlant:
         """Withhold the GPS receiver's data from the EKF (and the telemetry) or release it (SIM_GPS_BLOCK)."""
         self.options = (self.options | OPT_GPS_BLOCKED) if blocked else (self.options & ~OPT_GPS_BLOCKED)
 
-    def estimate_and_status(self, obs: np.ndarray) -> tuple[np.ndarray, bool]:
-        """estimated_x and, when the estimate and obs (O_*) are finite, estimator_status (`status` refilled), in one
-        compiled call: (estimated_x's array, whether finite: the sum of its values plus the sum of obs's)."""
-        finite = estimate_and_status(self.ekf_x, self.ekf_p, self.ekf_spec, self.aux, obs, self._est_x, self.status)
-        return self._est_x, finite
+    def estimate_and_status(self, x: np.ndarray, obs: np.ndarray) -> tuple[bool, np.ndarray, bool]:
+        """The truth x's finiteness, estimated_x and, when the estimate and obs (O_*) are finite, estimator_status
+        (`status` refilled), in one compiled call: (every value of x finite, estimated_x's array, the estimate finite:
+        the sum of its values plus the sum of obs's)."""
+        truth_finite, finite = estimate_and_status(x, self.ekf_x, self.ekf_p, self.ekf_spec, self.aux, obs,
+                                                   self._est_x, self.status)
+        return truth_finite, self._est_x, finite
 
     def estimated_x(self, obs: np.ndarray) -> np.ndarray:
         """The estimate in the X_* layout: position m, velocity m/s (world z-up), quaternion (w, x, y, z) body to

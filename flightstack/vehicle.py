@@ -563,12 +563,13 @@ class Vehicle:
             delay = self.param("COM_DISARM_PRFLT")
             if delay > 0 and self.now_s - self.armed_at_s > delay and self.landed:
                 self.disarm("no takeoff")
-        if not all_finite(self.quad.x.tolist()):
+        truth_finite, estimate_finite = (all_finite(self.quad.x.tolist()), True) if rp is None else self._finite()
+        if not truth_finite:
             # the telemetry must stay finite: put the vehicle back on the ground where it was (the guard terminates)
             x, y = (float(c) if math.isfinite(c) else 0.0 for c in self.quad.x[:2])
             self.quad.x[:] = initial_state(position_m=(x, y, 0.0))
             self.fault = self.fault or "physics not finite"
-        if rp is not None and not self._estimate_finite():
+        if not estimate_finite:
             # the same for the estimate the telemetry carries: restart the EKF at the truth (the guard terminates)
             rp.reset(self.quad.x, self.obs)
             self._estimate_ticks = self._status_ticks = -1
@@ -577,20 +578,20 @@ class Vehicle:
             self._update_gps()
         self.failsafes.update(self.now_s)
 
-    def _estimate_finite(self) -> bool:
-        """The estimate (state_x) and obs are finite: the sum of state_x's values plus the sum of obs's is. After the
-        physics of a tick (neither state_x nor estimator_status refilled yet) one compiled call refills both, the
-        status only when finite, as the failsafes would next (the EKF is restarted first when not); else as the
-        sums of state_x and obs would tell."""
+    def _finite(self) -> tuple[bool, bool]:
+        """(the truth is finite: each value of quad.x, the estimate is: the sum of state_x's values plus the sum of
+        obs's) on a realistic profile. After the physics of a tick (neither state_x nor estimator_status refilled
+        yet) one compiled call tells both and refills the estimate and, only when it is finite, the status, as the
+        failsafes would next (the EKF is restarted first when not); else as all_finite and the sums would tell."""
         ticks = self.quad.clock.ticks
         if ticks != self._estimate_ticks and ticks != self._status_ticks:
             self._estimate_ticks = ticks
-            self._estimate_x, finite = self.realistic.estimate_and_status(self.obs)
-            if not finite:
-                return False
-            self._status_ticks = ticks
-            return True
-        return math.isfinite(sum(self.state_x.tolist()) + sum(self.obs.tolist()))
+            truth_finite, self._estimate_x, finite = self.realistic.estimate_and_status(self.quad.x, self.obs)
+            if finite:
+                self._status_ticks = ticks
+            return truth_finite, finite
+        return (all_finite(self.quad.x.tolist()),
+                math.isfinite(sum(self.state_x.tolist()) + sum(self.obs.tolist())))
 
     def _step_realistic(self, idle: bool, aref: np.ndarray | None, n: int, dt: float) -> float:
         """n ticks on the realistic plant (flightstack.realistic): idle with the motors off, a compiled chunk on the

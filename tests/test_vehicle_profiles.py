@@ -267,24 +267,27 @@ def test_warm_up_reaches_the_realistic_kernels():
     assert result["landed_disarmed"], result
 
 
-def test_the_tick_s_one_call_for_estimate_and_status_is_the_two_calls():
-    """GIVEN a field vehicle's EKF in flight-like states, with the estimate or obs holding NaN, an infinity, or finite
-    values whose sum overflows WHEN estimate_and_status (one compiled call per vehicle tick) refills the estimate and
-    the status THEN the estimate is estimated_x's, finite is math.isfinite(sum(estimate) + sum(obs)) as the Python
-    sums give it, and the status and the hysteresis' state are estimator_status's when finite, untouched when not."""
+def test_the_tick_s_one_call_for_the_checks_estimate_and_status_is_the_separate_ones():
+    """GIVEN a field vehicle's truth and EKF in flight-like states, with the truth, the estimate or obs holding NaN or
+    an infinity, or finite values whose sum overflows WHEN estimate_and_status (one compiled call per vehicle tick)
+    tests the truth and refills the estimate and the status THEN the truth's verdict is all_finite's, the estimate
+    is estimated_x's, its verdict math.isfinite(sum(estimate) + sum(obs)) as the Python sums give it, and the status
+    and the hysteresis' state are estimator_status's when the estimate is finite, untouched when not."""
     from flightstack.realistic import AUX_GYRO, AUX_VALID, estimate_and_status, estimated_x, estimator_status
+    from flightstack.vehicle import all_finite
 
     v = Vehicle(ParamStore("robust"), profile="field", seed=3)
     step_until_ready(v)
     rp = v.realistic
     rng = np.random.default_rng(7)
     cases = []
-    for k in range(60):
-        ekf_x, aux, obs = rp.ekf_x.copy(), rp.aux.copy(), v.obs.copy()
+    for k in range(80):
+        x, ekf_x, aux, obs = v.quad.x.copy(), rp.ekf_x.copy(), rp.aux.copy(), v.obs.copy()
+        x += rng.normal(0.0, 0.1, x.shape)
         ekf_x += rng.normal(0.0, 0.1, ekf_x.shape)
         aux[AUX_GYRO:AUX_GYRO + 3] = rng.normal(0.0, 0.5, 3)
         aux[AUX_VALID] = float(k % 2)
-        kind = k % 6
+        kind = k % 8
         if kind == 1:
             ekf_x[rng.integers(0, 10)] = math.nan
         elif kind == 2:
@@ -293,18 +296,23 @@ def test_the_tick_s_one_call_for_estimate_and_status_is_the_two_calls():
             ekf_x[0] = ekf_x[1] = 1.7e308
         elif kind == 4:
             obs[0] = obs[1] = -1.7e308
-        cases.append((ekf_x, aux, obs))
-    finite_seen = set()
-    for ekf_x, aux, obs in cases:
+        elif kind == 5:
+            x[rng.integers(0, x.shape[0])] = rng.choice((math.nan, math.inf, -math.inf))
+        elif kind == 6:  # the truth's finite values overflow a sum: still finite
+            x[0] = x[1] = 1.7e308
+        cases.append((x, ekf_x, aux, obs))
+    seen = set()
+    for x, ekf_x, aux, obs in cases:
         est, status, aux_one = np.full(13, -7.0), np.full(rp.status.shape, -7.0), aux.copy()
-        finite = estimate_and_status(ekf_x, rp.ekf_p, rp.ekf_spec, aux_one, obs, est, status)
+        truth_finite, finite = estimate_and_status(x, ekf_x, rp.ekf_p, rp.ekf_spec, aux_one, obs, est, status)
+        assert truth_finite == all_finite(x.tolist()) == all(map(math.isfinite, x.tolist()))
         want_est = np.zeros(13)
         estimated_x(ekf_x, aux, want_est)
         assert est.tobytes() == want_est.tobytes()
         assert finite == math.isfinite(sum(want_est.tolist()) + sum(obs.tolist()))
-        finite_seen.add(finite)
+        seen.add((truth_finite, finite))
         want_status, aux_two = np.full(rp.status.shape, -7.0), aux.copy()
         if finite:
             estimator_status(ekf_x, rp.ekf_p, rp.ekf_spec, aux_two, want_status)
         assert status.tobytes() == want_status.tobytes() and aux_one.tobytes() == aux_two.tobytes()
-    assert finite_seen == {True, False}
+    assert seen == {(True, True), (True, False), (False, True)}
