@@ -363,7 +363,7 @@ def estimated_x(ekf_x, aux, out):
 
 
 @njit(cache=True)
-def estimate_and_status(x, ekf_x, ekf_p, spec, aux, obs, est_out, status_out):
+def finite_and_estimate(x, ekf_x, ekf_p, spec, aux, obs, est_out, status_out):
     """What every vehicle tick asks after the physics, in one call (three cost ~1.5 us more): whether the truth x
     (X_*) is finite (each value), estimated_x into est_out, and, when the estimate and obs are finite, estimator_status
     into status_out. The estimate is finite as Vehicle.step tests it: the sum of est_out's values plus the sum of obs's
@@ -474,11 +474,11 @@ class RealisticPlant:
         """Withhold the GPS receiver's data from the EKF (and the telemetry) or release it (SIM_GPS_BLOCK)."""
         self.options = (self.options | OPT_GPS_BLOCKED) if blocked else (self.options & ~OPT_GPS_BLOCKED)
 
-    def estimate_and_status(self, x: np.ndarray, obs: np.ndarray) -> tuple[bool, np.ndarray, bool]:
+    def finite_and_estimate(self, x: np.ndarray, obs: np.ndarray) -> tuple[bool, np.ndarray, bool]:
         """The truth x's finiteness, estimated_x and, when the estimate and obs (O_*) are finite, estimator_status
         (`status` refilled), in one compiled call: (every value of x finite, estimated_x's array, the estimate finite:
         the sum of its values plus the sum of obs's)."""
-        truth_finite, finite = estimate_and_status(x, self.ekf_x, self.ekf_p, self.ekf_spec, self.aux, obs,
+        truth_finite, finite = finite_and_estimate(x, self.ekf_x, self.ekf_p, self.ekf_spec, self.aux, obs,
                                                    self._est_x, self.status)
         return truth_finite, self._est_x, finite
 
@@ -489,5 +489,5 @@ class RealisticPlant:
         return self._est_x
 
 
-__all__ = ["RealisticPlant", "estimate_and_status", "estimated_x", "estimator_status", "realistic_idle",
+__all__ = ["RealisticPlant", "estimated_x", "estimator_status", "finite_and_estimate", "realistic_idle",
            "realistic_sense", "realistic_tick"]

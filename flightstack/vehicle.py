@@ -563,7 +563,10 @@ class Vehicle:
             delay = self.param("COM_DISARM_PRFLT")
             if delay > 0 and self.now_s - self.armed_at_s > delay and self.landed:
                 self.disarm("no takeoff")
-        truth_finite, estimate_finite = (all_finite(self.quad.x.tolist()), True) if rp is None else self._finite()
+        if rp is None:
+            truth_finite, estimate_finite = all_finite(self.quad.x.tolist()), True
+        else:
+            truth_finite, estimate_finite = self._realistic_finite()
         if not truth_finite:
             # the telemetry must stay finite: put the vehicle back on the ground where it was (the guard terminates)
             x, y = (float(c) if math.isfinite(c) else 0.0 for c in self.quad.x[:2])
@@ -578,7 +581,7 @@ class Vehicle:
             self._update_gps()
         self.failsafes.update(self.now_s)
 
-    def _finite(self) -> tuple[bool, bool]:
+    def _realistic_finite(self) -> tuple[bool, bool]:
         """(the truth is finite: each value of quad.x, the estimate is: the sum of state_x's values plus the sum of
         obs's) on a realistic profile. After the physics of a tick (neither state_x nor estimator_status refilled
         yet) one compiled call tells both and refills the estimate and, only when it is finite, the status, as the
@@ -586,7 +589,7 @@ class Vehicle:
         ticks = self.quad.clock.ticks
         if ticks != self._estimate_ticks and ticks != self._status_ticks:
             self._estimate_ticks = ticks
-            truth_finite, self._estimate_x, finite = self.realistic.estimate_and_status(self.quad.x, self.obs)
+            truth_finite, self._estimate_x, finite = self.realistic.finite_and_estimate(self.quad.x, self.obs)
             if finite:
                 self._status_ticks = ticks
             return truth_finite, finite

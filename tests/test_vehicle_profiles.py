@@ -269,11 +269,11 @@ def test_warm_up_reaches_the_realistic_kernels():
 
 def test_the_tick_s_one_call_for_the_checks_estimate_and_status_is_the_separate_ones():
     """GIVEN a field vehicle's truth and EKF in flight-like states, with the truth, the estimate or obs holding NaN or
-    an infinity, or finite values whose sum overflows WHEN estimate_and_status (one compiled call per vehicle tick)
+    an infinity, or finite values whose sum overflows WHEN finite_and_estimate (one compiled call per vehicle tick)
     tests the truth and refills the estimate and the status THEN the truth's verdict is all_finite's, the estimate
     is estimated_x's, its verdict math.isfinite(sum(estimate) + sum(obs)) as the Python sums give it, and the status
     and the hysteresis' state are estimator_status's when the estimate is finite, untouched when not."""
-    from flightstack.realistic import AUX_GYRO, AUX_VALID, estimate_and_status, estimated_x, estimator_status
+    from flightstack.realistic import AUX_GYRO, AUX_VALID, estimated_x, estimator_status, finite_and_estimate
     from flightstack.vehicle import all_finite
 
     v = Vehicle(ParamStore("robust"), profile="field", seed=3)
@@ -304,7 +304,7 @@ def test_the_tick_s_one_call_for_the_checks_estimate_and_status_is_the_separate_
     seen = set()
     for x, ekf_x, aux, obs in cases:
         est, status, aux_one = np.full(13, -7.0), np.full(rp.status.shape, -7.0), aux.copy()
-        truth_finite, finite = estimate_and_status(x, ekf_x, rp.ekf_p, rp.ekf_spec, aux_one, obs, est, status)
+        truth_finite, finite = finite_and_estimate(x, ekf_x, rp.ekf_p, rp.ekf_spec, aux_one, obs, est, status)
         assert truth_finite == all_finite(x.tolist()) == all(map(math.isfinite, x.tolist()))
         want_est = np.zeros(13)
         estimated_x(ekf_x, aux, want_est)
