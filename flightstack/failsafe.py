@@ -3,8 +3,9 @@ their verdicts into actions on the simulation clock.
 
 Each failsafe is a `Failsafe` with `check(state, params, now_s) -> Verdict | None`: None while its condition is
 fine, else what PX4 would do about it (the action, the STATUSTEXT, how it clears, whether the user may take
-over). The `FailsafeManager` calls every check once per I/O tick (the end of `Vehicle.step`) with a
-`FailsafeState` of plain floats, and follows PX4's failsafe framework (commander/failsafe/framework.cpp):
+over). The `FailsafeManager` calls every check once per I/O tick (the end of `Vehicle.step`; one its parameters
+turn off is skipped, `needs_check`: it could only answer None) with a `FailsafeState` of plain floats, and follows
+PX4's failsafe framework (commander/failsafe/framework.cpp):
 
 - An action is taken on the condition's rising edge (or when it gets worse: battery low -> critical ->
   emergency), never before; while several are active the most severe one wins (PX4's action order).
@@ -31,6 +32,7 @@ from __future__ import annotations
 
 import enum
 import math
+from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Protocol
 
@@ -136,7 +138,7 @@ class FailsafeState:
 
 
 class Failsafe(Protocol):
-    """One failsafe condition."""
+    """One failsafe condition (a stateless one may also define `enabled(params) -> bool`: see needs_check)."""
 
     name: str
     #: The parameters check() reads from its params mapping.
@@ -146,6 +148,18 @@ class Failsafe(Protocol):
 
     def check(self, state: FailsafeState, params: dict[str, float], now_s: float) -> Verdict | None:
         """None while the condition is fine, else the verdict (now_s: sim s)."""
+
+
+def needs_check(failsafe: Failsafe, params: dict[str, float]) -> bool:
+    """Whether the manager must call failsafe.check under these parameters: a stateless failsafe may define
+    `enabled(params)`, False when its check returns None whatever the state and time (its action or its limits
+    off), and is then skipped until a parameter change turns it on; every other failsafe is always called."""
+    own = getattr(failsafe, "enabled", None)
+    return True if own is None else bool(own(params))
+
+
+#: A failsafe's bound check: (state, params, now_s) -> verdict or None.
+CheckFn = Callable[[FailsafeState, dict[str, float], float], Verdict | None]
 
 
 # ------------------------------------------------------------------------------------------ the failsafes
@@ -168,6 +182,10 @@ class GcsLinkLoss:
     name = "gcs_link"
     params = ("NAV_DLL_ACT", "COM_DL_LOSS_T")
     recovered_text = "GCS connection regained"
+
+    def enabled(self, params: dict[str, float]) -> bool:
+        """NAV_DLL_ACT has an action (0: disabled, check() always None)."""
+        return params["NAV_DLL_ACT"] in _DLL_VERDICTS
 
     def check(self, state: FailsafeState, params: dict[str, float], now_s: float) -> Verdict | None:
         verdict = _DLL_VERDICTS.get(params["NAV_DLL_ACT"])
@@ -296,6 +314,11 @@ class Geofence:
     params = ("GF_ACTION", "GF_MAX_HOR_DIST", "GF_MAX_VER_DIST")
     recovered_text = "Geofence: back inside"
 
+    def enabled(self, params: dict[str, float]) -> bool:
+        """GF_ACTION has an action and a limit is on (else check() is always None)."""
+        return params["GF_ACTION"] in _GF_VERDICTS and (params["GF_MAX_HOR_DIST"] > 0.0
+                                                        or params["GF_MAX_VER_DIST"] > 0.0)
+
     def check(self, state: FailsafeState, params: dict[str, float], now_s: float) -> Verdict | None:
         verdict = _GF_VERDICTS.get(params["GF_ACTION"])
         if verdict is None or not state.armed or state.landed:
@@ -315,6 +338,12 @@ class BatteryWarning(enum.IntEnum):
     LOW = 1
     CRITICAL = 2
     EMERGENCY = 3
+
+
+#: The members, looked up once (reading an Enum member off its class costs ~70 ns on Python 3.11; BatteryLevel reads
+#: them every tick).
+_BAT_NONE, _BAT_LOW, _BAT_CRITICAL, _BAT_EMERGENCY = (BatteryWarning.NONE, BatteryWarning.LOW, BatteryWarning.CRITICAL,
+                                                      BatteryWarning.EMERGENCY)
 
 
 def _bat(level: BatteryWarning, action: Action, text: str, severity: int) -> Verdict:
@@ -357,22 +386,40 @@ class BatteryLevel:
     def warning(remaining: float, params: dict[str, float]) -> BatteryWarning:
         """The warning level of a state of charge (0..1)."""
         if remaining < params["BAT_EMERGEN_THR"]:
-            return BatteryWarning.EMERGENCY
+            return _BAT_EMERGENCY
         if remaining < params["BAT_CRIT_THR"]:
-            return BatteryWarning.CRITICAL
+            return _BAT_CRITICAL
         if remaining < params["BAT_LOW_THR"]:
-            return BatteryWarning.LOW
-        return BatteryWarning.NONE
+            return _BAT_LOW
+        return _BAT_NONE
 
     def check(self, state: FailsafeState, params: dict[str, float], now_s: float) -> Verdict | None:
         level = self.warning(state.battery_remaining, params)
-        if state.armed and not self._was_armed:
+        armed = state.armed
+        if armed and not self._was_armed:
             self._at_arming = level
-        self._was_armed = state.armed
-        if level == BatteryWarning.NONE or not state.armed:
+        self._was_armed = armed
+        if level is _BAT_NONE or not armed:
             return None
         action = params["COM_LOW_BAT_ACT"] if level > self._at_arming else 0
         return _BAT_VERDICTS[(level, action if action in range(4) else 0)]
+
+
+#: The envelope's limits squared (the guard compares squared norms).
+_BODY_RATE2 = ENVELOPE_BODY_RATE_RAD_S ** 2
+_SPEED2 = ENVELOPE_SPEED_M_S ** 2
+_DISTANCE2 = ENVELOPE_DISTANCE_M ** 2
+
+
+def _outside_envelope(x: list[float]) -> str | None:
+    """Why the state x (layout sitl.dynamics.X_*) is outside the envelope (ENVELOPE_*), None while inside."""
+    if x[10] * x[10] + x[11] * x[11] + x[12] * x[12] > _BODY_RATE2:
+        return f"body rate over {ENVELOPE_BODY_RATE_RAD_S:g} rad/s"
+    if x[3] * x[3] + x[4] * x[4] + x[5] * x[5] > _SPEED2:
+        return f"speed over {ENVELOPE_SPEED_M_S:g} m/s"
+    if x[0] * x[0] + x[1] * x[1] + x[2] * x[2] > _DISTANCE2:
+        return f"over {ENVELOPE_DISTANCE_M / 1000:g} km from home"
+    return None
 
 
 _ATTITUDE_FAILURE = Verdict(Action.WARN, f"Attitude failure: tilt over {math.degrees(ATTITUDE_FAILURE_TILT_RAD):g} deg",
@@ -398,7 +445,7 @@ class NumericalGuard:
         if why is None and not math.isfinite(sum(x) + sum(state.command)):
             why = "state not finite"
         if why is None and state.armed:
-            why = self._envelope(x)
+            why = _outside_envelope(x)
             if why is None:
                 return _ATTITUDE_FAILURE if 1.0 - 2.0 * (x[7] * x[7] + x[8] * x[8]) < self._COS_TILT else None
         if why is None:
@@ -406,15 +453,6 @@ class NumericalGuard:
         return Verdict(Action.TERMINATE, f"Numerical guard: {why}: flight terminated"[:50], SEVERITY_EMERGENCY,
                        Clear.NEVER, Takeover.NEVER)
 
-    @staticmethod
-    def _envelope(x: list[float]) -> str | None:
-        if x[10] * x[10] + x[11] * x[11] + x[12] * x[12] > ENVELOPE_BODY_RATE_RAD_S ** 2:
-            return f"body rate over {ENVELOPE_BODY_RATE_RAD_S:g} rad/s"
-        if x[3] * x[3] + x[4] * x[4] + x[5] * x[5] > ENVELOPE_SPEED_M_S ** 2:
-            return f"speed over {ENVELOPE_SPEED_M_S:g} m/s"
-        if x[0] * x[0] + x[1] * x[1] + x[2] * x[2] > ENVELOPE_DISTANCE_M ** 2:
-            return f"over {ENVELOPE_DISTANCE_M / 1000:g} km from home"
-        return None
 
 
 def all_failsafes() -> list[Failsafe]:
@@ -468,6 +506,9 @@ class FailsafeManager:
                  ground_m: float, failsafes: list[Failsafe] | None = None) -> None:
         self.vehicle = vehicle
         self.failsafes = failsafes if failsafes is not None else all_failsafes()
+        #: (name, bound check or None when not enabled under the parameters, recovered_text) of each failsafe in
+        #: order, for the per-tick loop (refreshed with the parameters)
+        self._checks: tuple[tuple[str, CheckFn | None, str], ...] = ()
         self.state = FailsafeState()
         self.active: dict[str, ActiveFailsafe] = {}
         self._landed_speed2 = landed_speed_m_s * landed_speed_m_s
@@ -485,19 +526,23 @@ class FailsafeManager:
 
     def _refresh(self, store: ParamStore, changed: frozenset[str]) -> None:
         if not changed.isdisjoint(self._names):
-            self._params = {name: store.get(name) for name in self._names}
+            self._params = params = {name: store.get(name) for name in self._names}
+            self._checks = tuple((fs.name, fs.check if needs_check(fs, params) else None, fs.recovered_text)
+                                 for fs in self.failsafes)
 
     def _fill(self, vehicle, now_s: float) -> FailsafeState:
         s = self.state
         # what the autopilot believes (the estimate on a realistic profile); touching the ground is the truth's contact
-        x = getattr(vehicle, "state_x", vehicle.quad.x).tolist()
+        truth = vehicle.quad.x
+        x = getattr(vehicle, "state_x", truth).tolist()
         s.x = x
         s.command = vehicle.command.tolist()
         s.armed = vehicle.armed
         s.terminated = vehicle.terminated
-        s.landed = (float(vehicle.quad.x[2]) <= self._ground_m
+        s.landed = (truth.item(2) <= self._ground_m
                     and x[3] * x[3] + x[4] * x[4] + x[5] * x[5] < self._landed_speed2)
-        s.mode = vehicle.mode.name
+        mode = vehicle.mode
+        s.mode = mode.name
         s.battery_remaining = vehicle.battery.remaining
         s.gcs_heartbeat_s = vehicle.last_gcs_heartbeat_s
         sp = vehicle.offboard.setpoint
@@ -505,7 +550,7 @@ class FailsafeManager:
         s.fault = vehicle.fault
         manual = getattr(vehicle, "manual", None)
         s.manual_s = None if manual is None else manual.received_s
-        s.needs_manual = getattr(vehicle.mode, "needs_manual", False)
+        s.needs_manual = getattr(mode, "needs_manual", False)
         s.home_set = getattr(vehicle, "home_set", True)
         s.estimate_ok = getattr(vehicle, "estimator_healthy", True)
         return s
@@ -530,23 +575,26 @@ class FailsafeManager:
                 if not a.failing and a.verdict.clear is Clear.ON_MODE_CHANGE_OR_DISARM:
                     del active[name]
         triggered: list[tuple[str, ActiveFailsafe]] = []
-        for fs in self.failsafes:
-            verdict = fs.check(state, self._params, now_s)
-            current = active.get(fs.name)
+        params = self._params
+        for name, check, recovered_text in self._checks:
+            verdict = None if check is None else check(state, params, now_s)
             if verdict is not None:
+                current = active.get(name)
                 if current is None or verdict.action > current.verdict.action or verdict.level > current.verdict.level:
                     entry = ActiveFailsafe(verdict, now_s)
-                    active[fs.name] = entry
-                    triggered.append((fs.name, entry))
+                    active[name] = entry
+                    triggered.append((name, entry))
                 elif not current.failing:
                     current.failing = True
-            elif current is not None and current.failing:
-                current.failing = False
-                if fs.recovered_text:
-                    v.say(fs.recovered_text, SEVERITY_INFO)
-                if current.verdict.clear is Clear.WHEN_CONDITION_CLEARS or (
-                        current.taken_over and current.verdict.clear is Clear.ON_MODE_CHANGE_OR_DISARM):
-                    del active[fs.name]
+            elif active:  # nearly every tick nothing is in force: no entry to look up
+                current = active.get(name)
+                if current is not None and current.failing:
+                    current.failing = False
+                    if recovered_text:
+                        v.say(recovered_text, SEVERITY_INFO)
+                    if current.verdict.clear is Clear.WHEN_CONDITION_CLEARS or (
+                            current.taken_over and current.verdict.clear is Clear.ON_MODE_CHANGE_OR_DISARM):
+                        del active[name]
         if triggered:
             self._trigger(triggered, now_s)
         if not active:  # nearly every tick: nothing in force

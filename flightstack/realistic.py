@@ -362,6 +362,30 @@ def estimated_x(ekf_x, aux, out):
         out[X_QUAT + i] = ekf_x[E_QUAT + i]
 
 
+@njit(cache=True)
+def finite_and_estimate(x, ekf_x, ekf_p, spec, aux, obs, est_out, status_out):
+    """What every vehicle tick asks after the physics, in one call (three cost ~1.5 us more): whether the truth x
+    (X_*) is finite (each value), estimated_x into est_out, and, when the estimate and obs are finite, estimator_status
+    into status_out. The estimate is finite as Vehicle.step tests it: the sum of est_out's values plus the sum of obs's
+    (each summed in order, as Python's sum) finite; else status_out is left as it was (the vehicle restarts the EKF
+    first). Returns (truth finite, estimate finite)."""
+    truth_finite = True
+    for i in range(x.shape[0]):
+        if not math.isfinite(x[i]):
+            truth_finite = False
+    estimated_x(ekf_x, aux, est_out)
+    total_x = 0.0
+    for i in range(est_out.shape[0]):
+        total_x += est_out[i]
+    total_obs = 0.0
+    for i in range(obs.shape[0]):
+        total_obs += obs[i]
+    if not math.isfinite(total_x + total_obs):
+        return truth_finite, False
+    estimator_status(ekf_x, ekf_p, spec, aux, status_out)
+    return truth_finite, True
+
+
 class RealisticPlant:
     """Every array a realistic vehicle carries across ticks: rotors, sensors, turbulence, EKF (one case).
 
@@ -450,6 +474,14 @@ class RealisticPlant:
         """Withhold the GPS receiver's data from the EKF (and the telemetry) or release it (SIM_GPS_BLOCK)."""
         self.options = (self.options | OPT_GPS_BLOCKED) if blocked else (self.options & ~OPT_GPS_BLOCKED)
 
+    def finite_and_estimate(self, x: np.ndarray, obs: np.ndarray) -> tuple[bool, np.ndarray, bool]:
+        """The truth x's finiteness, estimated_x and, when the estimate and obs (O_*) are finite, estimator_status
+        (`status` refilled), in one compiled call: (every value of x finite, estimated_x's array, the estimate finite:
+        the sum of its values plus the sum of obs's)."""
+        truth_finite, finite = finite_and_estimate(x, self.ekf_x, self.ekf_p, self.ekf_spec, self.aux, obs,
+                                                   self._est_x, self.status)
+        return truth_finite, self._est_x, finite
+
     def estimated_x(self, obs: np.ndarray) -> np.ndarray:
         """The estimate in the X_* layout: position m, velocity m/s (world z-up), quaternion (w, x, y, z) body to
         world, body rates rad/s FLU (gyro - bias); one array refilled on each call."""
@@ -457,4 +489,5 @@ class RealisticPlant:
         return self._est_x
 
 
-__all__ = ["RealisticPlant", "estimated_x", "estimator_status", "realistic_idle", "realistic_sense", "realistic_tick"]
+__all__ = ["RealisticPlant", "estimated_x", "estimator_status", "finite_and_estimate", "realistic_idle",
+           "realistic_sense", "realistic_tick"]
