@@ -33,7 +33,8 @@ os.environ.setdefault("MAVLINK20", "1")
 ATTITUDE_ID = 30
 COMMAND_ACK_ID = 77
 SYS_STATUS_ID = 1
-#: SYS_STATUS health bits of readiness: MAV_SYS_STATUS_PREARM_CHECK | MAV_SYS_STATUS_SENSOR_GPS (the GPS fix).
+#: SYS_STATUS health bits of readiness: MAV_SYS_STATUS_PREARM_CHECK | MAV_SYS_STATUS_SENSOR_GPS (the GPS fix; only
+#: where the vehicle has a GPS: the lab profile's does not, and its present bits say so).
 READY_BITS = (1 << 28) | (1 << 5)
 MAV_RESULT_ACCEPTED = 0
 #: Wall seconds a vehicle may take to start (a loaded machine loads numba's caches slowly).
@@ -109,8 +110,9 @@ def reader(ports: tuple[int, int], wall_s: float, queue, vehicle_pid) -> None:
                     elif msgid == COMMAND_ACK_ID and length >= 3:
                         acks.append(struct.unpack_from("<HB", data + bytes(3), i + 10))
                     elif msgid == SYS_STATUS_ID and length >= 12:
-                        health = struct.unpack_from("<I", data, i + 10 + 8)[0]  # after present, enabled
-                        ready_to_arm = health & READY_BITS == READY_BITS
+                        present, _, health = struct.unpack_from("<III", data + bytes(12), i + 10)
+                        wanted = READY_BITS & present
+                        ready_to_arm = health & wanted == wanted and health & wanted & (1 << 28) != 0
                     frames[k] += 1
                     i += 12 + length + (13 if data[i + 2] & 1 else 0)
                 if to_send and k == 0 and ready_to_arm:
