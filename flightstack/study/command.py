@@ -12,6 +12,33 @@ from flightstack.study.cases import MAX_DURATION_S, MIN_DURATION_S
 DEFAULT_OUT = "study"
 
 
+def add_cluster_arguments(p) -> None:
+    """--scheduler, --tls-ca / --tls-cert / --tls-key and --workers: the Dask cluster a study or a tuning runs on."""
+    p.add_argument("--scheduler", default="local",
+                   help="local (a cluster of worker processes on 127.0.0.1, default), or tcp://HOST:PORT or "
+                        "tls://HOST:PORT (with --tls-ca/--tls-cert/--tls-key) of a running `dask scheduler`")
+    p.add_argument("--tls-ca", default=None, metavar="FILE",
+                   help="tls:// scheduler: the CA certificate (PEM) that signed the cluster's certificates")
+    p.add_argument("--tls-cert", default=None, metavar="FILE", help="tls:// scheduler: this client's certificate")
+    p.add_argument("--tls-key", default=None, metavar="FILE", help="tls:// scheduler: this client's private key")
+    p.add_argument("--workers", type=int, default=None,
+                   help="worker processes of the local cluster (default: the CPU count)")
+
+
+def cluster_options(args) -> tuple[int, object]:
+    """(worker processes, runner.TlsFiles or None) of add_cluster_arguments' options; StudyError when the three TLS
+    files are not given together."""
+    import os
+
+    from flightstack.study.runner import StudyError, TlsFiles
+
+    workers = args.workers if args.workers is not None else (os.cpu_count() or 1)
+    given = [args.tls_ca, args.tls_cert, args.tls_key]
+    if any(given) and not all(given):
+        raise StudyError("--tls-ca, --tls-cert and --tls-key go together")
+    return workers, TlsFiles(*given) if all(given) else None
+
+
 def add_parser(sub) -> None:
     """Register `flightstack study` on the subcommands of flightstack's parser."""
     p = sub.add_parser("study", help="fly many cases x controllers x gain sets on Dask, rows to Parquet",
@@ -30,15 +57,7 @@ def add_parser(sub) -> None:
                         "helix's 50 s)")
     p.add_argument("--trajectories", default="helix",
                    help="comma-separated shapes the cases pick among: helix (default), lemniscate (figure eight)")
-    p.add_argument("--scheduler", default="local",
-                   help="local (a cluster of worker processes on 127.0.0.1, default), or tcp://HOST:PORT or "
-                        "tls://HOST:PORT (with --tls-ca/--tls-cert/--tls-key) of a running `dask scheduler`")
-    p.add_argument("--tls-ca", default=None, metavar="FILE",
-                   help="tls:// scheduler: the CA certificate (PEM) that signed the cluster's certificates")
-    p.add_argument("--tls-cert", default=None, metavar="FILE", help="tls:// scheduler: this client's certificate")
-    p.add_argument("--tls-key", default=None, metavar="FILE", help="tls:// scheduler: this client's private key")
-    p.add_argument("--workers", type=int, default=None,
-                   help="worker processes of the local cluster (default: the CPU count)")
+    add_cluster_arguments(p)
     p.add_argument("--batch-runs", type=int, default=None,
                    help="runs per Dask task (default: about 1000 simulated seconds, at least 4 tasks per worker)")
     p.add_argument("--out", default=DEFAULT_OUT, help=f"study folder (default ./{DEFAULT_OUT})")
@@ -56,12 +75,11 @@ def _names(text: str) -> tuple[str, ...]:
 
 def cmd_study(args: argparse.Namespace) -> int:
     """Run the study and print its summary."""
-    import os
 
     from flightstack.cli import CliError
     from flightstack.reference.helix import Helix
     from flightstack.study import report
-    from flightstack.study.runner import StudyError, TlsFiles, make_spec, run_study
+    from flightstack.study.runner import StudyError, make_spec, run_study
 
     def warn(text: str) -> None:
         print(text, file=sys.stderr, flush=True)
@@ -72,11 +90,7 @@ def cmd_study(args: argparse.Namespace) -> int:
     try:
         spec = make_spec(args.profile, args.cases, args.seed, _names(args.controllers), _names(args.gains),
                          Helix().duration_s if args.duration is None else args.duration, _names(args.trajectories))
-        workers = args.workers if args.workers is not None else (os.cpu_count() or 1)
-        given = [args.tls_ca, args.tls_cert, args.tls_key]
-        if any(given) and not all(given):
-            raise StudyError("--tls-ca, --tls-cert and --tls-key go together")
-        tls = TlsFiles(*given) if all(given) else None
+        workers, tls = cluster_options(args)
         target = None
         if args.rerun_worst is not None:
             from flightstack.study.rerun import check_target

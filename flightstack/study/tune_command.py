@@ -6,6 +6,7 @@ import argparse
 import sys
 from pathlib import Path
 
+from flightstack.study.command import add_cluster_arguments, cluster_options
 from flightstack.study.tune import DEFAULT_TRAIN_SEED, METHODS, MIN_POPULATION
 
 #: Defaults of the search's budget: a few generations of a small population on a few cases, ~2 minutes on 2 workers
@@ -36,13 +37,7 @@ def add_parser(sub) -> None:
                         f"at least {MIN_POPULATION})")
     p.add_argument("--seed", type=int, default=1, help="the search's own seed (default 1)")
     p.add_argument("--duration", type=float, default=None, help="flight time of every case, s (default the helix's)")
-    p.add_argument("--scheduler", default="local",
-                   help="local (worker processes on 127.0.0.1, default), tcp://HOST:PORT or tls://HOST:PORT (with "
-                        "--tls-ca/--tls-cert/--tls-key) of a running `dask scheduler`, as for `flightstack study`")
-    p.add_argument("--tls-ca", default=None, metavar="FILE", help="tls:// scheduler: the cluster's CA certificate")
-    p.add_argument("--tls-cert", default=None, metavar="FILE", help="tls:// scheduler: this client's certificate")
-    p.add_argument("--tls-key", default=None, metavar="FILE", help="tls:// scheduler: this client's private key")
-    p.add_argument("--workers", type=int, default=None, help="worker processes of the local cluster (default: CPUs)")
+    add_cluster_arguments(p)
     p.add_argument("--out", default=None, metavar="FILE.json",
                    help="the gains file to write (default tuned-CONTROLLER-PROFILE.json)")
     p.set_defaults(func=cmd_tune)
@@ -62,11 +57,10 @@ def _check_out(path: Path) -> Path:
 
 def cmd_tune(args: argparse.Namespace) -> int:
     """Run the search, write the gains file and print the outcome."""
-    import os
 
     from flightstack.cli import CliError
     from flightstack.reference.helix import Helix
-    from flightstack.study.runner import StudyError, TlsFiles
+    from flightstack.study.runner import StudyError
     from flightstack.study.tune import TuneError, TuneSpec, check_spec, gains_document, run_tune, write_gains_file
 
     def say(text: str) -> None:
@@ -84,11 +78,7 @@ def cmd_tune(args: argparse.Namespace) -> int:
         say(f"training cases: study cases 0..{spec.train_cases - 1} of seed {spec.train_seed} on {spec.profile}, the "
             "odd ones in the seed's wind step (held out: `flightstack study` defaults to seed 1, `flightstack "
             "compare` judges on profile seeds 1..N)")
-        workers = args.workers if args.workers is not None else (os.cpu_count() or 1)
-        given = [args.tls_ca, args.tls_cert, args.tls_key]
-        if any(given) and not all(given):
-            raise StudyError("--tls-ca, --tls-cert and --tls-key go together")
-        tls = TlsFiles(*given) if all(given) else None
+        workers, tls = cluster_options(args)
         outcome = run_tune(spec, args.scheduler, workers, say=say, warn=warn, tls=tls)
     except (TuneError, StudyError) as exc:
         raise CliError(str(exc)) from None
