@@ -26,6 +26,8 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
+from procstat import process_stat  # noqa: E402 - bench/, the script's own folder
+
 from tests.support.vehicle import free_udp_port  # noqa: E402
 
 os.environ.setdefault("MAVLINK20", "1")
@@ -56,12 +58,8 @@ def commands() -> bytes:
 
 def cpu_seconds(pid: int) -> float | None:
     """User + system CPU time of a process (Linux /proc), or None."""
-    try:
-        with open(f"/proc/{pid}/stat") as f:
-            fields = f.read().rpartition(")")[2].split()
-    except OSError:
-        return None
-    return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
+    stat = process_stat(pid)
+    return None if stat is None else stat[0]
 
 
 def reader(ports: tuple[int, int], wall_s: float, queue, vehicle_pid) -> None:

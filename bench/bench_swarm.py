@@ -26,6 +26,8 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
+from procstat import children, process_stat  # noqa: E402 - bench/, the script's own folder
+
 from flightstack import ports  # noqa: E402
 from flightstack.mavlink.streams import RATES_HZ  # noqa: E402
 
@@ -117,31 +119,13 @@ def reader(count: int, window_s: float, go, queue) -> None:
 
 def fleet_pids(root: int) -> list[int]:
     """The process and its children (Linux /proc)."""
-    out = [root]
-    for entry in os.listdir("/proc"):
-        if entry.isdigit():
-            try:
-                with open(f"/proc/{entry}/stat") as f:
-                    if int(f.read().rpartition(")")[2].split()[1]) == root:
-                        out.append(int(entry))
-            except OSError:
-                continue
-    return out
+    return [root, *children(root)]
 
 
 def cpu_and_rss(pids: list[int]) -> tuple[float, int]:
     """Summed user + system CPU seconds and resident bytes of the processes."""
-    cpu = 0.0
-    rss = 0
-    for pid in pids:
-        try:
-            with open(f"/proc/{pid}/stat") as f:
-                fields = f.read().rpartition(")")[2].split()
-            cpu += (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
-            rss += int(fields[21]) * os.sysconf("SC_PAGE_SIZE")
-        except OSError:
-            continue
-    return cpu, rss
+    stats = [s for s in map(process_stat, pids) if s is not None]
+    return sum(cpu for cpu, _ in stats), sum(rss for _, rss in stats)
 
 
 def measure(count: int, speedup: float, wall_s: float, extra: list[str]) -> dict:
