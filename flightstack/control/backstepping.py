@@ -55,7 +55,8 @@ GAINS = GainTable(
        for i, axis in ((1, "roll"), (2, "roll"), (3, "pitch"), (4, "pitch"), (5, "yaw"), (6, "yaw"))]
     + [Gain("c7", 1.0, 10.6, "1/s", "backstepping gain c7 (altitude)"),
        Gain("c8", 1.0, 10.6, "1/s", "backstepping gain c8 (altitude)")],
-    # robust: `tools/tune.py bsc --profile lab,field --maxiter 10 --popsize 5` (training seeds 1001-1003, cost
+    # robust (an earlier search over both profiles at once; `flightstack tune`, which replaced it, takes one profile a
+    # search): `tools/tune.py bsc --profile lab,field --maxiter 10 --popsize 5` (training seeds 1001-1003, cost
     # 0.306): position 7.105 rad/s, observer 8.29 rad/s, c1..c6 19.94, c7 = c8 = 12.41
     robust={"kp_x": 50.49, "kp_y": 50.49, "kd_x": 14.21, "kd_y": 14.21, "dob_bw": 8.29,
             **{f"c{i}": 19.94 for i in range(1, 7)}, "c7": 12.41, "c8": 12.41},

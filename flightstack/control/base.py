@@ -32,7 +32,8 @@ from sitl.dynamics import O_SIZE
 from sitl.params import QuadrotorParams
 
 #: seed: the thesis's published gains; tuned: our optimum on the seed's ideal model; robust: tuned across the
-#: realistic profiles (lab, field) with tools/tune.py --profile, the tuned set with the searched gains replaced.
+#: realistic profiles (lab and field at once, the search before `flightstack tune`), the tuned set with the searched
+#: gains replaced.
 GAIN_SETS = ("seed", "tuned", "robust")
 
 

@@ -51,7 +51,8 @@ GAINS = GainTable(
                    tuned_int_limit=1.0, tuned_dob=30.0)
     + [Gain(f"kp_{a}", 625.0, 6400.0, "1/s^2", f"{a} angle error gain") for a in ("phi", "theta", "psi")]
     + [Gain(f"kd_{a}", 50.0, 160.0, "1/s", f"{a} rate error gain") for a in ("phi", "theta", "psi")],
-    # robust: `tools/tune.py pd --profile lab,field --maxiter 10 --popsize 6` found position 7.18, observer 21.8,
+    # robust (an earlier search over both profiles at once; `flightstack tune`, which replaced it, takes one profile a
+    # search): `tools/tune.py pd --profile lab,field --maxiter 10 --popsize 6` found position 7.18, observer 21.8,
     # attitude 25.0 rad/s on training seeds 1001-1003; on ten (1001-1010) it crashed in 4 field runs, so the set is
     # the best of a scan around it on those ten (cost 0.582, none diverged): position 6, observer 12, attitude 20
     # rad/s (critically damped pairs: kp = w^2, kd = 2 w)

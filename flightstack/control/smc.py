@@ -54,7 +54,8 @@ GAINS = GainTable(
     + [Gain(f"lambda_{a}", 100.0, 45.0, "1/s", f"sliding-surface slope for {a}") for a in ("phi", "theta", "psi")]
     + [Gain(f"k_{a}", 55.0, 515.0, "rad/s^2", f"switching gain for {a}") for a in ("phi", "theta", "psi")]
     + [Gain("boundary", 0.0, 1.3, "rad/s", "boundary-layer width on s (0 = the seed's sign())", 0.0, 100.0)],
-    # robust: `tools/tune.py smc --profile lab,field --maxiter 10 --popsize 5` (training seeds 1001-1003, cost
+    # robust (an earlier search over both profiles at once; `flightstack tune`, which replaced it, takes one profile a
+    # search): `tools/tune.py smc --profile lab,field --maxiter 10 --popsize 5` (training seeds 1001-1003, cost
     # 0.274): position 6.968 rad/s, observer 27.75 rad/s, lambda 35.10, K 182.2, boundary 4.25
     robust={**{f"kp_{a}": 48.56 for a in "xyz"}, **{f"kd_{a}": 13.94 for a in "xyz"}, "dob_bw": 27.75,
             **{f"lambda_{a}": 35.10 for a in ("phi", "theta", "psi")},

@@ -2,7 +2,7 @@
 
 This file is not a controller (``controller_modules()`` skips it). A module declares ``NAME``, ``TITLE``,
 ``GAINS`` (the shared position block from ``common.position_gains`` first, then its own gains; its ``robust``
-argument names the gains whose robust value, from ``tools/tune.py --profile lab,field``, differs from the tuned
+argument names the gains whose robust value (from a robust search, ``flightstack tune``) differs from the tuned
 one), ``MEMORY_SIZE``
 and two numba-compiled pure functions with the signatures below: ``law`` (position reference R_* -> [u1, tau])
 and ``attitude_law`` (attitude / body-rate reference A_* -> [u1, tau]), both built on the module's own
