@@ -609,10 +609,7 @@ class CompiledTelemetry:
             return
         msgs = []
         for k in self.due[index, :count].tolist():
-            stream = ls.streams[KINDS_BY_INDEX[k]]
-            msg = stream._msg
-            if msg is None:
-                msg = stream._msg = stream.blank(link.mav)
+            msg = ls.streams[KINDS_BY_INDEX[k]].message_for(link.mav)
             set_values(msg, self.vals[index, k])
             msgs.append(msg)
         link.send_all(msgs)

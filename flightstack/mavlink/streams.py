@@ -252,12 +252,17 @@ class Stream:
         """A new message of this stream's type (required fields zero, the rest the encoder's defaults)."""
         return blank_message(mav, self.message)
 
-    def build(self, mav, vehicle: Vehicle, snap: Snapshot):
-        """This stream's message filled for snap (a pymavlink message; the same object every time: pack it before
-        the next build)."""
+    def message_for(self, mav):
+        """This stream's own message object (made blank for mav's dialect on first use, then refilled each time)."""
         msg = self._msg
         if msg is None:
             msg = self._msg = self.blank(mav)
+        return msg
+
+    def build(self, mav, vehicle: Vehicle, snap: Snapshot):
+        """This stream's message filled for snap (a pymavlink message; the same object every time: pack it before
+        the next build)."""
+        msg = self.message_for(mav)
         if self.fill(msg, vehicle, snap) is False:
             return None
         return msg
