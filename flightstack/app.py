@@ -193,13 +193,17 @@ class App(LoopSignals):
         vehicle disarmed on the ground at the local origin, its clock and boot time at 0, waiting for the GPS fix
         again; the parameters as stored (PX4 SITL keeps them in its parameter file; with --state-dir they are
         saved first) and the plans the vehicle holds (on disk too with --state-dir) handed to it."""
-        if self.state is not None:
-            self.state.flush()
+        self.flush_state()
         self.vehicle.close()
         self.vehicle = self._new_vehicle()
         self.server.replace_vehicle(self.vehicle)
         self.server.set_boot_time(time.time())
         print("flightstack: rebooted", file=sys.stderr, flush=True)
+
+    def flush_state(self) -> None:
+        """Save what the state directory has pending (nothing without one)."""
+        if self.state is not None:
+            self.state.flush()
 
     def _report_state(self, text: str) -> None:
         print(f"flightstack: {text}", file=sys.stderr, flush=True)
@@ -334,25 +338,31 @@ class App(LoopSignals):
         return None
 
 
+def serve(loop) -> ExitReason:
+    """Start, announce, loop and close a paced loop (an App, or a fleet.Fleet of them): the signal handlers, the
+    warm-up and the start's own saves before the ready line, the counters after the loop; why it ended."""
+    signal.signal(signal.SIGTERM, loop.stop)
+    signal.signal(signal.SIGINT, loop.stop)
+    if hasattr(signal, "SIGUSR1"):
+        signal.signal(signal.SIGUSR1, loop.request_counters)
+    try:
+        loop.warm_up()
+        loop.flush_state()  # a save the start itself needs happens before ready, not in the loop's first tick
+    except BaseException:
+        loop.close(save=False)
+        raise
+    print(loop.describe(), flush=True)
+    try:
+        reason = loop.run()
+    finally:
+        loop.close()
+    loop.print_counters()
+    return reason
+
+
 def run_main(config: RunConfig) -> int:
     """Start, announce, loop, close; exit code 0."""
     app = App(config)
-    signal.signal(signal.SIGTERM, app.stop)
-    signal.signal(signal.SIGINT, app.stop)
-    if hasattr(signal, "SIGUSR1"):
-        signal.signal(signal.SIGUSR1, app.request_counters)
-    try:
-        app.warm_up()
-        if app.state is not None:
-            app.state.flush()  # a save the start itself needs happens before ready, not in the loop's first tick
-    except BaseException:
-        app.close(save=False)
-        raise
-    print(app.describe(), flush=True)
-    try:
-        reason = app.run()
-    finally:
-        app.close()
-    app.print_counters()
+    reason = serve(app)
     print(f"flightstack stopped ({reason.value}) at sim {app.vehicle.now_s:.3f} s", file=sys.stderr, flush=True)
     return 0

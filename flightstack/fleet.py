@@ -35,6 +35,7 @@ from flightstack.app import (
     ExitReason,
     LoopSignals,
     RunConfig,
+    serve,
 )
 from flightstack.mavlink.server import POWER_SHUTDOWN
 from flightstack.ports import GCS_DEST_PORT, instance_links
@@ -130,6 +131,11 @@ class Fleet(LoopSignals):
             app.max_loop_gap_s = self.max_loop_gap_s
             app.print_counters(extra={"sysid": app.config.system_id, "instance": app.config.instance,
                                            "running": app in self.live})
+
+    def flush_state(self) -> None:
+        """Save what every vehicle's state directory has pending."""
+        for app in self.apps:
+            app.flush_state()
 
     def describe(self) -> str:
         """One `ready` line naming every vehicle's links."""
@@ -233,24 +239,7 @@ def describe_fleet(link_descriptions: list[str], config: RunConfig) -> str:
 def run_part(configs: list[RunConfig]) -> int:
     """One fleet process: start, say ready (one line), loop, close; exit code 0."""
     fleet = Fleet(configs)
-    signal.signal(signal.SIGTERM, fleet.stop)
-    signal.signal(signal.SIGINT, fleet.stop)
-    if hasattr(signal, "SIGUSR1"):
-        signal.signal(signal.SIGUSR1, fleet.request_counters)
-    try:
-        fleet.warm_up()
-        for app in fleet.apps:
-            if app.state is not None:
-                app.state.flush()
-    except BaseException:
-        fleet.close(save=False)
-        raise
-    print(fleet.describe(), flush=True)
-    try:
-        reason = fleet.run()
-    finally:
-        fleet.close()
-    fleet.print_counters()
+    reason = serve(fleet)
     print(f"flightstack stopped ({reason.value}): {len(fleet.apps)} vehicles", file=sys.stderr, flush=True)
     return 0
 
