@@ -26,8 +26,7 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from procstat import process_stat  # noqa: E402 - bench/, the script's own folder
-
+from tests.support.procstat import process_stat  # noqa: E402
 from tests.support.vehicle import free_udp_port  # noqa: E402
 
 os.environ.setdefault("MAVLINK20", "1")

@@ -26,10 +26,10 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from procstat import children, process_stat  # noqa: E402 - bench/, the script's own folder
 
 from flightstack import ports  # noqa: E402
 from flightstack.mavlink.streams import RATES_HZ  # noqa: E402
+from tests.support.procstat import children, process_stat  # noqa: E402
 
 os.environ.setdefault("MAVLINK20", "1")
 

@@ -16,6 +16,7 @@ from flightstack.app import DEFAULT_HOME, RunConfig
 from flightstack.fleet import instance_config, partition
 from flightstack.mavlink import dialect
 from flightstack.testing import free_instances
+from tests.support.procstat import children
 from tests.support.vehicle import ROOT, VehicleProcess
 
 MAV_MODE_FLAG_SAFETY_ARMED = 128
@@ -70,19 +71,6 @@ def test_the_processes_share_the_vehicles_in_contiguous_slices():
 
 
 # ----- real fleets -----
-
-def children_of(pid: int) -> list[int]:
-    out = []
-    for entry in os.listdir("/proc"):
-        if entry.isdigit():
-            try:
-                with open(f"/proc/{entry}/stat") as f:
-                    if int(f.read().rpartition(")")[2].split()[1]) == pid:
-                        out.append(int(entry))
-            except OSError:
-                continue
-    return out
-
 
 class ApiReader:
     """The API destination ports of a fleet: HEARTBEATs and GLOBAL_POSITION_INT per sysid, commands back."""
@@ -156,7 +144,7 @@ def test_a_fleet_of_three_in_two_processes_is_three_independent_px4_instances():
                         f"onboard:udpout:127.0.0.1:{ports.api_dest_port(i)} (local {14580 + i})") in fleet.ready
             assert fleet.ready.startswith(f"flightstack ready: {count} vehicles")
             # AND two processes host them, stopped with the command
-            kids = children_of(fleet.proc.pid)
+            kids = children(fleet.proc.pid)
             assert len(kids) == 2
             # AND each API port hears its own vehicle only, at its own home on the grid
             homes = []

@@ -1,4 +1,4 @@
-"""CPU time and resident memory of processes from Linux /proc, for the benchmarks (bench_speedup, bench_swarm)."""
+"""Processes from Linux /proc: CPU time, resident memory, children (the fleet tests, bench_speedup, bench_swarm)."""
 
 from __future__ import annotations
 
