@@ -62,8 +62,6 @@ def _random_values(rng, types: list[int]) -> np.ndarray:
             pick = rng.integers(6)
             out[i] = (math.nan, -0.0, math.inf, -math.inf, rng.normal() * 10.0 ** rng.integers(-6, 7),
                       float(rng.integers(-1000, 1000)))[pick]
-            if t == compiled.T_F32 and abs(out[i]) > 3e38 and math.isfinite(out[i]):
-                out[i] = 0.5
         else:
             lo, hi = INT_RANGES[t]
             out[i] = float(rng.integers(lo, hi, endpoint=True))
@@ -316,7 +314,7 @@ def test_regression_compiled_frames_share_datagrams_as_send_all_does():
     f32, f64 = np.zeros(1, np.float32), np.zeros(1)
     try:
         for filler in (0, MAX_SEND_DATAGRAM - 300, MAX_SEND_DATAGRAM - 40):
-            msgs, frames_, ends = [], bytearray(), []
+            msgs, ends = [], []
             out = np.zeros(compiled.OUT_BYTES, np.uint8)
             for lk in links:
                 lk._broadcast += b"\x01" * filler

@@ -385,8 +385,7 @@ def _highres_imu(scal, x, obs, cmd, sens, v):
         q = _quat(x)
         for row in range(3):
             v[7 + row] = _ned_to_frd_row(q, row, MAG_NED_GAUSS[0], MAG_NED_GAUSS[1], MAG_NED_GAUSS[2])
-        p = SC_PROJECTION
-        alt = _round_half_away((scal[p + 4] - (-x[X_POS + 2])) * 1e3) / 1000.0
+        alt = _global_int(scal, x[X_POS + 1], x[X_POS], -x[X_POS + 2])[2] / 1000.0  # GLOBAL_POSITION_INT's, m
         v[10] = _pressure_hpa(alt)
         v[12] = alt
         v[14] = HIGHRES_IMU_ALL
