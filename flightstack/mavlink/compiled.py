@@ -552,21 +552,23 @@ class TelemetryInputs:
         return self.arrays
 
 
+def _link_arrays(n: int) -> tuple:
+    """run_links' per-link arrays for n links: (sched, hdr, vals, out, due, ends), zeroed."""
+    kinds = len(KINDS)
+    return (np.zeros((n, kinds, 2), dtype=np.int64), np.zeros((n, H_SIZE), dtype=np.int64),
+            np.zeros((n, kinds, MAX_VALUES)), np.zeros((n, OUT_BYTES), dtype=np.uint8),
+            np.zeros((n, kinds), dtype=np.int64), np.zeros((n, kinds), dtype=np.int64))
+
+
 class CompiledTelemetry:
     """The compiled streams of one server's links: their schedules (bound to each link's CompiledStream objects),
     the output buffers, and the per-tick call (`run`, then `emit` per link, before anything else is packed on it)."""
 
     def __init__(self, links: list, projection: frames.LocalProjection, dialect) -> None:
         """links: the server's LinkState objects (`.link` a UdpLink, `.streams` by message name)."""
-        n = len(links)
         self.links = links
         self.layout = layouts(dialect)
-        self.sched = np.zeros((n, len(KINDS), 2), dtype=np.int64)
-        self.hdr = np.zeros((n, H_SIZE), dtype=np.int64)
-        self.vals = np.zeros((n, len(KINDS), MAX_VALUES))
-        self.out = np.zeros((n, OUT_BYTES), dtype=np.uint8)
-        self.due = np.zeros((n, len(KINDS)), dtype=np.int64)
-        self.ends = np.zeros((n, len(KINDS)), dtype=np.int64)
+        self.sched, self.hdr, self.vals, self.out, self.due, self.ends = _link_arrays(len(links))
         self.inputs = TelemetryInputs(projection)
         #: the earliest next send time (us) of any compiled stream on any link: no call before it
         self.next_due_us = 0
@@ -617,14 +619,10 @@ class CompiledTelemetry:
 def warm_up(vehicle, projection: frames.LocalProjection, dialect) -> None:
     """Compile (or load from the cache) run_links, every fill and the encoder: one run of every kind on a scratch
     link that frames and one that only fills (flightstack.warmup, before the ready line)."""
-    n = 2
-    sched = np.zeros((n, len(KINDS), 2), dtype=np.int64)
-    sched[:, :, 0] = 1
-    hdr = np.zeros((n, H_SIZE), dtype=np.int64)
+    sched, hdr, vals, out, due, ends = _link_arrays(2)
+    sched[:, :, 0] = 1  # every kind on, due now
     hdr[1, H_MODE] = MODE_VALUES
-    run_links(0, *TelemetryInputs(projection).gather(vehicle), layouts(dialect), sched, hdr,
-              np.zeros((n, len(KINDS), MAX_VALUES)), np.zeros((n, OUT_BYTES), dtype=np.uint8),
-              np.zeros((n, len(KINDS)), dtype=np.int64), np.zeros((n, len(KINDS)), dtype=np.int64))
+    run_links(0, *TelemetryInputs(projection).gather(vehicle), layouts(dialect), sched, hdr, vals, out, due, ends)
 
 
 def fill_one(kind: int, vehicle, projection: frames.LocalProjection) -> np.ndarray:
